@@ -1,0 +1,81 @@
+"""Filter settings (Q, R, gate, initialisation) with documented defaults (docs/ekf.md, docs/config.md)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from ..conventions import STANDARD_GRAVITY
+
+
+@dataclass(frozen=True)
+class EkfConfig:
+    """Settings of the 10-state EKF, in the units a person reads (converted once in run_ekf).
+
+    Process noise Q (continuous → discrete per step Δt, docs/ekf.md):
+      gyro_noise_dps_rthz — gyro white-noise density (angle random walk), °/s/√Hz, per axis x, y, z
+      bias_rw_dps_rts — gyro bias random walk, (°/s)/√s
+      scale_rw_rts — gyro scale-factor random walk, 1/√s
+    Measurement noise R of the accel+mag quaternion, as densities so that the weight of the
+    measurement does not depend on the magnetometer's rate (per-update σ = density·√rate):
+      tilt_noise_deg_rthz — attitude error about the world N and E axes, °/√Hz
+      heading_noise_deg_rthz — attitude error about the world D axis, °/√Hz
+    Gate (paper): the accel+mag quaternion is ignored when (‖f‖ − g)² > accel_gate_mps2².
+    """
+
+    gyro_noise_dps_rthz: tuple[float, float, float] = (0.05, 0.05, 0.05)
+    bias_rw_dps_rts: float = 0.002
+    scale_rw_rts: float = 1e-4
+    tilt_noise_deg_rthz: float = 0.5
+    heading_noise_deg_rthz: float = 2.0
+    accel_gate_mps2: float = 0.5
+    gravity_mps2: float = STANDARD_GRAVITY
+    online_calibration: bool = True
+    init: str = "ned"
+    inclination_deg: float | None = None
+    declination_deg: float = 0.0
+    wahba_method: str = "improved"
+    init_tilt_sigma_deg: float = 2.0
+    init_heading_sigma_deg: float = 5.0
+    init_bias_sigma_dps: float = 0.05
+    no_still_bias_sigma_dps: float = 1.0
+    init_scale_sigma: float = 0.03
+    norm_obs_sigma: float = 1e-4
+    norm_rw_sigma: float = 1e-5
+    meas_norm_sigma: float = 1e-2
+    max_dt_factor: float = 10.0
+    gap_rate_dps: float = 30.0
+    still_window_s: float = 0.5
+    still_min_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        g = self.gyro_noise_dps_rthz
+        if isinstance(g, (int, float)):
+            object.__setattr__(self, "gyro_noise_dps_rthz", (float(g),) * 3)
+        elif len(g) != 3:
+            raise ValueError("gyro_noise_dps_rthz needs 1 or 3 values")
+        else:
+            object.__setattr__(self, "gyro_noise_dps_rthz", tuple(float(v) for v in g))
+        if self.init not in ("ned", "relative"):
+            raise ValueError(f"init must be 'ned' or 'relative', got {self.init!r}")
+        if self.wahba_method not in ("triad", "improved", "davenport"):
+            raise ValueError(f"wahba_method must be triad, improved or davenport, got {self.wahba_method!r}")
+        positive = ("tilt_noise_deg_rthz", "heading_noise_deg_rthz", "accel_gate_mps2", "gravity_mps2",
+                    "init_tilt_sigma_deg", "init_heading_sigma_deg", "init_bias_sigma_dps",
+                    "no_still_bias_sigma_dps", "init_scale_sigma", "norm_obs_sigma", "meas_norm_sigma",
+                    "max_dt_factor", "still_window_s")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("bias_rw_dps_rts", "scale_rw_rts", "norm_rw_sigma", "gap_rate_dps", "still_min_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if any(not v > 0 for v in self.gyro_noise_dps_rthz):
+            raise ValueError("gyro_noise_dps_rthz must be > 0")
+
+    def updated(self, **changes: Any) -> "EkfConfig":
+        """A copy with some settings changed (validated)."""
+        return replace(self, **changes)
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))

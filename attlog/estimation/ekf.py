@@ -1,0 +1,103 @@
+"""The friendly API of the 10-state EKF: validate, convert settings, call the compiled loop."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..types import EkfResult, ImuSamples, MagSamples
+from . import _ekf_kernel as kern
+from .config import EkfConfig
+from .initialisation import EkfInit, initialise
+from .measurements import AccelMagMeasurements, accel_mag_measurements
+from .quaternion import quat_positive
+
+
+@dataclass(frozen=True)
+class EkfRun:
+    """An EKF run: the per-sample result, the initialisation and the accel+mag measurements."""
+
+    result: EkfResult
+    init: EkfInit
+    measurements: AccelMagMeasurements | None
+    nis: np.ndarray  # (n,) NIS of the accel+mag update (4 dof), NaN where none
+    update_rate_hz: float  # magnetometer update rate the measurement noise was scaled with
+
+
+def kernel_params(config: EkfConfig, dt_median: float, update_rate_hz: float) -> np.ndarray:
+    """Settings in the units of the kernel (docs/ekf.md §Noise): densities² in rad²/s, variances in rad²."""
+    p = np.empty(kern.N_PARAMS)
+    p[kern.P_GYRO_PSD : kern.P_GYRO_PSD + 3] = np.radians(np.asarray(config.gyro_noise_dps_rthz)) ** 2
+    on = config.online_calibration
+    p[kern.P_BIAS_RW] = np.radians(config.bias_rw_dps_rts) ** 2 if on else 0.0
+    p[kern.P_SCALE_RW] = config.scale_rw_rts**2 if on else 0.0
+    p[kern.P_NORM_RW] = config.norm_rw_sigma**2
+    p[kern.P_NORM_OBS] = config.norm_obs_sigma**2
+    p[kern.P_TILT] = np.radians(config.tilt_noise_deg_rthz) ** 2 * update_rate_hz
+    p[kern.P_HEADING] = np.radians(config.heading_noise_deg_rthz) ** 2 * update_rate_hz
+    p[kern.P_MEAS_NORM] = config.meas_norm_sigma**2
+    p[kern.P_MAX_DT] = config.max_dt_factor * dt_median
+    p[kern.P_GAP_RATE] = np.radians(config.gap_rate_dps) ** 2
+    return p
+
+
+def measurement_codes(n: int, meas: AccelMagMeasurements | None) -> tuple[np.ndarray, np.ndarray]:
+    """Per-IMU-sample measurement quaternion and code (none/valid/gated/invalid); the last
+    magnetometer sample wins where several fall in one IMU interval."""
+    q = np.full((n, 4), np.nan)
+    code = np.zeros(n, dtype=np.int8)
+    if meas is None:
+        return q, code
+    c = np.where(~meas.valid, kern.MEAS_INVALID, np.where(meas.gated, kern.MEAS_GATED, kern.MEAS_VALID))
+    code[meas.imu_index] = c  # fancy assignment keeps the last of repeated indices
+    q[meas.imu_index] = meas.q_nb
+    return q, code
+
+
+def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None,
+            init: EkfInit | None = None) -> EkfRun:
+    """Run the paper's 10-state EKF over a whole log (docs/ekf.md).
+
+    imu: gyro (rad/s) and specific force (m/s²); mag: magnetometer on its own time base (any
+    unit, only directions are used) or None. Returns per-sample attitude q_nb (body→NED in
+    "ned" mode, body→start-frame in "relative" mode), gyro biases and scale factors with 1σ,
+    and flags. Never raises on bad samples: non-finite samples and bad time steps hold the
+    state and are flagged.
+    """
+    config = config or EkfConfig()
+    if init is None:
+        init = initialise(imu, mag, config)
+    n = len(imu)
+    meas = None
+    rate = 0.0
+    if mag is not None and len(mag) >= 1 and init.m_ref is not None:
+        meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=config.gravity_mps2,
+                                      gate=config.accel_gate_mps2, method=config.wahba_method)
+        span = mag.t[-1] - mag.t[0]
+        rate = (len(mag) - 1) / span if span > 0 else 1.0
+    meas_q, code = measurement_codes(n, meas)
+    dts = np.diff(imu.t)
+    dt_median = float(np.median(dts)) if dts.size else 1.0
+    params = kernel_params(config, dt_median, max(rate, 1e-9))
+    x = init.x0.astype(np.float64).copy()
+    P = init.P0.astype(np.float64).copy()
+    out_x = np.empty((n, 10))
+    out_sigma = np.empty((n, 9))
+    out_flags = np.empty(n, dtype=np.uint8)
+    out_nis = np.empty(n)
+    kern.ekf_loop(imu.t, imu.omega_b, meas_q, code, x, P, -np.inf, params, config.online_calibration,
+                  out_x, out_sigma, out_flags, out_nis)
+    q = out_x[:, :4] / np.linalg.norm(out_x[:, :4], axis=1, keepdims=True)
+    result = EkfResult(
+        t=imu.t,
+        q_nb=quat_positive(q),
+        bias_b=out_x[:, 4:7],
+        scale_b=out_x[:, 7:10],
+        sigma_att=out_sigma[:, 0:3],
+        sigma_bias=out_sigma[:, 3:6],
+        sigma_scale=out_sigma[:, 6:9],
+        flags=out_flags,
+        x_final=x,
+        P_final=P,
+    )
+    return EkfRun(result, init, meas, out_nis, rate)

@@ -1,0 +1,187 @@
+"""The 10-state EKF model of the paper (docs/ekf.md), one formula per function.
+
+State x = [q_w, q_x, q_y, q_z, b_x, b_y, b_z, s_x, s_y, s_z]: q = q_nb (not forced to unit
+norm, the norm pseudo-observation keeps it there), b the gyro biases (rad/s), s the gyro scale
+factors. Gyro model (paper eq. 4): ω̃ = s·ω + b + η, so the rate used is ω = (ω̃ − b)/s.
+
+These functions are compiled with numba and shared by the fast kernel (`_ekf_kernel`) and by
+Python callers (tests, finite differences): each formula exists once. They write into
+caller-supplied arrays so that the kernel allocates nothing per step.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+N_STATE = 10
+
+
+@njit(cache=True)
+def step_quaternion(w0: float, w1: float, w2: float, dt: float, dq: np.ndarray, jac: np.ndarray) -> None:
+    """Exact step dq = [cos(|ω|Δt/2), sin(|ω|Δt/2)·ω/|ω|] (paper eq. 2) and J = ∂dq/∂ω (4×3)."""
+    a2 = w0 * w0 + w1 * w1 + w2 * w2
+    a = np.sqrt(a2)
+    th = 0.5 * a * dt
+    if th < 1e-4:
+        th2 = th * th
+        k = 0.5 * dt * (1.0 - th2 / 6.0)
+        c = dt * dt * dt * (-1.0 / 24.0 + th2 / 240.0)
+        cos_th = 1.0 - 0.5 * th2
+    else:
+        sin_th = np.sin(th)
+        cos_th = np.cos(th)
+        k = sin_th / a
+        c = (cos_th * 0.5 * dt - k) / a2
+    dq[0] = cos_th
+    dq[1] = k * w0
+    dq[2] = k * w1
+    dq[3] = k * w2
+    h = -0.5 * dt * k
+    jac[0, 0] = h * w0
+    jac[0, 1] = h * w1
+    jac[0, 2] = h * w2
+    jac[1, 0] = k + c * w0 * w0
+    jac[1, 1] = c * w0 * w1
+    jac[1, 2] = c * w0 * w2
+    jac[2, 0] = c * w1 * w0
+    jac[2, 1] = k + c * w1 * w1
+    jac[2, 2] = c * w1 * w2
+    jac[3, 0] = c * w2 * w0
+    jac[3, 1] = c * w2 * w1
+    jac[3, 2] = k + c * w2 * w2
+
+
+@njit(cache=True)
+def quat_mul_into(p: np.ndarray, q: np.ndarray, out: np.ndarray) -> None:
+    """Hamilton product out = p ⊗ q (out must not alias p or q)."""
+    out[0] = p[0] * q[0] - p[1] * q[1] - p[2] * q[2] - p[3] * q[3]
+    out[1] = p[0] * q[1] + p[1] * q[0] + p[2] * q[3] - p[3] * q[2]
+    out[2] = p[0] * q[2] - p[1] * q[3] + p[2] * q[0] + p[3] * q[1]
+    out[3] = p[0] * q[3] + p[1] * q[2] - p[2] * q[1] + p[3] * q[0]
+
+
+@njit(cache=True)
+def left_matrix_times(q: np.ndarray, m: np.ndarray, out: np.ndarray) -> None:
+    """out (4×3) = L(q)·m for m (4×3), where q ⊗ p = L(q)·p."""
+    for j in range(3):
+        out[0, j] = q[0] * m[0, j] - q[1] * m[1, j] - q[2] * m[2, j] - q[3] * m[3, j]
+        out[1, j] = q[1] * m[0, j] + q[0] * m[1, j] - q[3] * m[2, j] + q[2] * m[3, j]
+        out[2, j] = q[2] * m[0, j] + q[3] * m[1, j] + q[0] * m[2, j] - q[1] * m[3, j]
+        out[3, j] = q[3] * m[0, j] - q[2] * m[1, j] + q[1] * m[2, j] + q[0] * m[3, j]
+
+
+@njit(cache=True)
+def right_matrix(p: np.ndarray, out: np.ndarray) -> None:
+    """out (4×4) = R(p) with q ⊗ p = R(p)·q: the Jacobian ∂(q ⊗ dq)/∂q."""
+    out[0, 0] = p[0]
+    out[0, 1] = -p[1]
+    out[0, 2] = -p[2]
+    out[0, 3] = -p[3]
+    out[1, 0] = p[1]
+    out[1, 1] = p[0]
+    out[1, 2] = p[3]
+    out[1, 3] = -p[2]
+    out[2, 0] = p[2]
+    out[2, 1] = -p[3]
+    out[2, 2] = p[0]
+    out[2, 3] = p[1]
+    out[3, 0] = p[3]
+    out[3, 1] = p[2]
+    out[3, 2] = -p[1]
+    out[3, 3] = p[0]
+
+
+@njit(cache=True)
+def predict_blocks(
+    x: np.ndarray, omega_m: np.ndarray, dt: float, x_new: np.ndarray,
+    A: np.ndarray, G: np.ndarray, omega: np.ndarray, dq: np.ndarray, jac: np.ndarray,
+) -> None:
+    """Prediction x_new = f(x, ω̃, Δt) and the blocks of F = ∂f/∂x (docs/ekf.md):
+    A = ∂q⁺/∂q = R(dq) (4×4), G = ∂q⁺/∂ω = L(q)·J (4×3), with ω = (ω̃ − b)/s written to `omega`.
+    Then ∂q⁺/∂b_k = −G[:, k]/s_k and ∂q⁺/∂s_k = −G[:, k]·ω_k/s_k; b and s carry over."""
+    for k in range(3):
+        omega[k] = (omega_m[k] - x[4 + k]) / x[7 + k]
+    step_quaternion(omega[0], omega[1], omega[2], dt, dq, jac)
+    quat_mul_into(x[0:4], dq, x_new[0:4])
+    for k in range(4, N_STATE):
+        x_new[k] = x[k]
+    right_matrix(dq, A)
+    left_matrix_times(x[0:4], jac, G)
+
+
+def transition_matrix(x: np.ndarray, omega_m: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Dense (x_new, F) for tests and notebooks; the kernel uses the blocks directly."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    omega_m = np.ascontiguousarray(omega_m, dtype=np.float64)
+    x_new = np.empty(N_STATE)
+    A = np.empty((4, 4))
+    G = np.empty((4, 3))
+    omega = np.empty(3)
+    dq = np.empty(4)
+    jac = np.empty((4, 3))
+    predict_blocks(x, omega_m, float(dt), x_new, A, G, omega, dq, jac)
+    F = np.eye(N_STATE)
+    F[0:4, 0:4] = A
+    F[0:4, 4:7] = -G / x[7:10]
+    F[0:4, 7:10] = -G * (omega / x[7:10])
+    return x_new, F
+
+
+def process_noise(x: np.ndarray, omega_m: np.ndarray, dt: float, gyro_psd: np.ndarray,
+                  bias_rw_var: float, scale_rw_var: float, norm_rw_var: float) -> np.ndarray:
+    """Dense discrete Q (10×10): gyro white noise of density² `gyro_psd` (rad²/s, per-sample
+    variance psd/Δt) through G/s: Q_qq = Σ_k G_k G_kᵀ psd_k/(Δt s²_k); a radial term
+    norm_rw_var·q⁺q⁺ᵀ for the integration error of the norm; random walks σ²Δt on b and s."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    x_new = np.empty(N_STATE)
+    A = np.empty((4, 4))
+    G = np.empty((4, 3))
+    predict_blocks(x, np.ascontiguousarray(omega_m, dtype=np.float64), float(dt), x_new, A, G,
+                   np.empty(3), np.empty(4), np.empty((4, 3)))
+    Gs = G / x[7:10]
+    Q = np.zeros((N_STATE, N_STATE))
+    Q[0:4, 0:4] = Gs @ np.diag(np.asarray(gyro_psd) / dt) @ Gs.T + norm_rw_var * np.outer(x_new[0:4], x_new[0:4])
+    Q[4:7, 4:7] = np.eye(3) * bias_rw_var * dt
+    Q[7:10, 7:10] = np.eye(3) * scale_rw_var * dt
+    return Q
+
+
+@njit(cache=True)
+def norm_observation(x: np.ndarray, h: np.ndarray) -> float:
+    """Norm pseudo-observation (paper eq. 3): returns e = 1 − ‖q‖ and writes H = ∂‖q‖/∂q = qᵀ/‖q‖ into h (4)."""
+    n = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
+    for i in range(4):
+        h[i] = x[i] / n
+    return 1.0 - n
+
+
+@njit(cache=True)
+def measurement_basis(z: np.ndarray, basis: np.ndarray) -> None:
+    """Orthonormal basis (rows) of the accel+mag quaternion measurement z = q (H = [I₄ 0 0]):
+    rows 0–2 are ½·R(z)'s vector columns, i.e. z moved by a small rotation about the world N, E, D
+    axes (δz = ½[0, δθ_n] ⊗ z), row 3 is z itself (the norm direction). With these rows the
+    measurement covariance R = Σ_i r_i u_i u_iᵀ is diagonal (docs/ekf.md)."""
+    # columns 1..3 of R(z):  [0, e] ⊗ z  for unit e along N, E, D
+    basis[0, 0] = -z[1]
+    basis[0, 1] = z[0]
+    basis[0, 2] = -z[3]
+    basis[0, 3] = z[2]
+    basis[1, 0] = -z[2]
+    basis[1, 1] = z[3]
+    basis[1, 2] = z[0]
+    basis[1, 3] = -z[1]
+    basis[2, 0] = -z[3]
+    basis[2, 1] = -z[2]
+    basis[2, 2] = z[1]
+    basis[2, 3] = z[0]
+    for i in range(4):
+        basis[3, i] = z[i]
+
+
+def measurement_covariance(z: np.ndarray, tilt_var: float, heading_var: float, norm_var: float) -> np.ndarray:
+    """Dense R (4×4) of the accel+mag quaternion: ¼·Γ diag(σ²_tilt, σ²_tilt, σ²_head) Γᵀ + σ²_n z zᵀ,
+    where σ are the attitude errors (rad) about the world N, E (tilt) and D (heading) axes."""
+    u = np.empty((4, 4))
+    measurement_basis(np.ascontiguousarray(z, dtype=np.float64), u)
+    r = np.array([tilt_var / 4.0, tilt_var / 4.0, heading_var / 4.0, norm_var])
+    return u.T @ np.diag(r) @ u

@@ -1,0 +1,50 @@
+"""Gyro-only attitude (dead reckoning, paper eq. 2): Fig. 5's first source."""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..types import AttitudeTrack, ImuSamples
+from .ekf_model import quat_mul_into, step_quaternion
+
+
+@njit(cache=True)
+def _integrate(t: np.ndarray, omega_m: np.ndarray, q0: np.ndarray, bias: np.ndarray, scale: np.ndarray,
+               max_dt: float, out: np.ndarray) -> None:
+    """q(k) = q(k−1) ⊗ exp(ω_k Δt_k / 2) with ω = (ω̃ − b)/s; non-finite samples and gaps hold q."""
+    q = q0.copy()
+    q_new = np.empty(4)
+    dq = np.empty(4)
+    jac = np.empty((4, 3))
+    t_prev = -np.inf
+    for k in range(t.shape[0]):
+        ok = np.isfinite(omega_m[k, 0]) and np.isfinite(omega_m[k, 1]) and np.isfinite(omega_m[k, 2])
+        if ok:
+            if t_prev != -np.inf:
+                dt = t[k] - t_prev
+                if 0.0 < dt <= max_dt:
+                    step_quaternion((omega_m[k, 0] - bias[0]) / scale[0], (omega_m[k, 1] - bias[1]) / scale[1],
+                                    (omega_m[k, 2] - bias[2]) / scale[2], dt, dq, jac)
+                    quat_mul_into(q, dq, q_new)
+                    n = np.sqrt(q_new[0] ** 2 + q_new[1] ** 2 + q_new[2] ** 2 + q_new[3] ** 2)
+                    for i in range(4):
+                        q[i] = q_new[i] / n
+            t_prev = t[k]
+        for i in range(4):
+            out[k, i] = q[i]
+
+
+def integrate_gyro(
+    imu: ImuSamples,
+    q0: np.ndarray,
+    bias_b: np.ndarray | None = None,
+    scale_b: np.ndarray | None = None,
+    *,
+    max_dt: float = np.inf,
+) -> AttitudeTrack:
+    """Dead-reckoned attitude from q0 with fixed gyro bias (rad/s) and scale corrections."""
+    out = np.empty((len(imu), 4))
+    bias = np.zeros(3) if bias_b is None else np.asarray(bias_b, dtype=np.float64)
+    scale = np.ones(3) if scale_b is None else np.asarray(scale_b, dtype=np.float64)
+    _integrate(imu.t, imu.omega_b, np.asarray(q0, dtype=np.float64), bias, scale, float(max_dt), out)
+    return AttitudeTrack(imu.t, out, "gyro")

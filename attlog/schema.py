@@ -1,0 +1,95 @@
+"""The output table of `attlog run`: stable column names, units and meanings (docs/output.md)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .estimation.euler import quat_to_euler
+from .types import FLAG_BAD_DT, FLAG_GATED, FLAG_MAG_USED, FLAG_SKIPPED, AttitudeTrack, EkfResult
+
+#: (name, unit, meaning) of every column, in output order.
+COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("t", "s", "time since the log's first sample (IMU time base)"),
+    ("q_w", "", "EKF attitude quaternion, scalar part (body→world, Hamilton, w ≥ 0)"),
+    ("q_x", "", "EKF attitude quaternion, x"),
+    ("q_y", "", "EKF attitude quaternion, y"),
+    ("q_z", "", "EKF attitude quaternion, z"),
+    ("roll_deg", "°", "EKF roll φ (ZYX)"),
+    ("pitch_deg", "°", "EKF pitch θ (ZYX)"),
+    ("yaw_deg", "°", "EKF yaw ψ (ZYX), in (−180, 180]"),
+    ("bias_x_dps", "°/s", "gyro bias estimate, x"),
+    ("bias_y_dps", "°/s", "gyro bias estimate, y"),
+    ("bias_z_dps", "°/s", "gyro bias estimate, z"),
+    ("scale_x", "", "gyro scale-factor estimate, x (1 = nominal)"),
+    ("scale_y", "", "gyro scale-factor estimate, y"),
+    ("scale_z", "", "gyro scale-factor estimate, z"),
+    ("sigma_att_x_deg", "°", "1σ attitude error about body x"),
+    ("sigma_att_y_deg", "°", "1σ attitude error about body y"),
+    ("sigma_att_z_deg", "°", "1σ attitude error about body z"),
+    ("sigma_bias_x_dps", "°/s", "1σ of bias_x_dps"),
+    ("sigma_bias_y_dps", "°/s", "1σ of bias_y_dps"),
+    ("sigma_bias_z_dps", "°/s", "1σ of bias_z_dps"),
+    ("sigma_scale_x", "", "1σ of scale_x"),
+    ("sigma_scale_y", "", "1σ of scale_y"),
+    ("sigma_scale_z", "", "1σ of scale_z"),
+    ("mag_used", "0/1", "an accel+mag quaternion corrected the state at this sample"),
+    ("gated", "0/1", "a magnetometer sample arrived but the accelerometer gate rejected it"),
+    ("skipped", "0/1", "sample not used (non-finite values, bad time step or gap): state held"),
+    ("flags", "bits", "1 mag used, 2 gated, 4 non-finite sample, 8 bad time step/gap, 16 invalid accel+mag"),
+    ("gyro_roll_deg", "°", "gyro-only integration roll"),
+    ("gyro_pitch_deg", "°", "gyro-only integration pitch"),
+    ("gyro_yaw_deg", "°", "gyro-only integration yaw"),
+    ("am_roll_deg", "°", "accel+mag attitude roll (rows with a magnetometer sample, else empty)"),
+    ("am_pitch_deg", "°", "accel+mag attitude pitch"),
+    ("am_yaw_deg", "°", "accel+mag attitude yaw"),
+    ("gyro_q_w", "", "gyro-only quaternion, w"),
+    ("gyro_q_x", "", "gyro-only quaternion, x"),
+    ("gyro_q_y", "", "gyro-only quaternion, y"),
+    ("gyro_q_z", "", "gyro-only quaternion, z"),
+    ("am_q_w", "", "accel+mag quaternion, w (rows with a magnetometer sample, else empty)"),
+    ("am_q_x", "", "accel+mag quaternion, x"),
+    ("am_q_y", "", "accel+mag quaternion, y"),
+    ("am_q_z", "", "accel+mag quaternion, z"),
+)
+
+COLUMN_NAMES: tuple[str, ...] = tuple(c[0] for c in COLUMNS)
+
+
+def _xyz(prefix: str, suffix: str, a: np.ndarray) -> dict[str, np.ndarray]:
+    return {f"{prefix}_{ax}{suffix}": a[:, i] for i, ax in enumerate("xyz")}
+
+
+def _euler(prefix: str, q: np.ndarray) -> dict[str, np.ndarray]:
+    e = np.degrees(quat_to_euler(q))
+    return {f"{prefix}roll_deg": e[:, 0], f"{prefix}pitch_deg": e[:, 1], f"{prefix}yaw_deg": e[:, 2]}
+
+
+def _quat(prefix: str, q: np.ndarray) -> dict[str, np.ndarray]:
+    return {f"{prefix}q_{c}": q[:, i] for i, c in enumerate("wxyz")}
+
+
+def result_columns(result: EkfResult, gyro: AttitudeTrack, accel_mag: AttitudeTrack | None,
+                   accel_mag_rows: np.ndarray | None) -> dict[str, np.ndarray]:
+    """The output table as ordered columns (COLUMNS): the EKF result plus Fig. 5's other two
+    sources; the accel+mag attitude sits on the IMU rows its magnetometer samples attach to."""
+    n = len(result)
+    am = np.full((n, 4), np.nan)
+    if accel_mag is not None and accel_mag_rows is not None:
+        am[accel_mag_rows] = accel_mag.q_nb
+    flags = result.flags
+    cols: dict[str, np.ndarray] = {"t": result.t}
+    cols |= _quat("", result.q_nb)
+    cols |= _euler("", result.q_nb)
+    cols |= _xyz("bias", "_dps", np.degrees(result.bias_b))
+    cols |= _xyz("scale", "", result.scale_b)
+    cols |= _xyz("sigma_att", "_deg", np.degrees(result.sigma_att))
+    cols |= _xyz("sigma_bias", "_dps", np.degrees(result.sigma_bias))
+    cols |= _xyz("sigma_scale", "", result.sigma_scale)
+    cols["mag_used"] = ((flags & FLAG_MAG_USED) > 0).astype(np.int8)
+    cols["gated"] = ((flags & FLAG_GATED) > 0).astype(np.int8)
+    cols["skipped"] = ((flags & (FLAG_SKIPPED | FLAG_BAD_DT)) > 0).astype(np.int8)
+    cols["flags"] = flags.astype(np.int16)
+    cols |= _euler("gyro_", gyro.q_nb)
+    cols |= _euler("am_", am)
+    cols |= _quat("gyro_", gyro.q_nb)
+    cols |= _quat("am_", am)
+    return cols

@@ -1,0 +1,108 @@
+"""EKF model: Jacobians against central finite differences; the kernel against the reference step."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from attlog.estimation import _ekf_kernel as kern
+from attlog.estimation.ekf_model import norm_observation, transition_matrix
+from attlog.estimation.quaternion import quat_normalize
+
+from ekf_reference import reference_step
+
+
+def random_state(rng):
+    q = quat_normalize(rng.normal(size=4)) * rng.uniform(0.98, 1.02)
+    b = rng.normal(scale=0.02, size=3)
+    s = 1 + rng.normal(scale=0.03, size=3)
+    return np.concatenate([q, b, s])
+
+
+@pytest.mark.parametrize("rate_scale", [1e-7, 0.3, 5.0])
+def test_F_matches_central_differences(rate_scale):
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        x = random_state(rng)
+        omega_m = rng.normal(size=3) * rate_scale
+        dt = 0.01
+        _, F = transition_matrix(x, omega_m, dt)
+        F_num = np.empty((10, 10))
+        eps = 1e-6
+        for j in range(10):
+            d = np.zeros(10)
+            d[j] = eps
+            F_num[:, j] = (transition_matrix(x + d, omega_m, dt)[0] - transition_matrix(x - d, omega_m, dt)[0]) / (2 * eps)
+        np.testing.assert_allclose(F, F_num, atol=1e-9, rtol=0)
+        # the scale and bias columns are really exercised
+        if rate_scale > 1:
+            assert np.abs(F[:4, 7:10]).max() > 1e-3
+
+
+def test_norm_H_matches_central_differences():
+    rng = np.random.default_rng(2)
+    h = np.empty(4)
+    for _ in range(20):
+        x = random_state(rng)
+        e = norm_observation(x, h)
+        assert e == pytest.approx(1 - np.linalg.norm(x[:4]))
+        num = np.empty(4)
+        for j in range(4):
+            d = np.zeros(10)
+            d[j] = 1e-6
+            num[j] = -(norm_observation(x + d, np.empty(4)) - norm_observation(x - d, np.empty(4))) / 2e-6
+        np.testing.assert_allclose(h, num, atol=1e-9)
+
+
+def test_zero_rate_keeps_quaternion():
+    x = np.array([0.6, 0.8, 0, 0, 0.01, 0.02, 0.03, 1, 1, 1])
+    omega_m = x[4:7] * 1.0  # measured rate equals the bias: no rotation
+    x_new, F = transition_matrix(x, omega_m, 0.01)
+    np.testing.assert_allclose(x_new, x, atol=1e-15)
+
+
+def _params(**kw):
+    p = np.zeros(kern.N_PARAMS)
+    p[kern.P_GYRO_PSD:kern.P_GYRO_PSD + 3] = kw["gyro_psd"]
+    p[kern.P_BIAS_RW] = kw["bias_rw_var"]
+    p[kern.P_SCALE_RW] = kw["scale_rw_var"]
+    p[kern.P_NORM_RW] = kw["norm_rw_var"]
+    p[kern.P_NORM_OBS] = kw["norm_var"]
+    p[kern.P_TILT] = kw["tilt_var"]
+    p[kern.P_HEADING] = kw["heading_var"]
+    p[kern.P_MEAS_NORM] = kw["meas_norm_var"]
+    p[kern.P_MAX_DT] = 1.0
+    p[kern.P_GAP_RATE] = 0.1
+    return p
+
+
+@pytest.mark.parametrize("with_meas", [False, True])
+def test_kernel_step_matches_reference(with_meas):
+    rng = np.random.default_rng(3)
+    settings = dict(gyro_psd=np.array([1e-6, 2e-6, 3e-6]), bias_rw_var=1e-8, scale_rw_var=1e-7,
+                    norm_rw_var=1e-10, norm_var=1e-6, tilt_var=1e-4, heading_var=1e-3, meas_norm_var=1e-4)
+    params = _params(**settings)
+    for _ in range(10):
+        x = random_state(rng)
+        A = rng.normal(size=(10, 10)) * 0.01
+        P = A @ A.T + np.eye(10) * 1e-5
+        omega_m = rng.normal(size=3)
+        dt = 0.01
+        z = quat_normalize(x[:4] + rng.normal(scale=0.01, size=4)) * (1 if rng.random() < 0.5 else -1)
+        x_ref, P_ref = reference_step(x, P, omega_m, dt, z if with_meas else None, **settings)
+        t = np.array([0.0, dt])
+        om = np.vstack([np.full(3, np.nan), omega_m])  # sample 0 only sets the time origin
+        om[0] = omega_m
+        mq = np.full((2, 4), np.nan)
+        code = np.zeros(2, dtype=np.int8)
+        if with_meas:
+            mq[1] = z
+            code[1] = kern.MEAS_VALID
+        # run sample 0 (time origin, norm update only) separately so that sample 1 is one clean step
+        xk, Pk = x.copy(), P.copy()
+        outs = (np.empty((1, 10)), np.empty((1, 9)), np.empty(1, np.uint8), np.empty(1))
+        t_prev = kern.ekf_loop(t[1:], om[1:], mq[1:], code[1:], xk, Pk, 0.0, params, True, *outs)
+        assert t_prev == dt
+        np.testing.assert_allclose(xk, x_ref, atol=1e-10, rtol=0)
+        np.testing.assert_allclose(Pk, P_ref, atol=1e-10, rtol=0)
+        assert np.all(np.linalg.eigvalsh(Pk) > 0)
+        np.testing.assert_array_equal(Pk, Pk.T)
