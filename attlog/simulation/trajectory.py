@@ -1,0 +1,285 @@
+"""Truth motion profiles, one small builder function per scenario, registered in `SCENARIO_BUILDERS`.
+
+A `Profile` describes the motion in continuous time:
+
+* the attitude as smooth ZYX Euler angles φ(t), θ(t), ψ(t) (C_nb = Rz(ψ)·Ry(θ)·Rx(φ)): a
+  constant base attitude plus a sum of smooth *events* on one angle each; Euler angles are
+  only the design language, keeping pitch far from ±90° by construction;
+* the body rate ω_b(t) derived from them analytically (`Profile.omega_b`); this, not the
+  Euler angles, is what the simulator integrates to get the truth attitude;
+* the inertial (non-gravitational) acceleration a_b(t) in body axes (`Profile.accel_b`),
+  zero outside explicit acceleration events;
+* named time spans (`segments`) and optional sensor overrides for the scenario.
+
+Event shapes (u = (t − t0)/T in [0, 1], both C², rates and angular accelerations zero at the
+ends): a *step* moves its angle by A with A·(u − sin(2πu)/2π), peak rate 2A/T; a *pulse*
+goes out and back with A·sin⁴(πu), peak rate ≈ 4.08·A/T.
+
+To add a scenario: write `def my_scenario(duration: float) -> Profile` and add it to
+`SCENARIO_BUILDERS`; `simulate()` and the CLI pick it up from there.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from attlog.estimation.euler import euler_to_quat
+
+ROLL, PITCH, YAW = 0, 1, 2
+_TWO_PI = 2.0 * np.pi
+
+
+def _shape(kind: str, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised event shape s(u) and its derivative ds/du."""
+    if kind == "step":
+        return u - np.sin(_TWO_PI * u) / _TWO_PI, 1.0 - np.cos(_TWO_PI * u)
+    if kind == "pulse":
+        s = np.sin(np.pi * u)
+        return s**4, 4.0 * np.pi * s**3 * np.cos(np.pi * u)
+    raise ValueError(f"unknown event kind {kind!r} (expected 'step' or 'pulse')")
+
+
+@dataclass(frozen=True)
+class AngleEvent:
+    """A smooth change of one Euler angle (`axis` ROLL/PITCH/YAW) over [t0, t0 + duration] s.
+
+    kind "step": the angle ends `amplitude` rad higher; "pulse": it goes out by `amplitude`
+    rad and comes back.
+    """
+
+    axis: int
+    kind: str
+    t0: float
+    duration: float
+    amplitude: float
+
+    @property
+    def t1(self) -> float:
+        return self.t0 + self.duration
+
+
+@dataclass(frozen=True)
+class AccelEvent:
+    """Inertial acceleration `vector_b` (m/s², body axes) over [t0, t1] s, reached and left
+    through C² ramps of `ramp` s at each end (so a_b ≠ 0 exactly on (t0, t1))."""
+
+    t0: float
+    t1: float
+    ramp: float
+    vector_b: tuple[float, float, float]
+
+    def weight(self, t: np.ndarray) -> np.ndarray:
+        w = np.ones_like(t)
+        up = (t - self.t0) / self.ramp
+        down = (self.t1 - t) / self.ramp
+        w = np.where(up < 1.0, _shape("step", np.clip(up, 0.0, 1.0))[0], w)
+        w = np.where(down < 1.0, _shape("step", np.clip(down, 0.0, 1.0))[0], w)
+        return w
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Continuous-time truth motion of one scenario (see module docstring).
+
+    Evaluation methods take times in s (any order, any shape (m,)) and return (m, 3) arrays.
+    """
+
+    name: str
+    euler0: tuple[float, float, float]  # rad, base attitude [roll, pitch, yaw]
+    angle_events: tuple[AngleEvent, ...] = ()
+    accel_events: tuple[AccelEvent, ...] = ()
+    segments: dict[str, tuple[float, float]] = field(default_factory=dict)
+    sensor_overrides: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # Completed steps contribute a constant offset after they end: tabulate per axis.
+        tables = []
+        for axis in (ROLL, PITCH, YAW):
+            steps = sorted((e.t1, e.amplitude) for e in self.angle_events if e.kind == "step" and e.axis == axis)
+            ends = np.array([s[0] for s in steps], dtype=float)
+            cum = np.concatenate([[0.0], np.cumsum([s[1] for s in steps])])
+            tables.append((ends, cum))
+        object.__setattr__(self, "_step_tables", tuple(tables))
+
+    @property
+    def q0(self) -> np.ndarray:
+        """Truth attitude q_nb at t = 0."""
+        return euler_to_quat(self.euler(np.array([0.0]))[0])
+
+    def euler_and_rates(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Euler angles [φ, θ, ψ] (rad, ψ unwrapped) and their time derivatives (rad/s)."""
+        t = np.asarray(t, dtype=float)
+        order = None
+        if t.size > 1 and np.any(np.diff(t) < 0):
+            order = np.argsort(t, kind="stable")
+            t = t[order]
+        ang = np.tile(np.asarray(self.euler0, dtype=float), (t.shape[0], 1))
+        rate = np.zeros_like(ang)
+        for axis, (ends, cum) in enumerate(self._step_tables):
+            if ends.size:
+                ang[:, axis] += cum[np.searchsorted(ends, t, side="right")]
+        for ev in self.angle_events:
+            i0 = np.searchsorted(t, ev.t0, side="right")
+            i1 = np.searchsorted(t, ev.t1, side="left")
+            if i1 <= i0:
+                continue
+            u = (t[i0:i1] - ev.t0) / ev.duration
+            s, ds = _shape(ev.kind, u)
+            ang[i0:i1, ev.axis] += ev.amplitude * s
+            rate[i0:i1, ev.axis] += ev.amplitude * ds / ev.duration
+        if order is not None:
+            out_a, out_r = np.empty_like(ang), np.empty_like(rate)
+            out_a[order], out_r[order] = ang, rate
+            ang, rate = out_a, out_r
+        return ang, rate
+
+    def euler(self, t: np.ndarray) -> np.ndarray:
+        """(m, 3) designed Euler angles [roll, pitch, yaw] in rad (yaw unwrapped)."""
+        return self.euler_and_rates(t)[0]
+
+    def omega_b(self, t: np.ndarray) -> np.ndarray:
+        """(m, 3) true body rate (rad/s) from the ZYX Euler kinematics:
+        p = φ̇ − ψ̇ sin θ, q = θ̇ cos φ + ψ̇ sin φ cos θ, r = −θ̇ sin φ + ψ̇ cos φ cos θ."""
+        ang, rate = self.euler_and_rates(t)
+        sf, cf = np.sin(ang[:, 0]), np.cos(ang[:, 0])
+        st, ct = np.sin(ang[:, 1]), np.cos(ang[:, 1])
+        dphi, dtheta, dpsi = rate[:, 0], rate[:, 1], rate[:, 2]
+        return np.stack(
+            [dphi - dpsi * st, dtheta * cf + dpsi * sf * ct, -dtheta * sf + dpsi * cf * ct], axis=-1
+        )
+
+    def accel_b(self, t: np.ndarray) -> np.ndarray:
+        """(m, 3) true inertial acceleration in body axes (m/s²); zero outside accel events."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros((t.shape[0], 3))
+        for ev in self.accel_events:
+            inside = (t > ev.t0) & (t < ev.t1)
+            if np.any(inside):
+                out[inside] += ev.weight(t[inside])[:, None] * np.asarray(ev.vector_b, dtype=float)
+        return out
+
+
+# --------------------------------------------------------------------------- scenarios
+
+
+def static(duration: float) -> Profile:
+    """Still and exactly level, heading north, for the whole duration (Allan variance, biases)."""
+    return Profile(name="static", euler0=(0.0, 0.0, 0.0), segments={"still": (0.0, float(duration))})
+
+
+# One cycle of the paper-flight manoeuvres: (name, length s, parts), each part
+# (axis, kind, offset s, duration s, amplitude °). Roll is excited most, then yaw, pitch
+# least (paper Fig. 6). Peak rates: roll pulses ≈ 80–95 °/s, yaw steps 45–96 °/s, pitch ≤ ~30 °/s.
+# Heading changes sum to zero over a cycle; every manoeuvre ends level.
+_PAPER_CYCLE: tuple[tuple[str, float, tuple[tuple[int, str, float, float, float], ...]], ...] = (
+    ("roll doublet", 4.5, ((ROLL, "pulse", 0.0, 2.0, 45.0), (ROLL, "pulse", 2.5, 2.0, -45.0))),
+    (
+        "right turn",
+        6.0,
+        (
+            (ROLL, "step", 0.0, 1.5, 30.0),
+            (YAW, "step", 1.0, 4.0, 90.0),
+            (PITCH, "pulse", 1.0, 4.0, 5.0),
+            (ROLL, "step", 4.5, 1.5, -30.0),
+        ),
+    ),
+    ("pitch doublet", 6.5, ((PITCH, "pulse", 0.0, 3.0, 20.0), (PITCH, "pulse", 3.5, 3.0, -15.0))),
+    ("fast yaw left", 2.0, ((YAW, "step", 0.0, 2.0, -90.0), (ROLL, "pulse", 0.0, 2.0, -10.0))),
+    (
+        "roll-pitch-yaw combo",
+        3.0,
+        ((ROLL, "pulse", 0.0, 3.0, 60.0), (PITCH, "pulse", 0.0, 3.0, 10.0), (YAW, "pulse", 0.0, 3.0, 20.0)),
+    ),
+    (
+        "left turn",
+        6.0,
+        (
+            (ROLL, "step", 0.0, 1.5, -40.0),
+            (YAW, "step", 1.0, 4.0, -120.0),
+            (PITCH, "pulse", 1.0, 4.0, 5.0),
+            (ROLL, "step", 4.5, 1.5, 40.0),
+        ),
+    ),
+    ("fast yaw right", 2.5, ((YAW, "step", 0.0, 2.5, 120.0), (ROLL, "pulse", 0.0, 2.5, 10.0))),
+    ("roll doublet reversed", 5.0, ((ROLL, "pulse", 0.0, 2.2, -50.0), (ROLL, "pulse", 2.6, 2.2, 50.0))),
+)
+_GAP = 1.0  # s level flight between manoeuvres
+_TAIL = 2.0  # s level flight at the end
+_ACCEL_B = (3.0, 0.0, -2.0)  # m/s²: 3 forward + 2 up (load factor 1.2), ‖f_b‖ ≈ 12.2 m/s²
+_ACCEL_RAMP = 0.5  # s
+_ACCEL_MARGIN = 2.0  # s level flight before and after the acceleration
+
+
+def _fill(t_start: float, t_end: float, first: int) -> tuple[list[AngleEvent], int, float, float]:
+    """Place whole manoeuvres of the cycle, in order from index `first`, into [t_start, t_end].
+
+    Returns the events, the index of the next manoeuvre, and the span actually used."""
+    events: list[AngleEvent] = []
+    cursor, i = t_start, first
+    while True:
+        _, length, parts = _PAPER_CYCLE[i % len(_PAPER_CYCLE)]
+        if cursor + length > t_end:
+            break
+        for axis, kind, offset, dur, amp_deg in parts:
+            events.append(AngleEvent(axis, kind, cursor + offset, dur, float(np.radians(amp_deg))))
+        cursor += length + _GAP
+        i += 1
+    used_end = cursor - _GAP if i > first else t_start
+    return events, i, t_start, used_end
+
+
+def paper_flight(duration: float) -> Profile:
+    """The paper's experiment (Figs. 5, 6, 8), for any duration ≥ 60 s.
+
+    Schedule (d = duration): still and level-ish (roll 1.5°, pitch −2°, heading 35°) for
+    t_s = clip(0.1·d, 20, 60) s; manoeuvres (`_PAPER_CYCLE`, repeated); in the middle of the
+    flight, level cruise with one inertial acceleration of 3 m/s² forward + 2 m/s² up in body
+    axes for min(12, 0.2·(d − t_s)) s (0.5 s ramps included), 2 s of level flight either side;
+    manoeuvres again; 2 s level at the end. Pitch stays within about ±25°.
+    """
+    d = float(duration)
+    if not d >= 60.0:
+        raise ValueError(f"scenario 'paper-flight' needs duration >= 60 s, got {duration}")
+    t_still = float(np.clip(0.1 * d, 20.0, 60.0))
+    accel_len = min(12.0, 0.2 * (d - t_still))
+    mid = 0.5 * (t_still + d)
+    a0, a1 = mid - 0.5 * accel_len, mid + 0.5 * accel_len
+    cruise0, cruise1 = a0 - _ACCEL_MARGIN, a1 + _ACCEL_MARGIN
+    ev1, nxt, m1a, m1b = _fill(t_still, cruise0, 0)
+    ev2, _, m2a, m2b = _fill(cruise1, d - _TAIL, nxt)
+    segments = {
+        "still": (0.0, t_still),
+        "manoeuvres_1": (m1a, m1b),
+        "cruise": (cruise0, cruise1),
+        "inertial_accel": (a0, a1),
+        "manoeuvres_2": (m2a, m2b),
+    }
+    return Profile(
+        name="paper-flight",
+        euler0=(float(np.radians(1.5)), float(np.radians(-2.0)), float(np.radians(35.0))),
+        angle_events=tuple(ev1 + ev2),
+        accel_events=(AccelEvent(a0, a1, _ACCEL_RAMP, _ACCEL_B),),
+        segments=segments,
+    )
+
+
+#: Scenario name → builder(duration) -> Profile. The one place to register a new scenario.
+SCENARIO_BUILDERS: dict[str, Callable[[float], Profile]] = {
+    "static": static,
+    "paper-flight": paper_flight,
+}
+
+
+def check_scenario(scenario: str) -> None:
+    """ValueError naming the valid scenarios unless `scenario` is registered."""
+    if not isinstance(scenario, str) or scenario not in SCENARIO_BUILDERS:
+        valid = ", ".join(SCENARIO_BUILDERS)
+        raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {valid}")
+
+
+def build_profile(scenario: str, duration: float) -> Profile:
+    """The Profile of a registered scenario; ValueError naming the valid ones otherwise."""
+    check_scenario(scenario)
+    return SCENARIO_BUILDERS[scenario](duration)
