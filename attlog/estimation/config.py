@@ -5,6 +5,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from ..conventions import STANDARD_GRAVITY
+from .wahba import ACCEL_MAG_METHODS, DEFAULT_ACCEL_MAG_METHOD
 
 
 @dataclass(frozen=True)
@@ -33,7 +34,7 @@ class EkfConfig:
     init: str = "ned"
     inclination_deg: float | None = None
     declination_deg: float = 0.0
-    wahba_method: str = "improved"
+    wahba_method: str = DEFAULT_ACCEL_MAG_METHOD
     init_tilt_sigma_deg: float = 2.0
     init_heading_sigma_deg: float = 5.0
     init_bias_sigma_dps: float = 0.05
@@ -57,7 +58,7 @@ class EkfConfig:
             object.__setattr__(self, "gyro_noise_dps_rthz", tuple(float(v) for v in g))
         if self.init not in ("ned", "relative"):
             raise ValueError(f"init must be 'ned' or 'relative', got {self.init!r}")
-        if self.wahba_method not in ("triad", "improved", "davenport"):
+        if self.wahba_method not in ACCEL_MAG_METHODS:
             raise ValueError(f"wahba_method must be triad, improved or davenport, got {self.wahba_method!r}")
         positive = ("tilt_noise_deg_rthz", "heading_noise_deg_rthz", "accel_gate_mps2", "gravity_mps2",
                     "init_tilt_sigma_deg", "init_heading_sigma_deg", "init_bias_sigma_dps",

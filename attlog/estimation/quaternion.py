@@ -145,9 +145,10 @@ def quat_step(q: np.ndarray, omega_b: np.ndarray, dt: np.ndarray | float) -> np.
 
 
 def quat_angle(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """Angle (rad, in [0, π]) of the rotation between two attitudes: 2·acos|⟨q1, q2⟩|."""
-    d = np.abs(np.sum(quat_normalize(q1) * quat_normalize(q2), axis=-1))
-    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+    """Angle (rad, in [0, π]) of the rotation between two attitudes: 2·atan2(‖v‖, |w|) of q1* ⊗ q2
+    (accurate for small angles, unlike 2·acos|⟨q1, q2⟩|)."""
+    d = quat_multiply(quat_conj(quat_normalize(q1)), quat_normalize(q2))
+    return 2.0 * np.arctan2(np.linalg.norm(d[..., 1:], axis=-1), np.abs(d[..., 0]))
 
 
 def quat_slerp(t_out: np.ndarray, t: np.ndarray, q: np.ndarray) -> np.ndarray:
