@@ -1,6 +1,7 @@
 """Still-period detection from gyro and accelerometer windows (used for the initial gyro biases)."""
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +27,9 @@ class StillPeriod:
 
 def _window_stats(a: np.ndarray, w: int, nwin: int) -> tuple[np.ndarray, np.ndarray]:
     blocks = a[: nwin * w].reshape(nwin, w, a.shape[1])
-    return np.nanmean(blocks, axis=1), np.nanstd(blocks, axis=1)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: not still
+        return np.nanmean(blocks, axis=1), np.nanstd(blocks, axis=1)
 
 
 def detect_still_start(
