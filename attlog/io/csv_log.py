@@ -1,0 +1,864 @@
+"""CSV input and output: IMU logs in, attitude tables out (docs/formats.md).
+
+Input: :func:`read_csv_log` reads the default schema ``t,gx,gy,gz,ax,ay,az,mx,my,mz[,qw,qx,qy,qz]``
+(s, rad/s, m/s² specific force, µT; empty cells where a sensor did not sample; rows are the
+union of the sensors' timestamps) or any other column layout and units described by a
+:class:`ColumnMapping` (Python or TOML, :func:`load_mapping`). Each sensor keeps its own time
+base: the IMU stream is built from rows with all six gyro+accel cells, the magnetometer stream
+from rows with the three mag cells, the reference attitude from rows with the four q cells.
+Damaged rows are dropped and counted by reason in the log's :class:`~attlog.types.ReadReport`
+(see ``REASONS``); non-finite sensor *values* are kept (as NaN/inf) and counted.
+
+Output: :func:`write_attitude_csv` / :func:`write_attitude_parquet` write a table of columns
+atomically, with metadata as leading ``# key: value`` comment lines (CSV) or in the schema
+metadata (Parquet); :func:`read_attitude_table` reads either back. :func:`write_log_csv` writes
+an :class:`~attlog.types.ImuLog` in the default schema so that ``read_csv_log`` gives back
+every sample bit for bit.
+
+Parsing uses pyarrow's CSV reader with float64 column types (the fast path, what
+``pandas.read_csv(engine="pyarrow")`` runs underneath); a file with non-numeric cells is read
+again with every cell as text and converted cell by cell (pandas.to_numeric), so that only the
+damaged rows are lost. Rows with the wrong number of fields are counted and skipped by both.
+"""
+from __future__ import annotations
+
+import dataclasses
+import gzip
+import io
+import math
+import os
+import re
+import sys
+import zlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pacsv
+
+from attlog.conventions import C_FRD_FLU, STANDARD_GRAVITY
+from attlog.errors import AttlogError, ConfigError, LogFormatError
+from attlog.io.atomic import atomic_output, check_not_input
+from attlog.types import AttitudeTrack, ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
+
+__all__ = [
+    "BROAD_HEADER",
+    "REASONS",
+    "ColumnMapping",
+    "load_mapping",
+    "read_csv_log",
+    "write_log_csv",
+    "write_attitude_csv",
+    "write_attitude_parquet",
+    "read_attitude_table",
+]
+
+PathLike = str | os.PathLike[str]
+
+#: Header of the default schema with reference columns (BROAD's layout, as given in
+#: shared/data/broad-dev/README.md). A file whose header is exactly this line is read with the
+#: "broad" preset (reference quaternions rotate sensor vectors into ENU) unless a leading
+#: comment says otherwise (``# reference_world: ned`` or ``# mapping: default``).
+BROAD_HEADER = "t,gx,gy,gz,ax,ay,az,mx,my,mz,qw,qx,qy,qz"
+
+#: Reasons counted in ReadReport.skipped, in the order they are tested. A row is counted
+#: once per reason that applies to it (a row can lose its mag part and keep its IMU part).
+REASONS = (
+    "wrong field count",  # a line with more or fewer cells than the header
+    "comment line",  # a '#' line after the header
+    "non-numeric",  # a used cell that is not a number (garbage); the whole row is dropped
+    "non-finite time",  # empty, NaN or infinite time cell
+    "partial sensor row",  # some but not all cells of a sensor group (that group is dropped)
+    "no sensor data",  # a time and nothing else
+    "time not increasing",  # earlier than a kept sample of the same stream (or a lone spike)
+    "duplicate time",  # same time as the previous kept sample of the stream (later row dropped)
+    "non-finite values",  # NaN/inf sensor values: KEPT, counted so the user knows
+    "truncated file",  # the gzip stream ended early (counted once; the tail is lost)
+)
+
+GYRO_UNITS = {"rad/s": 1.0, "deg/s": math.pi / 180.0}
+ACCEL_UNITS = {"m/s2": 1.0, "g": STANDARD_GRAVITY}
+MAG_UNITS = {"uT": 1.0, "nT": 1e-3, "mG": 0.1, "G": 100.0, "T": 1e6}
+NAMED_ROTATIONS = {"identity": np.eye(3), "flu_to_frd": C_FRD_FLU}
+WORLDS = ("ned", "enu")
+
+#: A number as Arrow's float parser takes it (after trimming whitespace).
+_NUMBER_RE = r"^[+-]?((\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|inf|infinity|nan)$"
+_NON_SPACE = re.compile(rb"\S")
+
+_GZIP_MAGIC = b"\x1f\x8b"
+_PARQUET_MAGIC = b"PAR1"
+
+
+# --------------------------------------------------------------------------------------------
+# Column mapping
+# --------------------------------------------------------------------------------------------
+
+
+def _names(value: Any, n: int, key: str, allow_empty: bool) -> tuple[str, ...]:
+    if isinstance(value, str) or not isinstance(value, (list, tuple)):
+        raise ConfigError(f"mapping key {key!r}: expected a list of {n} column names, got {value!r}")
+    names = tuple(value)
+    if allow_empty and not names:
+        return ()
+    if len(names) != n or not all(isinstance(v, str) and v.strip() for v in names):
+        raise ConfigError(f"mapping key {key!r}: expected {n} column names, got {value!r}")
+    return tuple(v.strip() for v in names)
+
+
+@dataclass(frozen=True)
+class ColumnMapping:
+    """How the columns of a CSV log map onto attlog's streams, and their units.
+
+    Columns: ``t``; ``gyro`` (x, y, z); ``accel`` (x, y, z); ``mag`` (x, y, z) or ``()`` for
+    none; ``quat`` (w, x, y, z) of a reference attitude or ``()`` for none. gyro and accel
+    are required in the file; mag and quat groups absent from the header give no stream.
+
+    Units: ``time_scale`` multiplies the time column into seconds (1e-3 ms, 1e-6 µs, 1e-9
+    ns); ``gyro_unit`` "rad/s" | "deg/s"; ``accel_unit`` "m/s2" | "g" (× 9.80665);
+    ``mag_unit`` "uT" | "nT" | "mG" | "G" | "T" (converted to µT).
+
+    Frames: ``accel_sign`` +1 if the accelerometer logs specific force (a level board reads
+    +g on its up axis), -1 if it logs "acceleration with gravity down" (level reads -g on
+    the up axis). ``body_rotation`` is an optional fixed 3×3 rotation C_bs taking sensor-frame
+    vectors into the body frame (v_b = C_bs v_s), applied to gyro, accel and mag, and to the
+    reference (q_wb = q_ws ⊗ q(C_bsᵀ)); "flu_to_frd" names conventions.C_FRD_FLU.
+    ``reference_world`` "ned" | "enu" is the world frame of the reference quaternions (which
+    rotate body vectors into that world). ``body_frame`` is a label recorded in
+    LogMeta.body_frame ("FRD" when the columns already are attlog's body frame).
+    """
+
+    t: str = "t"
+    gyro: tuple[str, ...] = ("gx", "gy", "gz")
+    accel: tuple[str, ...] = ("ax", "ay", "az")
+    mag: tuple[str, ...] = ("mx", "my", "mz")
+    quat: tuple[str, ...] = ("qw", "qx", "qy", "qz")
+    time_scale: float = 1.0
+    gyro_unit: str = "rad/s"
+    accel_unit: str = "m/s2"
+    mag_unit: str = "uT"
+    accel_sign: float = 1.0
+    body_rotation: Any = None
+    reference_world: str = "ned"
+    body_frame: str = "FRD"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.t, str) or not self.t.strip():
+            raise ConfigError(f"mapping key 't': expected a column name, got {self.t!r}")
+        object.__setattr__(self, "t", self.t.strip())
+        object.__setattr__(self, "gyro", _names(self.gyro, 3, "gyro", False))
+        object.__setattr__(self, "accel", _names(self.accel, 3, "accel", False))
+        object.__setattr__(self, "mag", _names(self.mag, 3, "mag", True))
+        object.__setattr__(self, "quat", _names(self.quat, 4, "quat", True))
+        try:
+            scale = float(self.time_scale)
+        except (TypeError, ValueError):
+            scale = float("nan")
+        if not (math.isfinite(scale) and scale > 0) or isinstance(self.time_scale, bool):
+            raise ConfigError(f"mapping key 'time_scale': expected a positive number, got {self.time_scale!r}")
+        object.__setattr__(self, "time_scale", scale)
+        for key, table in (("gyro_unit", GYRO_UNITS), ("accel_unit", ACCEL_UNITS), ("mag_unit", MAG_UNITS)):
+            if getattr(self, key) not in table:
+                raise ConfigError(
+                    f"mapping key {key!r}: unknown unit {getattr(self, key)!r} (one of {', '.join(table)})"
+                )
+        if isinstance(self.accel_sign, bool) or self.accel_sign not in (1, -1):
+            raise ConfigError(f"mapping key 'accel_sign': expected +1 or -1, got {self.accel_sign!r}")
+        object.__setattr__(self, "accel_sign", float(self.accel_sign))
+        object.__setattr__(self, "body_rotation", _rotation_tuple(self.body_rotation))
+        if self.reference_world not in WORLDS:
+            raise ConfigError(f"mapping key 'reference_world': expected 'ned' or 'enu', got {self.reference_world!r}")
+        if not isinstance(self.body_frame, str) or not self.body_frame:
+            raise ConfigError(f"mapping key 'body_frame': expected a label, got {self.body_frame!r}")
+        names = [self.t, *self.gyro, *self.accel, *self.mag, *self.quat]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ConfigError(f"mapping uses column(s) {', '.join(dup)} for more than one quantity")
+
+    @property
+    def rotation_matrix(self) -> np.ndarray | None:
+        """body_rotation as a (3, 3) array C_bs, or None."""
+        return None if self.body_rotation is None else np.array(self.body_rotation, dtype=float)
+
+    @classmethod
+    def preset(cls, name: str) -> ColumnMapping:
+        """A built-in mapping: "default" (attlog's schema, reference in NED, body FRD) or
+        "broad" (same columns; BROAD's reference rotates sensor vectors into ENU, and the body
+        frame is the IMU's own sensor frame: no remapping)."""
+        if name == "default":
+            return cls()
+        if name == "broad":
+            return cls(reference_world="enu", body_frame="sensor")
+        raise ConfigError(f"unknown mapping preset {name!r} (one of default, broad)")
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, source: str = "mapping") -> ColumnMapping:
+        """Build from a dict of the TOML keys (field names plus ``preset``, the base mapping).
+
+        Unknown keys raise ConfigError naming the key (and ``source``)."""
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = [k for k in data if k not in fields and k != "preset"]
+        if unknown:
+            raise ConfigError(
+                f"{source}: unknown mapping key {unknown[0]!r} (known: preset, {', '.join(sorted(fields))})"
+            )
+        base = cls.preset(str(data.get("preset", "default")))
+        kwargs = {k: v for k, v in data.items() if k != "preset"}
+        try:
+            return dataclasses.replace(base, **kwargs)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
+
+
+def _rotation_tuple(value: Any) -> tuple[tuple[float, ...], ...] | None:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        if value not in NAMED_ROTATIONS:
+            raise ConfigError(
+                f"mapping key 'body_rotation': unknown rotation {value!r} (one of {', '.join(NAMED_ROTATIONS)}, or a 3x3 matrix)"
+            )
+        value = NAMED_ROTATIONS[value]
+    try:
+        m = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        m = np.full((1,), np.nan)
+    if m.shape != (3, 3) or not np.all(np.isfinite(m)):
+        raise ConfigError(f"mapping key 'body_rotation': expected a 3x3 matrix, got {value!r}")
+    if not np.allclose(m @ m.T, np.eye(3), atol=1e-6) or np.linalg.det(m) <= 0:
+        raise ConfigError("mapping key 'body_rotation': not a rotation (orthonormal, det +1)")
+    if np.array_equal(m, np.eye(3)):
+        return None
+    return tuple(tuple(float(x) for x in row) for row in m)
+
+
+def load_mapping(path: PathLike) -> ColumnMapping:
+    """Read a ColumnMapping from a TOML file (docs/mapping-example.toml lists every key)."""
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+    p = Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such mapping file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read mapping file: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    if isinstance(data.get("mapping"), dict) and len(data) == 1:
+        data = data["mapping"]  # allow the keys under a [mapping] table too
+    return ColumnMapping.from_dict(data, source=str(p))
+
+
+# --------------------------------------------------------------------------------------------
+# Bytes in: files, gzip, stdin, leading comments
+# --------------------------------------------------------------------------------------------
+
+
+def _gunzip(data: bytes, label: str) -> tuple[bytes, bool]:
+    """Decompress (possibly multi-member) gzip; a truncated stream keeps what was decoded."""
+    out: list[bytes] = []
+    rest = data
+    truncated = False
+    while rest:
+        d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+        try:
+            out.append(d.decompress(rest))
+        except zlib.error as exc:
+            if not out or not any(out):
+                raise LogFormatError(f"{label}: not a valid gzip file ({exc})") from None
+            truncated = True
+            break
+        if not d.eof:
+            truncated = True
+            break
+        rest = d.unused_data
+        if rest and not rest.startswith(_GZIP_MAGIC):
+            break  # trailing garbage after the last member
+    return b"".join(out), truncated
+
+
+def _read_source(path: PathLike) -> tuple[bytes, str, bool, bool]:
+    """(bytes, label, was_gzip, truncated) of a file path or "-" (stdin)."""
+    if str(path) == "-":
+        label = "<stdin>"
+        stream = sys.stdin
+        buf = getattr(stream, "buffer", None)
+        data = buf.read() if buf is not None else stream.read().encode("utf-8")
+    else:
+        p = Path(path)
+        label = str(p)
+        try:
+            data = p.read_bytes()
+        except FileNotFoundError:
+            raise LogFormatError(f"{label}: no such file") from None
+        except IsADirectoryError:
+            raise LogFormatError(f"{label}: is a directory, not a log file") from None
+        except OSError as exc:
+            raise LogFormatError(f"{label}: cannot read: {exc.strerror or exc}") from None
+    if data.startswith(_GZIP_MAGIC):
+        data, truncated = _gunzip(data, label)
+        return data, label, True, truncated
+    return data, label, False, False
+
+
+def _split_preamble(data: bytes) -> tuple[dict[str, str], str | None, int]:
+    """Leading blank and '# key: value' lines, the header line, and the offset after it."""
+    pos = 3 if data.startswith(b"\xef\xbb\xbf") else 0
+    comments: dict[str, str] = {}
+    n = len(data)
+    while pos < n:
+        end = data.find(b"\n", pos)
+        if end < 0:
+            end = n
+        line = data[pos:end].decode("utf-8", errors="replace").strip()
+        pos = end + 1
+        if not line:
+            continue
+        if line.startswith("#"):
+            key, sep, value = line[1:].partition(":")
+            if sep and key.strip():
+                comments[key.strip()] = value.strip()
+            continue
+        return comments, line, min(pos, n)
+    return comments, None, n
+
+
+# --------------------------------------------------------------------------------------------
+# Cells → float arrays + presence masks
+# --------------------------------------------------------------------------------------------
+
+
+class _RowCounter:
+    def __init__(self) -> None:
+        self.wrong = 0
+        self.comment = 0
+
+    def __call__(self, row: Any) -> str:
+        try:
+            text = row.text or ""
+        except Exception:  # noqa: BLE001 - the row is skipped whatever its text
+            text = ""
+        if text.lstrip().startswith("#"):
+            self.comment += 1
+        else:
+            self.wrong += 1
+        return "skip"
+
+
+def _read_arrow(body: pa.Buffer, names: list[str], needed: list[str], as_text: bool, counter: _RowCounter) -> pa.Table:
+    kind = pa.string() if as_text else pa.float64()
+    return pacsv.read_csv(
+        pa.BufferReader(body),
+        read_options=pacsv.ReadOptions(
+            # latin-1 maps every byte to a character: no decoding error can stop the parse
+            column_names=names, encoding="latin-1", block_size=1 << 22
+        ),
+        parse_options=pacsv.ParseOptions(quote_char=False, invalid_row_handler=counter),
+        convert_options=pacsv.ConvertOptions(
+            include_columns=needed,
+            column_types={c: kind for c in needed},
+            null_values=[""],
+            strings_can_be_null=True,
+        ),
+    )
+
+
+def _cells(
+    data: bytes, offset: int, names: list[str], needed: list[str], label: str
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray, _RowCounter, int]:
+    """values, present, non-numeric row mask, skipped-line counter, number of rows parsed."""
+    body = pa.py_buffer(data).slice(offset)
+    if _NON_SPACE.search(data, offset) is None:
+        empty = np.zeros(0)
+        return ({c: empty for c in needed}, {c: empty.astype(bool) for c in needed}, empty.astype(bool), _RowCounter(), 0)
+    counter = _RowCounter()
+    try:
+        table = _read_arrow(body, names, needed, False, counter)
+        values = {c: table.column(c).to_numpy() for c in needed}
+        present = {c: pc.is_valid(table.column(c)).to_numpy() for c in needed}
+        return values, present, np.zeros(table.num_rows, bool), counter, table.num_rows
+    except pa.ArrowInvalid:
+        pass  # a non-numeric cell somewhere: read again as text
+    except pa.ArrowException as exc:
+        raise LogFormatError(f"{label}: cannot parse CSV: {_first_line(exc)}") from None
+    counter = _RowCounter()
+    try:
+        table = _read_arrow(body, names, needed, True, counter)
+    except pa.ArrowException as exc:
+        raise LogFormatError(f"{label}: cannot parse CSV: {_first_line(exc)}") from None
+    values, present = {}, {}
+    nonnum = np.zeros(table.num_rows, bool)
+    for c in needed:
+        s = pc.utf8_trim_whitespace(table.column(c))
+        absent = pc.fill_null(pc.equal(s, ""), True).to_numpy(zero_copy_only=False)
+        numeric = pc.fill_null(pc.match_substring_regex(s, _NUMBER_RE, ignore_case=True), False)
+        nonnum |= ~absent & ~numeric.to_numpy(zero_copy_only=False)
+        try:
+            v = pc.cast(pc.if_else(numeric, s, pa.scalar(None, pa.string())), pa.float64())
+            values[c] = np.asarray(v.to_numpy(), dtype=np.float64)
+        except pa.ArrowInvalid:  # a spelling the regex admits but Arrow does not: go slow
+            import pandas as pd
+
+            v = pd.to_numeric(pd.Series(s.to_numpy(zero_copy_only=False), dtype=object), errors="coerce")
+            values[c] = np.asarray(v, dtype=np.float64)
+            nonnum |= ~absent & np.isnan(values[c]) & ~_is_nan_word(s)
+        present[c] = ~absent
+    return values, present, nonnum, counter, table.num_rows
+
+
+def _is_nan_word(s: pa.ChunkedArray) -> np.ndarray:
+    return pc.fill_null(pc.match_substring_regex(s, r"^[+-]?nan$", ignore_case=True), False).to_numpy(zero_copy_only=False)
+
+
+def _header_names(header: str) -> list[str]:
+    """Header cells, whitespace and surrounding double quotes removed."""
+    out = []
+    for cell in header.split(","):
+        cell = cell.strip()
+        if len(cell) >= 2 and cell[0] == cell[-1] == '"':
+            cell = cell[1:-1].strip()
+        out.append(cell)
+    return out
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+def _order(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """keep, not-increasing, duplicate masks for the candidate times of one stream.
+
+    A sample is kept when it is later than every earlier sample of the stream (a duplicate
+    time is the later row dropped); a lone forward spike (later than both neighbours and the
+    one after) is dropped instead of everything that follows it."""
+    n = t.shape[0]
+    keep = np.ones(n, bool)
+    none = np.zeros(n, bool)
+    if n < 2 or np.all(np.diff(t) > 0):
+        return keep, none, none
+    spike = np.zeros(n, bool)
+    if n >= 3:
+        nxt2 = np.append(t[3:], -np.inf) if n > 3 else np.full(1, -np.inf)
+        spike[1:-1] = (t[1:-1] > t[2:]) & (t[:-2] < t[2:]) & (t[1:-1] > nxt2[: n - 2])
+    rest = np.flatnonzero(~spike)
+    tt = t[rest]
+    prev = np.concatenate(([-np.inf], np.maximum.accumulate(tt)[:-1]))
+    back = np.zeros(n, bool)
+    dup = np.zeros(n, bool)
+    back[rest] = tt < prev
+    dup[rest] = tt == prev
+    back |= spike
+    keep = ~(back | dup)
+    return keep, back, dup
+
+
+# --------------------------------------------------------------------------------------------
+# read_csv_log
+# --------------------------------------------------------------------------------------------
+
+
+def _choose_mapping(mapping: ColumnMapping | None, header: str, comments: dict[str, str], label: str) -> tuple[ColumnMapping, str]:
+    if mapping is not None:
+        return mapping, "given"
+    try:
+        name = comments.get("mapping")
+        if name is None:
+            name = "broad" if ",".join(_header_names(header)) == BROAD_HEADER else "default"
+        chosen = ColumnMapping.preset(name)
+        overrides = {k: comments[k] for k in ("reference_world", "body_frame") if k in comments}
+        if overrides:
+            chosen = dataclasses.replace(chosen, **overrides)
+    except ConfigError as exc:
+        raise LogFormatError(f"{label}: leading comment: {exc}") from None
+    return chosen, name
+
+
+def read_csv_log(path: PathLike, mapping: ColumnMapping | None = None) -> ImuLog:
+    """Read a CSV (``.csv``, gzip-compressed ``.csv.gz``, or ``"-"`` for stdin) IMU log.
+
+    With ``mapping=None`` the default schema is assumed, with the "broad" preset (reference
+    in ENU) when the header is exactly :data:`BROAD_HEADER`; leading ``# mapping: <preset>``,
+    ``# reference_world: ned|enu`` and ``# body_frame: ...`` comments override that choice.
+
+    Times become float64 seconds relative to the first kept sample of any stream (the
+    absolute time of t = 0 is stored in ``meta.extra["t_first_s"]``), except in files that
+    carry a ``# t_first_s: <s>`` comment (as :func:`write_log_csv` writes): their times are
+    already relative and are kept as they are.
+
+    Raises LogFormatError (one line, naming the path) for a missing or empty file, a header
+    lacking required columns, or fewer than two IMU samples.
+    """
+    data, label, was_gzip, truncated = _read_source(path)
+    comments, header, offset = _split_preamble(data)
+    if header is None:
+        raise LogFormatError(f"{label}: empty file (no header line)")
+    mapping, mapping_name = _choose_mapping(mapping, header, comments, label)
+
+    raw_names = _header_names(header)
+    groups = {"imu": [*mapping.gyro, *mapping.accel], "mag": list(mapping.mag), "quat": list(mapping.quat)}
+    missing = [c for c in [mapping.t, *groups["imu"]] if c not in raw_names]
+    if missing:
+        shown = header if len(header) <= 120 else header[:117] + "..."
+        hint = " (cells must be separated by commas)" if "," not in header and (";" in header or "\t" in header) else ""
+        raise LogFormatError(f"{label}: header lacks required column(s) {', '.join(missing)} (header: {shown}){hint}")
+    for g in ("mag", "quat"):
+        have = [c for c in groups[g] if c in raw_names]
+        if have and len(have) != len(groups[g]):
+            lack = [c for c in groups[g] if c not in raw_names]
+            raise LogFormatError(f"{label}: header has {', '.join(have)} but lacks column(s) {', '.join(lack)}")
+        if not have:
+            groups[g] = []
+    needed = [mapping.t, *groups["imu"], *groups["mag"], *groups["quat"]]
+    for c in needed:
+        if raw_names.count(c) > 1:
+            raise LogFormatError(f"{label}: column {c!r} appears more than once in the header")
+    names = [n if (n in needed and raw_names.count(n) == 1) else f"\x00col{i}" for i, n in enumerate(raw_names)]
+
+    values, present, nonnum, counter, n = _cells(data, offset, names, needed, label)
+
+    # Row classification --------------------------------------------------------------------
+    t_raw = values[mapping.t]
+    bad_time = ~nonnum & ~(present[mapping.t] & np.isfinite(t_raw))
+    usable = ~nonnum & ~bad_time
+    full: dict[str, np.ndarray] = {}
+    partial = np.zeros(n, bool)
+    anything = np.zeros(n, bool)
+    for g, cols in groups.items():
+        if not cols:
+            continue
+        allp = np.logical_and.reduce([present[c] for c in cols])
+        anyp = np.logical_or.reduce([present[c] for c in cols])
+        full[g] = usable & allp
+        partial |= usable & anyp & ~allp
+        anything |= anyp
+    no_data = usable & ~anything
+
+    back_rows = np.zeros(n, bool)
+    dup_rows = np.zeros(n, bool)
+    nonfinite_rows = np.zeros(n, bool)
+    kept: dict[str, np.ndarray] = {}
+    for g, mask in full.items():
+        idx = np.flatnonzero(mask)
+        keep, back, dup = _order(t_raw[idx])
+        back_rows[idx[back]] = True
+        dup_rows[idx[dup]] = True
+        idx = idx[keep]
+        kept[g] = idx
+        block = np.column_stack([values[c][idx] for c in groups[g]]) if idx.size else np.zeros((0, len(groups[g])))
+        nonfinite_rows[idx[~np.all(np.isfinite(block), axis=1)]] = True
+
+    counts = {
+        "wrong field count": counter.wrong,
+        "comment line": counter.comment,
+        "non-numeric": int(nonnum.sum()),
+        "non-finite time": int(bad_time.sum()),
+        "partial sensor row": int(partial.sum()),
+        "no sensor data": int(no_data.sum()),
+        "time not increasing": int(back_rows.sum()),
+        "duplicate time": int(dup_rows.sum()),
+        "non-finite values": int(nonfinite_rows.sum()),
+        "truncated file": int(truncated),
+    }
+    report = ReadReport(rows=n + counter.wrong + counter.comment, skipped={k: v for k, v in counts.items() if v})
+
+    imu_idx = kept.get("imu", np.zeros(0, np.intp))
+    if imu_idx.size == 0:
+        raise LogFormatError(
+            f"{label}: no IMU rows (rows with numbers in all of {', '.join([mapping.t, *groups['imu']])}); {report.summary_line()}"
+        )
+    if imu_idx.size < 2:
+        raise LogFormatError(f"{label}: only 1 IMU sample; at least 2 are needed")
+
+    # Time base --------------------------------------------------------------------------------
+    scale = mapping.time_scale
+    firsts = [t_raw[idx[0]] for idx in kept.values() if idx.size]
+    t0_raw = float(min(firsts))
+    given_first = _float_or_none(comments.get("t_first_s"))
+    if given_first is not None:
+        t_first_s, origin = given_first, 0.0
+    else:
+        t_first_s, origin = t0_raw * scale, t0_raw
+
+    def times(idx: np.ndarray) -> np.ndarray:
+        t = t_raw[idx]
+        if origin != 0.0:
+            t = t - origin
+        return t * scale if scale != 1.0 else t
+
+    rot = mapping.rotation_matrix
+
+    def vectors(idx: np.ndarray, cols: Sequence[str], factor: float) -> np.ndarray:
+        v = np.column_stack([values[c][idx] for c in cols])
+        if factor != 1.0:
+            v = v * factor
+        return v @ rot.T if rot is not None else v
+
+    gyro_factor = GYRO_UNITS[mapping.gyro_unit]
+    accel_factor = ACCEL_UNITS[mapping.accel_unit] * mapping.accel_sign
+    try:
+        imu = ImuSamples(
+            times(imu_idx),
+            vectors(imu_idx, groups["imu"][:3], gyro_factor),
+            vectors(imu_idx, groups["imu"][3:], accel_factor),
+        )
+        mag = None
+        mag_idx = kept.get("mag")
+        if mag_idx is not None and mag_idx.size:
+            mag = MagSamples(times(mag_idx), vectors(mag_idx, groups["mag"], MAG_UNITS[mapping.mag_unit]))
+        reference = None
+        q_idx = kept.get("quat")
+        if q_idx is not None and q_idx.size:
+            q = np.column_stack([values[c][q_idx] for c in groups["quat"]])
+            if rot is not None:  # q_wb = q_ws ⊗ q_sb, C_sb = C_bsᵀ
+                from attlog.estimation.quaternion import dcm_to_quat, quat_multiply
+
+                q = quat_multiply(q, dcm_to_quat(rot.T))
+            reference = AttitudeTrack(times(q_idx), q, source="reference", world=mapping.reference_world)
+    except ValueError as exc:  # e.g. two raw times that round to one after scaling
+        raise LogFormatError(f"{label}: {exc}") from None
+
+    meta = LogMeta(
+        source=label,
+        format="csv.gz" if was_gzip else "csv",
+        t0_utc_ns=_int_or_none(comments.get("t0_utc_ns")),
+        body_frame=mapping.body_frame,
+        extra={
+            "t_first_s": t_first_s,
+            "mapping": mapping_name,
+            "reference_world": mapping.reference_world,
+            "comments": comments,
+            "truncated": truncated,
+        },
+    )
+    return ImuLog(imu=imu, mag=mag, reference=reference, meta=meta, report=report)
+
+
+def _float_or_none(text: str | None) -> float | None:
+    if text is None:
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        return None
+    return v if math.isfinite(v) else None
+
+
+def _int_or_none(text: str | None) -> int | None:
+    if text is None:
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        return None
+
+
+# --------------------------------------------------------------------------------------------
+# Tables out
+# --------------------------------------------------------------------------------------------
+
+
+def _metadata_lines(metadata: Mapping[str, Any] | None) -> bytes:
+    out = []
+    for key, value in (metadata or {}).items():
+        k = str(key).strip()
+        if not k or ":" in k or "\n" in k or "\r" in k:
+            raise ValueError(f"metadata key {key!r} must be non-empty without ':' or newlines")
+        v = " ".join(str(value).splitlines()).strip()
+        out.append(f"# {k}: {v}\n")
+    return "".join(out).encode("utf-8")
+
+
+def _to_table(columns: Mapping[str, Any], metadata: Mapping[str, Any] | None = None) -> pa.Table:
+    if not columns:
+        raise ValueError("no columns to write")
+    arrays, lengths = {}, set()
+    for name, values in columns.items():
+        if "," in name or "\n" in name or name.startswith("#"):
+            raise ValueError(f"column name {name!r} must not contain ',' or newlines or start with '#'")
+        arr = values if isinstance(values, (pa.Array, pa.ChunkedArray)) else pa.array(np.asarray(values))
+        arrays[name] = arr
+        lengths.add(len(arr))
+    if len(lengths) != 1:
+        raise ValueError(f"columns have different lengths: {sorted(lengths)}")
+    table = pa.table(arrays)
+    if metadata:
+        table = table.replace_schema_metadata({str(k): str(v) for k, v in metadata.items()})
+    return table
+
+
+_WRITE_OPTIONS = dict(quoting_style="needed", quoting_header="none")
+
+
+def _write_csv_stream(fh: IO[bytes], table: pa.Table, metadata: Mapping[str, Any] | None, gz: bool) -> None:
+    if gz:
+        with gzip.GzipFile(fileobj=fh, mode="wb", compresslevel=6, mtime=0) as z:
+            _write_csv_stream(z, table, metadata, False)  # type: ignore[arg-type]
+        return
+    fh.write(_metadata_lines(metadata))
+    pacsv.write_csv(table, fh, pacsv.WriteOptions(**_WRITE_OPTIONS))
+
+
+def _emit_csv(path: PathLike, table: pa.Table, metadata: Mapping[str, Any] | None, protect: Sequence[PathLike]) -> Path | None:
+    if str(path) == "-":
+        buf = getattr(sys.stdout, "buffer", None)
+        if buf is not None:
+            sys.stdout.flush()
+            _write_csv_stream(buf, table, metadata, False)
+            buf.flush()
+        else:
+            tmp = io.BytesIO()
+            _write_csv_stream(tmp, table, metadata, False)
+            sys.stdout.write(tmp.getvalue().decode("utf-8"))
+            sys.stdout.flush()
+        return None
+    target = Path(path)
+    with atomic_output(target, protect=protect) as tmp_path:
+        with open(tmp_path, "wb") as fh:
+            _write_csv_stream(fh, table, metadata, target.name.endswith(".gz"))
+    return target
+
+
+def write_attitude_csv(
+    path: PathLike,
+    columns: Mapping[str, np.ndarray],
+    metadata: Mapping[str, str] | None = None,
+    *,
+    protect: Sequence[PathLike] = (),
+) -> Path | None:
+    """Write ``columns`` (in the given order) as CSV, atomically; ``"-"`` writes to stdout.
+
+    ``metadata`` becomes leading ``# key: value`` lines (keys without ':'; newlines in values
+    become spaces). Floats are written in shortest round-trip form (float64 exact), NaN as
+    ``nan``; a path ending in ``.gz`` is gzip-compressed. Returns the path (None for stdout).
+    """
+    return _emit_csv(path, _to_table(columns), metadata, protect)
+
+
+def write_attitude_parquet(
+    path: PathLike,
+    columns: Mapping[str, np.ndarray],
+    metadata: Mapping[str, str] | None = None,
+    *,
+    protect: Sequence[PathLike] = (),
+) -> Path:
+    """Write ``columns`` as a Parquet file (zstd), atomically, ``metadata`` in the schema metadata."""
+    import pyarrow.parquet as pq
+
+    if str(path) == "-":
+        raise AttlogError("Parquet output needs a file path, not '-' (use CSV for stdout)")
+    table = _to_table(columns, metadata)
+    target = Path(path)
+    with atomic_output(target, protect=protect) as tmp_path:
+        pq.write_table(table, tmp_path, compression="zstd")
+    return target
+
+
+def read_attitude_table(path: PathLike) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """Read a table written by write_attitude_csv / write_attitude_parquet (or any CSV with
+    an optional ``# key: value`` preamble): ({column: array}, {key: value}).
+
+    Empty cells in float columns come back as NaN (integer columns with gaps become float)."""
+    label = "<stdin>" if str(path) == "-" else str(path)
+    if str(path) != "-":
+        p = Path(path)
+        try:
+            with open(p, "rb") as fh:
+                magic = fh.read(4)
+        except FileNotFoundError:
+            raise LogFormatError(f"{label}: no such file") from None
+        except OSError as exc:
+            raise LogFormatError(f"{label}: cannot read: {exc.strerror or exc}") from None
+        if magic == _PARQUET_MAGIC:
+            import pyarrow.parquet as pq
+
+            try:
+                table = pq.read_table(p)
+            except (pa.ArrowException, OSError) as exc:
+                raise LogFormatError(f"{label}: cannot read Parquet: {_first_line(exc)}") from None
+            raw = table.schema.metadata or {}
+            meta = {
+                k.decode("utf-8", "replace"): v.decode("utf-8", "replace")
+                for k, v in raw.items()
+                if not k.startswith(b"ARROW:") and k != b"pandas"
+            }
+            return {name: _column_numpy(table.column(name)) for name in table.column_names}, meta
+    data, label, _, _ = _read_source(path)
+    comments, header, offset = _split_preamble(data)
+    if header is None:
+        raise LogFormatError(f"{label}: empty file (no header line)")
+    names = _header_names(header)
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise LogFormatError(f"{label}: column(s) {', '.join(dup)} appear more than once in the header")
+    if _NON_SPACE.search(data, offset) is None:
+        return {n: np.zeros(0) for n in names}, comments
+    try:
+        table = pacsv.read_csv(
+            pa.BufferReader(pa.py_buffer(data).slice(offset)),
+            read_options=pacsv.ReadOptions(column_names=names),
+            convert_options=pacsv.ConvertOptions(null_values=[""], strings_can_be_null=True),
+        )
+    except pa.ArrowException as exc:
+        raise LogFormatError(f"{label}: cannot parse CSV: {_first_line(exc)}") from None
+    return {name: _column_numpy(table.column(name)) for name in table.column_names}, comments
+
+
+def _column_numpy(col: pa.ChunkedArray) -> np.ndarray:
+    if pa.types.is_integer(col.type) and col.null_count:
+        col = col.cast(pa.float64())
+    return col.to_numpy()
+
+
+# --------------------------------------------------------------------------------------------
+# ImuLog out (default schema)
+# --------------------------------------------------------------------------------------------
+
+
+def write_log_csv(path: PathLike, log: ImuLog, *, protect: Sequence[PathLike] = ()) -> Path | None:
+    """Write ``log`` in the default schema, atomically (``.gz`` → gzip; ``"-"`` → stdout).
+
+    Rows are the sorted union of the IMU, magnetometer and reference times, with empty cells
+    where a stream has no sample (NaN values are written as ``nan``, distinct from empty).
+    Leading comments record the body frame, the reference world and ``t_first_s``, so that
+    ``read_csv_log`` returns every array bit for bit on the same time base. Returns the path.
+    """
+    if str(path) != "-":
+        check_not_input(path, protect)
+    m = ColumnMapping()
+    streams: list[tuple[np.ndarray, np.ndarray, tuple[str, ...]]] = [
+        (log.imu.t, np.column_stack([log.imu.omega_b, log.imu.f_b]), (*m.gyro, *m.accel))
+    ]
+    if log.mag is not None and len(log.mag):
+        streams.append((log.mag.t, log.mag.m_b, m.mag))
+    if log.reference is not None and len(log.reference):
+        streams.append((log.reference.t, log.reference.q_nb, m.quat))
+    t = np.unique(np.concatenate([s[0] for s in streams]))
+    columns: dict[str, pa.Array] = {m.t: pa.array(t)}
+    for ts, vals, names in streams:
+        idx = np.searchsorted(t, ts)
+        absent = np.ones(t.shape[0], bool)
+        absent[idx] = False
+        for j, name in enumerate(names):
+            col = np.zeros(t.shape[0])
+            col[idx] = vals[:, j]
+            columns[name] = pa.array(col, mask=absent)
+    meta = log.meta
+    metadata: dict[str, Any] = {"format": "attlog-imu-csv 1", "body_frame": meta.body_frame}
+    if log.reference is not None and len(log.reference):
+        metadata["reference_world"] = log.reference.world
+    metadata["t_first_s"] = repr(float(meta.extra.get("t_first_s", 0.0) or 0.0))
+    if meta.t0_utc_ns is not None:
+        metadata["t0_utc_ns"] = str(int(meta.t0_utc_ns))
+    if meta.source:
+        metadata["source"] = meta.source
+    return _emit_csv(path, pa.table(columns), metadata, protect)
