@@ -679,7 +679,7 @@ def _metadata_lines(metadata: Mapping[str, Any] | None) -> bytes:
 
 
 def _to_table(columns: Mapping[str, Any], metadata: Mapping[str, Any] | None = None) -> pa.Table:
-    if not columns:
+    if len(columns) == 0:
         raise ValueError("no columns to write")
     arrays, lengths = {}, set()
     for name, values in columns.items():
