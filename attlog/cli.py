@@ -59,6 +59,10 @@ def run(
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Write no figures.")] = False,
     plot_format: Annotated[str, typer.Option("--plot-format", help="png, svg or pdf.")] = "png",
     config: Annotated[Optional[Path], typer.Option("--config", "-c", help="TOML file of filter settings (docs/config.md).")] = None,
+    declination: Annotated[Optional[float], typer.Option("--declination", help="Magnetic declination (°, + east) for true-north heading; default 0 (magnetic north).")] = None,
+    inclination: Annotated[Optional[float], typer.Option("--inclination", help="Magnetic inclination (°, + down); default: measured at start-up.")] = None,
+    init: Annotated[Optional[str], typer.Option("--init", help="ned (absolute, default) or relative (q = [1,0,0,0] at start).")] = None,
+    truth: Annotated[Optional[str], typer.Option("--truth", help="Simulator truth file to draw in the figures.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the run summary as JSON on stdout.")] = False,
 ) -> None:
     """Estimate attitude from LOG with the EKF; write the filtered log and the figures."""
@@ -67,11 +71,15 @@ def run(
     if plot_format not in ("png", "svg", "pdf"):
         raise typer.BadParameter("must be png, svg or pdf", param_hint="--plot-format")
     cfg = _load_config(config)
+    overrides = {k: v for k, v in (("declination_deg", declination), ("inclination_deg", inclination),
+                                    ("init", init)) if v is not None}
+    if overrides:
+        cfg = cfg.updated(**overrides)
     out = output if output is not None else str(default_output_path(log)) if log != "-" else "-"
     plots_dir: Optional[str] = None
     if not no_plots:
         plots_dir = str(plots) if plots is not None else (str(Path(out).parent) if out != "-" else None)
-    summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format)
+    summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth)
     if summary.read_skipped and sum(summary.read_skipped.values()):
         parts = ", ".join(f"{k}: {v}" for k, v in summary.read_skipped.items() if v)
         _err(f"attlog: warning: skipped input rows ({parts})")

@@ -14,6 +14,7 @@ from .estimation.config import EkfConfig
 from .estimation.ekf import EkfRun, run_ekf
 from .estimation.gyro_integration import integrate_gyro
 from .estimation.measurements import accel_mag_track
+from .simulation.simulate import Truth
 from .types import FLAG_BAD_DT, FLAG_SKIPPED, AttitudeTrack, ImuLog
 
 
@@ -158,11 +159,10 @@ def write_outputs(est: Estimate, output: str | Path, input_name: str) -> str:
 
 
 def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png",
-                truth: Any = None) -> list[str]:
-    """Fig. 5-style attitude comparison and Fig. 6-style gyro calibration figures."""
+                truth: Truth | None = None) -> list[str]:
+    """Fig. 5-style attitude comparison and Fig. 6-style gyro calibration figures (truth drawn when given)."""
     from .report import figure_attitude, figure_gyro_calibration, save_figure
     from .report.axes import flag_spans
-    from .types import FLAG_GATED
 
     r = est.ekf.result
     tracks = [est.gyro]
@@ -175,8 +175,9 @@ def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png
         tracks.append(AttitudeTrack(truth.t, truth.q_nb, "truth"))
     d = Path(plots_dir)
     paths = []
-    fig5 = figure_attitude(tracks, title=f"{stem}: attitude by source (paper Fig. 5)",
-                           gated_spans=flag_spans(r.t, r.flags, FLAG_GATED))
+    meas = est.ekf.measurements
+    gated = flag_spans(meas.t, meas.gated.astype(np.uint8), 1) if meas is not None else []
+    fig5 = figure_attitude(tracks, title=f"{stem}: attitude by source (paper Fig. 5)", gated_spans=gated)
     paths.append(str(save_figure(fig5, d / f"{stem}_attitude.{fmt}")))
     kw = {}
     if truth is not None:
@@ -187,9 +188,13 @@ def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png
 
 
 def run(log_path: str, output: str | None = None, plots_dir: str | None = None, *,
-        config: EkfConfig | None = None, plot_format: str = "png") -> RunSummary:
-    """Read a log, run the EKF, write the filtered log and (when plots_dir is given) the figures."""
+        config: EkfConfig | None = None, plot_format: str = "png", truth_path: str | None = None) -> RunSummary:
+    """Read a log, run the EKF, write the filtered log and (when plots_dir is given) the figures;
+    a simulator truth file, when given, is drawn in the figures."""
     from .io.readers import read_log
+    from .simulation.files import read_truth
+
+    truth = read_truth(truth_path) if truth_path is not None else None
 
     start = time.perf_counter()
     log = read_log(log_path)
@@ -199,6 +204,6 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     summary.outputs.append(write_outputs(est, out, log_path))
     if plots_dir is not None:
         stem = Path(out).name.split(".")[0] if out != "-" else "attlog"
-        summary.outputs.extend(write_plots(est, plots_dir, stem, plot_format))
+        summary.outputs.extend(write_plots(est, plots_dir, stem, plot_format, truth))
     summary.elapsed_s = time.perf_counter() - start
     return summary

@@ -701,7 +701,7 @@ _WRITE_OPTIONS = dict(quoting_style="needed", quoting_header="none")
 
 def _write_csv_stream(fh: IO[bytes], table: pa.Table, metadata: Mapping[str, Any] | None, gz: bool) -> None:
     if gz:
-        with gzip.GzipFile(fileobj=fh, mode="wb", compresslevel=6, mtime=0) as z:
+        with gzip.GzipFile(filename="", fileobj=fh, mode="wb", compresslevel=6, mtime=0) as z:
             _write_csv_stream(z, table, metadata, False)  # type: ignore[arg-type]
         return
     fh.write(_metadata_lines(metadata))

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .simulate import simulate, truth_to_frame
+from .simulate import Truth, simulate, truth_to_frame
 
 
 def write_simulation(output: str | Path, truth_path: str | Path | None = None, *, scenario: str = "paper-flight",
@@ -27,3 +27,29 @@ def write_simulation(output: str | Path, truth_path: str | Path | None = None, *
         meta |= {f"segment_{k}": f"{a:.3f} {b:.3f}" for k, (a, b) in flight.truth.segments.items()}
         written.append(Path(write_attitude_csv(truth_path, truth_to_frame(flight.truth), meta)))
     return written
+
+
+def read_truth(path: str | Path) -> Truth:
+    """Read a truth file written by write_simulation (t, q_nb, biases in °/s, scale factors)."""
+    from ..errors import LogFormatError
+    from ..io.csv_log import read_attitude_table
+
+    cols, meta = read_attitude_table(path)
+    need = ["t", "q_w", "q_x", "q_y", "q_z", "bias_x_dps", "bias_y_dps", "bias_z_dps", "scale_x", "scale_y", "scale_z"]
+    missing = [c for c in need if c not in cols]
+    if missing:
+        raise LogFormatError(f"{path}: not a truth file (missing columns {', '.join(missing)})")
+    t = np.asarray(cols["t"], dtype=float)
+    segments = {}
+    for key, value in meta.items():
+        if key.startswith("segment_"):
+            a, b = (float(v) for v in value.split())
+            segments[key[len("segment_"):]] = (a, b)
+    return Truth(
+        t=t,
+        q_nb=np.column_stack([cols[c] for c in ("q_w", "q_x", "q_y", "q_z")]),
+        bias_b=np.radians(np.column_stack([cols[f"bias_{a}_dps"] for a in "xyz"])),
+        scale_b=np.column_stack([cols[f"scale_{a}"] for a in "xyz"]),
+        accel_b=np.zeros((t.shape[0], 3)),
+        segments=segments,
+    )

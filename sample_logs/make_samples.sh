@@ -1,0 +1,6 @@
+#!/usr/bin/env bash
+# Regenerates the sample logs from the simulator (deterministic: same seed, same bytes).
+set -euo pipefail
+cd "$(dirname "$0")"
+attlog simulate --scenario paper-flight --duration 120 --seed 0 \
+    -o paper_flight.csv.gz --truth paper_flight_truth.csv.gz
