@@ -157,6 +157,9 @@ FLAG_GATED = 2  # a magnetometer sample arrived but the accelerometer gate rejec
 FLAG_SKIPPED = 4  # the IMU sample was not finite: the state was held
 FLAG_BAD_DT = 8  # the time step was zero, negative or a gap: no propagation
 FLAG_INVALID_MEAS = 16  # a magnetometer sample arrived but no valid accel+mag quaternion
+FLAG_TILT_REJECTED = 32  # the tilt innovation exceeded its gate: accelerometer not used
+FLAG_HEADING_REJECTED = 64  # the heading innovation exceeded its gate: magnetometer not used
+FLAG_MAG_DISTURBED = 128  # the field norm departed from the reference: magnetometer not used
 
 
 @dataclass(frozen=True)

@@ -52,7 +52,7 @@ def main() -> None:
     best_total = np.inf
     best_kernel = np.inf
     from attlog.estimation import _ekf_kernel as kern
-    from attlog.estimation.ekf import kernel_params, measurement_codes
+    from attlog.estimation.ekf import kernel_params, measurement_inputs
     from attlog.estimation.initialisation import initialise
     from attlog.estimation.config import EkfConfig
     from attlog.estimation.measurements import accel_mag_measurements
@@ -60,8 +60,11 @@ def main() -> None:
     cfg = EkfConfig()
     init = initialise(imu, mag, cfg)
     meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=cfg.gravity_mps2,
-                                  gate=cfg.accel_gate_mps2, method=cfg.wahba_method)
-    mq, code = measurement_codes(n, meas)
+                                  gate=cfg.accel_gate_mps2, method=cfg.wahba_method,
+                                  field_norm=init.field_norm, field_norm_tol=cfg.field_norm_tol)
+    mq, g_dir, m_dir, code = measurement_inputs(n, meas)
+    m_ref_h = init.m_ref - np.dot(init.m_ref, init.world_axes[2]) * init.world_axes[2]
+    m_ref_h /= np.linalg.norm(m_ref_h)
     params = kernel_params(cfg, 1.0 / args.rate, float(len(mag)) / args.duration)
     outs = (np.empty((n, 10)), np.empty((n, 9)), np.empty(n, np.uint8), np.empty(n))
     for _ in range(args.repeat):
@@ -70,7 +73,8 @@ def main() -> None:
         best_total = min(best_total, time.perf_counter() - t0)
         x, P = init.x0.copy(), init.P0.copy()
         t0 = time.perf_counter()
-        kern.ekf_loop(imu.t, imu.omega_b, mq, code, x, P, -np.inf, params, True, *outs)
+        kern.ekf_loop(imu.t, imu.omega_b, mq, g_dir, m_dir, code, x, P, -np.inf, params, True,
+                      cfg.measurement_model == "decoupled", init.world_axes, m_ref_h, *outs)
         best_kernel = min(best_kernel, time.perf_counter() - t0)
     print(f"log: {n} IMU samples ({args.duration:.0f} s at {args.rate:.0f} Hz), {len(mag)} magnetometer samples")
     print(f"EKF kernel (warm, best of {args.repeat}): {n / best_kernel:,.0f} steps/s")

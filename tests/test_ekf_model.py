@@ -72,6 +72,8 @@ def _params(**kw):
     p[kern.P_MEAS_NORM] = kw["meas_norm_var"]
     p[kern.P_MAX_DT] = 1.0
     p[kern.P_GAP_RATE] = 0.1
+    p[kern.P_TILT_GATE] = np.inf
+    p[kern.P_HEAD_GATE] = np.inf
     return p
 
 
@@ -96,11 +98,13 @@ def test_kernel_step_matches_reference(with_meas):
         code = np.zeros(2, dtype=np.int8)
         if with_meas:
             mq[1] = z
-            code[1] = kern.MEAS_VALID
+            code[1] = kern.MC_TILT | kern.MC_HEADING
         # run sample 0 (time origin, norm update only) separately so that sample 1 is one clean step
         xk, Pk = x.copy(), P.copy()
         outs = (np.empty((1, 10)), np.empty((1, 9)), np.empty(1, np.uint8), np.empty(1))
-        t_prev = kern.ekf_loop(t[1:], om[1:], mq[1:], code[1:], xk, Pk, 0.0, params, True, *outs)
+        nan3 = np.full((1, 3), np.nan)
+        t_prev = kern.ekf_loop(t[1:], om[1:], mq[1:], nan3, nan3, code[1:], xk, Pk, 0.0, params, True,
+                               False, np.eye(3), np.array([1.0, 0, 0]), *outs)
         assert t_prev == dt
         np.testing.assert_allclose(xk, x_ref, atol=1e-10, rtol=0)
         np.testing.assert_allclose(Pk, P_ref, atol=1e-10, rtol=0)

@@ -5,7 +5,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..types import FLAG_BAD_DT, FLAG_GATED, FLAG_INVALID_MEAS, FLAG_MAG_USED, FLAG_SKIPPED
+from ..types import (
+    FLAG_BAD_DT,
+    FLAG_GATED,
+    FLAG_HEADING_REJECTED,
+    FLAG_INVALID_MEAS,
+    FLAG_MAG_DISTURBED,
+    FLAG_MAG_USED,
+    FLAG_SKIPPED,
+    FLAG_TILT_REJECTED,
+)
 from .ekf_model import N_STATE, measurement_basis, norm_observation, predict_blocks
 
 # Layout of the `params` vector handed to the kernel.
@@ -19,12 +28,16 @@ P_HEADING = 8  # accel+mag measurement variance about D (rad²)
 P_MEAS_NORM = 9  # accel+mag measurement variance along q
 P_MAX_DT = 10  # longest step propagated (s); longer is a gap
 P_GAP_RATE = 11  # attitude variance rate added over a gap ((rad/s)²)
-N_PARAMS = 12
+P_TILT_GATE = 12  # tilt innovation gate (rad, widened by 3σ of P); inf disables
+P_HEAD_GATE = 13  # heading innovation gate (rad, widened by 3σ of P); inf disables
+N_PARAMS = 14
 
-MEAS_NONE = 0
-MEAS_VALID = 1
-MEAS_GATED = 2
-MEAS_INVALID = 3
+# Bits of the per-IMU-sample measurement code handed to the kernel.
+MC_TILT = 1  # an accelerometer direction that passed the gate (tilt measurable)
+MC_HEADING = 2  # a magnetometer direction that passed the disturbance checks (heading measurable)
+MC_GATED = 4  # a magnetometer sample arrived but the accelerometer gate rejected the sample
+MC_INVALID = 8  # a magnetometer sample arrived but no valid accel+mag attitude could be formed
+MC_MAG_DISTURBED = 16  # the field norm departed from the reference: heading not measured
 
 
 @njit(cache=True)
@@ -87,13 +100,90 @@ def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndar
 
 
 @njit(cache=True)
-def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, meas_code: np.ndarray,
-             x: np.ndarray, P: np.ndarray, t_prev: float, params: np.ndarray, calibrate: bool,
+def rotate_into(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+    """out = C(q)·v for a unit quaternion q (body → world)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    out[0] = (1 - 2 * (y * y + z * z)) * v[0] + 2 * (x * y - w * z) * v[1] + 2 * (x * z + w * y) * v[2]
+    out[1] = 2 * (x * y + w * z) * v[0] + (1 - 2 * (x * x + z * z)) * v[1] + 2 * (y * z - w * x) * v[2]
+    out[2] = 2 * (x * z - w * y) * v[0] + 2 * (y * z + w * x) * v[1] + (1 - 2 * (x * x + y * y)) * v[2]
+
+
+@njit(cache=True)
+def apply_world_rotation(rx: float, ry: float, rz: float, q: np.ndarray, out: np.ndarray) -> None:
+    """out = exp([0, r]/2) ⊗ q: q turned by the world-frame rotation vector r (rad)."""
+    a = np.sqrt(rx * rx + ry * ry + rz * rz)
+    if a < 1e-12:
+        for i in range(4):
+            out[i] = q[i]
+        return
+    s = np.sin(0.5 * a) / a
+    p0 = np.cos(0.5 * a)
+    p1 = s * rx
+    p2 = s * ry
+    p3 = s * rz
+    out[0] = p0 * q[0] - p1 * q[1] - p2 * q[2] - p3 * q[3]
+    out[1] = p0 * q[1] + p1 * q[0] + p2 * q[3] - p3 * q[2]
+    out[2] = p0 * q[2] - p1 * q[3] + p2 * q[0] + p3 * q[1]
+    out[3] = p0 * q[3] + p1 * q[2] - p2 * q[1] + p3 * q[0]
+
+
+@njit(cache=True)
+def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_tilt: bool, use_heading: bool,
+                          E: np.ndarray, m_ref_h: np.ndarray, v: np.ndarray, tmp: np.ndarray, z: np.ndarray) -> bool:
+    """Tilt/heading-decoupled accel+mag quaternion (docs/ekf.md): z = exp(δθ_h) ⊗ exp(δθ_t) ⊗ q̂, with
+    δθ_t the world rotation taking the measured gravity direction C(q̂)·g_b onto the vertical e₃ and
+    δθ_h the rotation about e₃ taking the horizontal part of the (tilt-corrected) field onto the
+    reference's. The magnetometer can only turn the estimate about the vertical; the accelerometer
+    only tilts it. Returns False when the heading is undefined (field along the vertical)."""
+    for i in range(4):
+        z[i] = qn[i]
+    if use_tilt:
+        rotate_into(qn, g_b, v)
+        # axis d × e3, angle atan2(|d × e3|, d·e3)
+        ax = v[1] * E[2, 2] - v[2] * E[2, 1]
+        ay = v[2] * E[2, 0] - v[0] * E[2, 2]
+        az = v[0] * E[2, 1] - v[1] * E[2, 0]
+        sn = np.sqrt(ax * ax + ay * ay + az * az)
+        cs = v[0] * E[2, 0] + v[1] * E[2, 1] + v[2] * E[2, 2]
+        if sn > 1e-15:
+            k = np.arctan2(sn, cs) / sn
+            for i in range(4):
+                tmp[i] = z[i]
+            apply_world_rotation(ax * k, ay * k, az * k, tmp, z)
+    if use_heading:
+        rotate_into(z, m_b, v)
+        up = v[0] * E[2, 0] + v[1] * E[2, 1] + v[2] * E[2, 2]
+        hx = v[0] - up * E[2, 0]
+        hy = v[1] - up * E[2, 1]
+        hz = v[2] - up * E[2, 2]
+        hn = np.sqrt(hx * hx + hy * hy + hz * hz)
+        if hn < 1e-6:
+            return False
+        # signed angle about e3 from h to m_ref_h
+        cx = hy * m_ref_h[2] - hz * m_ref_h[1]
+        cy = hz * m_ref_h[0] - hx * m_ref_h[2]
+        cz = hx * m_ref_h[1] - hy * m_ref_h[0]
+        psi = np.arctan2(cx * E[2, 0] + cy * E[2, 1] + cz * E[2, 2],
+                         hx * m_ref_h[0] + hy * m_ref_h[1] + hz * m_ref_h[2])
+        for i in range(4):
+            tmp[i] = z[i]
+        apply_world_rotation(psi * E[2, 0], psi * E[2, 1], psi * E[2, 2], tmp, z)
+    return True
+
+
+@njit(cache=True)
+def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.ndarray, m_dir: np.ndarray,
+             meas_code: np.ndarray, x: np.ndarray, P: np.ndarray, t_prev: float, params: np.ndarray,
+             calibrate: bool, decoupled: bool, E: np.ndarray, m_ref_h: np.ndarray,
              out_x: np.ndarray, out_sigma: np.ndarray, out_flags: np.ndarray, out_nis: np.ndarray) -> float:
     """Run the EKF over every IMU sample; x and P are updated in place (state carried across calls).
-    t_prev is the time of the last propagated sample (−inf before the first). Returns the new t_prev.
-    out_x (n,10) state, out_sigma (n,9) 1σ of [attitude about body x,y,z (rad), b, s],
-    out_flags (n,) FLAG_* bits, out_nis (n,) NIS of the accel+mag update (NaN where none)."""
+
+    t_prev is the time of the last propagated sample (−inf before the first); returns the new one.
+    Measurement inputs per IMU sample: meas_code bits (MC_*), meas_q the Wahba quaternion (paper
+    model), g_dir / m_dir the body gravity and field directions (decoupled model); E (3×3) the world
+    axes (rows, e₃ vertical) and m_ref_h the unit horizontal reference field.
+    Outputs: out_x (n,10) state, out_sigma (n,9) 1σ of [attitude about body x,y,z (rad), b, s],
+    out_flags (n,) FLAG_* bits, out_nis (n,) NIS of the applied accel+mag rows (NaN where none)."""
     n = t.shape[0]
     x_new = np.empty(N_STATE)
     A = np.empty((4, 4))
@@ -107,13 +197,21 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, meas_code: 
     u = np.empty(N_STATE)
     K = np.empty(N_STATE)
     z = np.empty(4)
+    qn = np.empty(4)
+    v3 = np.empty(3)
+    tmp = np.empty(4)
     basis = np.empty((4, 4))
+    innov = np.empty(4)
+    sig_p = np.empty(3)
+    use_row = np.empty(4, dtype=np.bool_)
     rvar = np.empty(4)
     rvar[0] = params[P_TILT] / 4.0
     rvar[1] = params[P_TILT] / 4.0
     rvar[2] = params[P_HEADING] / 4.0
     rvar[3] = params[P_MEAS_NORM]
     max_dt = params[P_MAX_DT]
+    tilt_gate = params[P_TILT_GATE]
+    head_gate = params[P_HEAD_GATE]
     for k in range(n):
         flags = 0
         finite = True
@@ -134,7 +232,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, meas_code: 
                 var = params[P_GAP_RATE] * dt * dt
                 if var > 1.0:
                     var = 1.0
-                measurement_basis(x[0:4], basis)
+                measurement_basis(x[0:4], E, basis)
                 for i in range(4):
                     for j in range(4):
                         P[i, j] += 0.25 * var * (basis[0, i] * basis[0, j] + basis[1, i] * basis[1, j]
@@ -151,27 +249,75 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, meas_code: 
         scalar_update(x, P, h, e, params[P_NORM_OBS], u, K)
         code = meas_code[k]
         out_nis[k] = np.nan
-        if code == 1 and finite:
-            dot = 0.0
+        if code & MC_GATED:
+            flags |= FLAG_GATED
+        if code & MC_INVALID:
+            flags |= FLAG_INVALID_MEAS
+        if code & MC_MAG_DISTURBED:
+            flags |= FLAG_MAG_DISTURBED
+        tilt_ok = (code & MC_TILT) != 0
+        head_ok = (code & MC_HEADING) != 0
+        have = False
+        if finite and (tilt_ok or head_ok):
+            qnorm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
             for i in range(4):
-                z[i] = meas_q[k, i]
-                dot += z[i] * x[i]
-            if dot < 0.0:
+                qn[i] = x[i] / qnorm
+            if decoupled:
+                have = decoupled_measurement(qn, g_dir[k], m_dir[k], tilt_ok, head_ok, E, m_ref_h, v3, tmp, z)
+                use_row[0] = tilt_ok
+                use_row[1] = tilt_ok
+                use_row[2] = head_ok and have
+                use_row[3] = False
+                have = tilt_ok or use_row[2]
+            elif tilt_ok and head_ok:
+                # the paper: the accel+mag quaternion as a whole, sign flipped to the prediction
+                dot = 0.0
                 for i in range(4):
-                    z[i] = -z[i]
-            measurement_basis(z, basis)
-            nis = 0.0
+                    z[i] = meas_q[k, i]
+                    dot += z[i] * x[i]
+                if dot < 0.0:
+                    for i in range(4):
+                        z[i] = -z[i]
+                for i in range(4):
+                    use_row[i] = True
+                have = True
+        if have:
+            measurement_basis(z, E, basis)
+            # innovation gates on the world-frame rotation angles (2·basis·(z − q)), widened by 3σ of P
             for r in range(4):
+                innov[r] = (basis[r, 0] * (z[0] - x[0]) + basis[r, 1] * (z[1] - x[1])
+                            + basis[r, 2] * (z[2] - x[2]) + basis[r, 3] * (z[3] - x[3]))
+            for r in range(3):
+                v = 0.0
+                for i in range(4):
+                    for j in range(4):
+                        v += basis[r, i] * P[i, j] * basis[r, j]
+                sig_p[r] = 2.0 * np.sqrt(max(v, 0.0))
+            if use_row[0]:
+                ang = 2.0 * np.sqrt(innov[0] * innov[0] + innov[1] * innov[1])
+                if ang > tilt_gate + 3.0 * np.sqrt(sig_p[0] * sig_p[0] + sig_p[1] * sig_p[1]):
+                    use_row[0] = False
+                    use_row[1] = False
+                    flags |= FLAG_TILT_REJECTED
+            if use_row[2] and abs(2.0 * innov[2]) > head_gate + 3.0 * sig_p[2]:
+                use_row[2] = False
+                flags |= FLAG_HEADING_REJECTED
+            if not decoupled and not (use_row[0] and use_row[2]):
+                for r in range(4):
+                    use_row[r] = False  # the paper's quaternion is used whole or not at all
+            nis = 0.0
+            applied = False
+            for r in range(4):
+                if not use_row[r]:
+                    continue
                 for i in range(4):
                     h[i] = basis[r, i]
-                innov = h[0] * (z[0] - x[0]) + h[1] * (z[1] - x[1]) + h[2] * (z[2] - x[2]) + h[3] * (z[3] - x[3])
-                nis += scalar_update(x, P, h, innov, rvar[r], u, K)
-            out_nis[k] = nis
-            flags |= FLAG_MAG_USED
-        elif code == MEAS_GATED:
-            flags |= FLAG_GATED
-        elif code == MEAS_INVALID:
-            flags |= FLAG_INVALID_MEAS
+                iv = h[0] * (z[0] - x[0]) + h[1] * (z[1] - x[1]) + h[2] * (z[2] - x[2]) + h[3] * (z[3] - x[3])
+                nis += scalar_update(x, P, h, iv, rvar[r], u, K)
+                applied = True
+            if applied:
+                out_nis[k] = nis
+                flags |= FLAG_MAG_USED
         # outputs
         for i in range(N_STATE):
             out_x[k, i] = x[i]

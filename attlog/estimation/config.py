@@ -8,6 +8,10 @@ from ..conventions import STANDARD_GRAVITY
 from .wahba import ACCEL_MAG_METHODS, DEFAULT_ACCEL_MAG_METHOD
 
 
+#: Accel+mag measurement models of the EKF (docs/ekf.md).
+MEASUREMENT_MODELS = ("quaternion", "decoupled")
+
+
 @dataclass(frozen=True)
 class EkfConfig:
     """Settings of the 10-state EKF, in the units a person reads (converted once in run_ekf).
@@ -20,7 +24,12 @@ class EkfConfig:
     measurement does not depend on the magnetometer's rate (per-update σ = density·√rate):
       tilt_noise_deg_rthz — attitude error about the world N and E axes, °/√Hz
       heading_noise_deg_rthz — attitude error about the world D axis, °/√Hz
-    Gate (paper): the accel+mag quaternion is ignored when (‖f‖ − g)² > accel_gate_mps2².
+    Gate (paper): the accelerometer is ignored when (‖f‖ − g)² > accel_gate_mps2².
+    Measurement model: "quaternion" (paper: the Wahba quaternion as a whole) or "decoupled"
+    (tilt from the accelerometer, heading from the magnetometer about the vertical only).
+    Innovation gates: a tilt / heading correction larger than tilt_gate_deg / heading_gate_deg
+    (plus 3σ of the prediction) is rejected; field_norm_tol rejects the magnetometer when
+    |‖m‖/‖m₀‖ − 1| exceeds it (‖m₀‖ the field strength at start-up). inf disables each.
     """
 
     gyro_noise_dps_rthz: tuple[float, float, float] = (0.05, 0.05, 0.05)
@@ -47,6 +56,10 @@ class EkfConfig:
     gap_rate_dps: float = 30.0
     still_window_s: float = 0.5
     still_min_s: float = 1.0
+    measurement_model: str = "decoupled"
+    tilt_gate_deg: float = 5.0
+    heading_gate_deg: float = 10.0
+    field_norm_tol: float = 0.1
 
     def __post_init__(self) -> None:
         g = self.gyro_noise_dps_rthz
@@ -58,6 +71,9 @@ class EkfConfig:
             object.__setattr__(self, "gyro_noise_dps_rthz", tuple(float(v) for v in g))
         if self.init not in ("ned", "relative"):
             raise ValueError(f"init must be 'ned' or 'relative', got {self.init!r}")
+        if self.measurement_model not in MEASUREMENT_MODELS:
+            raise ValueError(f"measurement_model must be one of {', '.join(MEASUREMENT_MODELS)}, "
+                             f"got {self.measurement_model!r}")
         if self.wahba_method not in ACCEL_MAG_METHODS:
             raise ValueError(f"wahba_method must be triad, improved or davenport, got {self.wahba_method!r}")
         positive = ("tilt_noise_deg_rthz", "heading_noise_deg_rthz", "accel_gate_mps2", "gravity_mps2",
@@ -67,7 +83,8 @@ class EkfConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("bias_rw_dps_rts", "scale_rw_rts", "norm_rw_sigma", "gap_rate_dps", "still_min_s"):
+        for name in ("bias_rw_dps_rts", "scale_rw_rts", "norm_rw_sigma", "gap_rate_dps", "still_min_s",
+                     "tilt_gate_deg", "heading_gate_deg", "field_norm_tol"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if any(not v > 0 for v in self.gyro_noise_dps_rthz):

@@ -38,20 +38,31 @@ def kernel_params(config: EkfConfig, dt_median: float, update_rate_hz: float) ->
     p[kern.P_MEAS_NORM] = config.meas_norm_sigma**2
     p[kern.P_MAX_DT] = config.max_dt_factor * dt_median
     p[kern.P_GAP_RATE] = np.radians(config.gap_rate_dps) ** 2
+    p[kern.P_TILT_GATE] = np.radians(config.tilt_gate_deg)
+    p[kern.P_HEAD_GATE] = np.radians(config.heading_gate_deg)
     return p
 
 
-def measurement_codes(n: int, meas: AccelMagMeasurements | None) -> tuple[np.ndarray, np.ndarray]:
-    """Per-IMU-sample measurement quaternion and code (none/valid/gated/invalid); the last
-    magnetometer sample wins where several fall in one IMU interval."""
+def measurement_inputs(n: int, meas: AccelMagMeasurements | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-IMU-sample kernel inputs (Wahba quaternion, gravity and field directions, MC_* code);
+    the last magnetometer sample wins where several fall in one IMU interval."""
     q = np.full((n, 4), np.nan)
+    g = np.full((n, 3), np.nan)
+    m = np.full((n, 3), np.nan)
     code = np.zeros(n, dtype=np.int8)
     if meas is None:
-        return q, code
-    c = np.where(~meas.valid, kern.MEAS_INVALID, np.where(meas.gated, kern.MEAS_GATED, kern.MEAS_VALID))
-    code[meas.imu_index] = c  # fancy assignment keeps the last of repeated indices
-    q[meas.imu_index] = meas.q_nb
-    return q, code
+        return q, g, m, code
+    c = np.where(meas.valid & ~meas.gated, kern.MC_TILT, 0)
+    c |= np.where(meas.valid & ~meas.mag_disturbed, kern.MC_HEADING, 0)
+    c |= np.where(meas.gated, kern.MC_GATED, 0)
+    c |= np.where(~meas.valid, kern.MC_INVALID, 0)
+    c |= np.where(meas.mag_disturbed, kern.MC_MAG_DISTURBED, 0)
+    k = meas.imu_index  # fancy assignment keeps the last of repeated indices
+    code[k] = c
+    q[k] = meas.q_nb
+    g[k] = meas.g_dir_b
+    m[k] = meas.m_dir_b
+    return q, g, m, code
 
 
 def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None,
@@ -72,10 +83,11 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     rate = 0.0
     if mag is not None and len(mag) >= 1 and init.m_ref is not None:
         meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=config.gravity_mps2,
-                                      gate=config.accel_gate_mps2, method=config.wahba_method)
+                                      gate=config.accel_gate_mps2, method=config.wahba_method,
+                                      field_norm=init.field_norm, field_norm_tol=config.field_norm_tol)
         span = mag.t[-1] - mag.t[0]
         rate = (len(mag) - 1) / span if span > 0 else 1.0
-    meas_q, code = measurement_codes(n, meas)
+    meas_q, g_dir, m_dir, code = measurement_inputs(n, meas)
     dts = np.diff(imu.t)
     dt_median = float(np.median(dts)) if dts.size else 1.0
     params = kernel_params(config, dt_median, max(rate, 1e-9))
@@ -85,7 +97,13 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     out_sigma = np.empty((n, 9))
     out_flags = np.empty(n, dtype=np.uint8)
     out_nis = np.empty(n)
-    kern.ekf_loop(imu.t, imu.omega_b, meas_q, code, x, P, -np.inf, params, config.online_calibration,
+    E = init.world_axes
+    m_ref_h = np.zeros(3)
+    if init.m_ref is not None:
+        h = init.m_ref - np.dot(init.m_ref, E[2]) * E[2]
+        m_ref_h = h / np.linalg.norm(h)
+    kern.ekf_loop(imu.t, imu.omega_b, meas_q, g_dir, m_dir, code, x, P, -np.inf, params,
+                  config.online_calibration, config.measurement_model == "decoupled", E, m_ref_h,
                   out_x, out_sigma, out_flags, out_nis)
     q = out_x[:, :4] / np.linalg.norm(out_x[:, :4], axis=1, keepdims=True)
     result = EkfResult(

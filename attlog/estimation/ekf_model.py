@@ -156,32 +156,31 @@ def norm_observation(x: np.ndarray, h: np.ndarray) -> float:
 
 
 @njit(cache=True)
-def measurement_basis(z: np.ndarray, basis: np.ndarray) -> None:
-    """Orthonormal basis (rows) of the accel+mag quaternion measurement z = q (H = [I₄ 0 0]):
-    rows 0–2 are ½·R(z)'s vector columns, i.e. z moved by a small rotation about the world N, E, D
-    axes (δz = ½[0, δθ_n] ⊗ z), row 3 is z itself (the norm direction). With these rows the
-    measurement covariance R = Σ_i r_i u_i u_iᵀ is diagonal (docs/ekf.md)."""
-    # columns 1..3 of R(z):  [0, e] ⊗ z  for unit e along N, E, D
-    basis[0, 0] = -z[1]
-    basis[0, 1] = z[0]
-    basis[0, 2] = -z[3]
-    basis[0, 3] = z[2]
-    basis[1, 0] = -z[2]
-    basis[1, 1] = z[3]
-    basis[1, 2] = z[0]
-    basis[1, 3] = -z[1]
-    basis[2, 0] = -z[3]
-    basis[2, 1] = -z[2]
-    basis[2, 2] = z[1]
-    basis[2, 3] = z[0]
+def measurement_basis(z: np.ndarray, E: np.ndarray, basis: np.ndarray) -> None:
+    """Orthonormal basis (rows) of the quaternion measurement z = q (H = [I₄ 0 0]) for the world
+    axes e_i = rows of E (e₃ vertical; NED: E = I gives N, E, D): rows 0–2 are [0, e_i] ⊗ z, the
+    directions in which z moves under a small world-frame rotation δθ about e_i (δz = ½[0, δθ] ⊗ z);
+    row 3 is z (the norm direction). In this basis the measurement covariance
+    R = Σ_i r_i u_i u_iᵀ is diagonal (docs/ekf.md)."""
+    # [0, N] ⊗ z = (−x, w, −z, y), [0, E] ⊗ z = (−y, z, w, −x), [0, D] ⊗ z = (−z, −y, x, w)
+    for i in range(3):
+        a = E[i, 0]
+        b = E[i, 1]
+        c = E[i, 2]
+        basis[i, 0] = -a * z[1] - b * z[2] - c * z[3]
+        basis[i, 1] = a * z[0] + b * z[3] - c * z[2]
+        basis[i, 2] = -a * z[3] + b * z[0] + c * z[1]
+        basis[i, 3] = a * z[2] - b * z[1] + c * z[0]
     for i in range(4):
         basis[3, i] = z[i]
 
 
-def measurement_covariance(z: np.ndarray, tilt_var: float, heading_var: float, norm_var: float) -> np.ndarray:
+def measurement_covariance(z: np.ndarray, tilt_var: float, heading_var: float, norm_var: float,
+                           E: np.ndarray | None = None) -> np.ndarray:
     """Dense R (4×4) of the accel+mag quaternion: ¼·Γ diag(σ²_tilt, σ²_tilt, σ²_head) Γᵀ + σ²_n z zᵀ,
-    where σ are the attitude errors (rad) about the world N, E (tilt) and D (heading) axes."""
+    where σ are the attitude errors (rad) about the world axes e₁, e₂ (tilt) and e₃ (heading)."""
     u = np.empty((4, 4))
-    measurement_basis(np.ascontiguousarray(z, dtype=np.float64), u)
+    E = np.eye(3) if E is None else np.ascontiguousarray(E, dtype=np.float64)
+    measurement_basis(np.ascontiguousarray(z, dtype=np.float64), E, u)
     r = np.array([tilt_var / 4.0, tilt_var / 4.0, heading_var / 4.0, norm_var])
     return u.T @ np.diag(r) @ u

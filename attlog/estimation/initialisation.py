@@ -23,6 +23,8 @@ class EkfInit:
     P0: np.ndarray  # (10, 10)
     g_ref: np.ndarray  # (3,) reference gravity direction (NED down, or the body's at start)
     m_ref: np.ndarray | None  # (3,) unit reference field direction, None without magnetometer
+    world_axes: np.ndarray  # (3, 3) rows e1, e2, e3 of the world frame, e3 = g_ref (NED: identity)
+    field_norm: float | None  # field strength at start (magnetometer units)
     still: StillPeriod | None
     bias_sigma0: np.ndarray  # (3,) rad/s
     inclination_deg: float | None  # of m_ref in NED, given or measured
@@ -41,10 +43,22 @@ def tilt_quaternion(g_dir_b: np.ndarray) -> np.ndarray:
     return quat_normalize(q)
 
 
+def world_axes(g_ref: np.ndarray) -> np.ndarray:
+    """Rows e1, e2, e3 of a right-handed world frame with e3 = g_ref (identity for NED down);
+    e1 is the start frame's x made horizontal (its y when x is vertical)."""
+    e3 = np.asarray(g_ref, dtype=float) / np.linalg.norm(g_ref)
+    for seed in (np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
+        e1 = seed - np.dot(seed, e3) * e3
+        if np.linalg.norm(e1) > 0.1:
+            break
+    e1 /= np.linalg.norm(e1)
+    return np.vstack([e1, np.cross(e3, e1), e3])
+
+
 def attitude_covariance(q: np.ndarray, sigma_world: np.ndarray) -> np.ndarray:
     """P_qq (4×4) for attitude errors σ (rad) about the world N, E, D axes: ¼ Σ σ_i² u_i u_iᵀ."""
     u = np.empty((4, 4))
-    measurement_basis(np.ascontiguousarray(q, dtype=np.float64), u)
+    measurement_basis(np.ascontiguousarray(q, dtype=np.float64), np.eye(3), u)
     return 0.25 * (u[:3].T * np.asarray(sigma_world) ** 2) @ u[:3]
 
 
@@ -110,4 +124,5 @@ def initialise(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig) -> Ek
     if config.online_calibration:
         P0[4:7, 4:7] = np.diag(bias_sigma**2)
         P0[7:10, 7:10] = np.eye(3) * config.init_scale_sigma**2
-    return EkfInit(x0, P0, g_ref, m_ref, still, bias_sigma, inclination, config.init)
+    field_norm = float(np.linalg.norm(m0)) if m0 is not None else None
+    return EkfInit(x0, P0, g_ref, m_ref, world_axes(g_ref), field_norm, still, bias_sigma, inclination, config.init)

@@ -1,5 +1,6 @@
 """The accel+mag measurement stream: each magnetometer sample paired with the IMU sample whose
-interval contains it, turned into a quaternion by a Wahba solver, and gated (paper §3)."""
+interval contains it, its directions, the Wahba quaternion, and the checks that decide whether
+the accelerometer (gate, paper §3) and the magnetometer (field norm) can be trusted."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -13,19 +14,31 @@ from .wahba import accel_mag_quaternion
 @dataclass(frozen=True)
 class AccelMagMeasurements:
     """Per magnetometer sample j: the IMU index k it attaches to (t_imu[k−1] < t_mag[j] ≤ t_imu[k]),
-    the accel+mag quaternion (NaN where invalid), validity and the accelerometer gate decision."""
+    the body gravity and field directions, the accel+mag quaternion (NaN where invalid), and
+    the decisions: valid (a quaternion could be formed), gated ((‖f‖ − g)² > ε²: accelerometer
+    not trusted), mag_disturbed (field norm off the reference: magnetometer not trusted)."""
 
     imu_index: np.ndarray  # (m,) int
     t: np.ndarray  # (m,) magnetometer times
+    g_dir_b: np.ndarray  # (m, 3) unit gravity direction in the body (−f/‖f‖), NaN where undefined
+    m_dir_b: np.ndarray  # (m, 3) unit field direction in the body
     q_nb: np.ndarray  # (m, 4)
-    valid: np.ndarray  # (m,) bool: the solver produced a quaternion
-    gated: np.ndarray  # (m,) bool: (‖f‖ − g)² > ε² (ignored by the EKF)
+    valid: np.ndarray  # (m,) bool
+    gated: np.ndarray  # (m,) bool
+    mag_disturbed: np.ndarray  # (m,) bool
 
 
 def attach_to_imu(t_imu: np.ndarray, t_mag: np.ndarray) -> np.ndarray:
     """Index of the IMU sample whose interval (t[k−1], t[k]] holds each magnetometer time; −1 past the end."""
     k = np.searchsorted(t_imu, t_mag, side="left")
     return np.where(k < t_imu.shape[0], k, -1)
+
+
+def _unit_rows(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = v / n
+    return np.where((n > 0) & np.isfinite(n), u, np.nan)
 
 
 def accel_mag_measurements(
@@ -37,16 +50,25 @@ def accel_mag_measurements(
     gravity: float,
     gate: float,
     method: str,
+    field_norm: float | None = None,
+    field_norm_tol: float = np.inf,
 ) -> AccelMagMeasurements:
-    """Accel+mag quaternions at every magnetometer sample (paper §2.2) and the gate (‖f‖ − g)² > ε²."""
+    """Accel+mag attitude at every magnetometer sample (paper §2.2), the gate (‖f‖ − g)² > ε²
+    (paper §3), and the field-norm check |‖m‖/field_norm − 1| > field_norm_tol."""
     k = attach_to_imu(imu.t, mag.t)
     keep = k >= 0
     k = k[keep]
     f = imu.f_b[k]
-    q, valid = accel_mag_quaternion(f, mag.m_b[keep], m_ref, method=method, g_ref_n=g_ref)
+    m = mag.m_b[keep]
+    q, valid = accel_mag_quaternion(f, m, m_ref, method=method, g_ref_n=g_ref)
     with np.errstate(invalid="ignore"):
         gated = (np.linalg.norm(f, axis=1) - gravity) ** 2 > gate**2
-    return AccelMagMeasurements(k, mag.t[keep], q, valid, gated & valid)
+        if field_norm is not None and np.isfinite(field_norm_tol):
+            disturbed = np.abs(np.linalg.norm(m, axis=1) / field_norm - 1.0) > field_norm_tol
+        else:
+            disturbed = np.zeros(k.shape[0], dtype=bool)
+    return AccelMagMeasurements(k, mag.t[keep], _unit_rows(-f), _unit_rows(m), q, valid,
+                                gated & valid, disturbed & valid)
 
 
 def accel_mag_track(meas: AccelMagMeasurements) -> AttitudeTrack:
