@@ -160,6 +160,7 @@ FLAG_INVALID_MEAS = 16  # a magnetometer sample arrived but no valid accel+mag q
 FLAG_TILT_REJECTED = 32  # the tilt innovation exceeded its gate: accelerometer not used
 FLAG_HEADING_REJECTED = 64  # the heading innovation exceeded its gate: magnetometer not used
 FLAG_MAG_DISTURBED = 128  # the field norm departed from the reference: magnetometer not used
+FLAG_REACQUIRED = 256  # innovations were rejected for too long: the measurement was trusted again
 
 
 @dataclass(frozen=True)
@@ -168,7 +169,7 @@ class EkfResult:
 
     q_nb (n, 4) unit, w ≥ 0; bias_b (n, 3) rad/s; scale_b (n, 3); sigma_att (n, 3) rad (1σ of
     the attitude error about the body axes); sigma_bias (n, 3) rad/s; sigma_scale (n, 3);
-    flags (n,) uint8 of FLAG_* bits; P_final (10, 10) covariance at the last sample.
+    flags (n,) uint16 of FLAG_* bits; P_final (10, 10) covariance at the last sample.
     """
 
     t: np.ndarray

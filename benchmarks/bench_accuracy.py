@@ -24,6 +24,8 @@ from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate  # noqa: E402
 
 
 def simulated(seeds: int, config) -> None:
+    if seeds < 1:
+        return
     print("simulated paper-flight, 300 s, 100 Hz IMU, 20 Hz magnetometer (RMS over the whole flight)")
     print(f"{'seed':>4} {'source':>10} {'tilt °':>8} {'heading °':>10}   bias err °/s (x y z)     scale err % (x y z)")
     cfg = config.updated(declination_deg=DEFAULT_DECLINATION_DEG)

@@ -66,7 +66,7 @@ def main() -> None:
     m_ref_h = init.m_ref - np.dot(init.m_ref, init.world_axes[2]) * init.world_axes[2]
     m_ref_h /= np.linalg.norm(m_ref_h)
     params = kernel_params(cfg, 1.0 / args.rate, float(len(mag)) / args.duration)
-    outs = (np.empty((n, 10)), np.empty((n, 9)), np.empty(n, np.uint8), np.empty(n))
+    outs = (np.empty((n, 10)), np.empty((n, 9)), np.empty(n, np.uint16), np.empty(n))
     for _ in range(args.repeat):
         t0 = time.perf_counter()
         run_ekf(imu, mag)

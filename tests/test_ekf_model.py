@@ -101,7 +101,7 @@ def test_kernel_step_matches_reference(with_meas):
             code[1] = kern.MC_TILT | kern.MC_HEADING
         # run sample 0 (time origin, norm update only) separately so that sample 1 is one clean step
         xk, Pk = x.copy(), P.copy()
-        outs = (np.empty((1, 10)), np.empty((1, 9)), np.empty(1, np.uint8), np.empty(1))
+        outs = (np.empty((1, 10)), np.empty((1, 9)), np.empty(1, np.uint16), np.empty(1))
         nan3 = np.full((1, 3), np.nan)
         t_prev = kern.ekf_loop(t[1:], om[1:], mq[1:], nan3, nan3, code[1:], xk, Pk, 0.0, params, True,
                                False, np.eye(3), np.array([1.0, 0, 0]), *outs)

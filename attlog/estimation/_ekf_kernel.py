@@ -12,6 +12,7 @@ from ..types import (
     FLAG_INVALID_MEAS,
     FLAG_MAG_DISTURBED,
     FLAG_MAG_USED,
+    FLAG_REACQUIRED,
     FLAG_SKIPPED,
     FLAG_TILT_REJECTED,
 )
@@ -30,7 +31,9 @@ P_MAX_DT = 10  # longest step propagated (s); longer is a gap
 P_GAP_RATE = 11  # attitude variance rate added over a gap ((rad/s)²)
 P_TILT_GATE = 12  # tilt innovation gate (rad, widened by 3σ of P); inf disables
 P_HEAD_GATE = 13  # heading innovation gate (rad, widened by 3σ of P); inf disables
-N_PARAMS = 14
+P_REACQUIRE = 14  # after this long (s) of rejected innovations, trust the measurement again
+P_CALM_RATE = 15  # body rate (rad/s) below which re-acquiring is allowed
+N_PARAMS = 16
 
 # Bits of the per-IMU-sample measurement code handed to the kernel.
 MC_TILT = 1  # an accelerometer direction that passed the gate (tilt measurable)
@@ -97,6 +100,15 @@ def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndar
         for k in range(3):
             P[4 + k, 4 + k] += params[P_BIAS_RW] * dt
             P[7 + k, 7 + k] += params[P_SCALE_RW] * dt
+
+
+@njit(cache=True)
+def inflate_attitude(P: np.ndarray, basis: np.ndarray, r0: int, r1: int, angle_var: float) -> None:
+    """P_qq += ¼·angle_var·Σ_r u_r u_rᵀ over basis rows r0..r1−1 (attitude variance about those axes)."""
+    for r in range(r0, r1):
+        for i in range(4):
+            for j in range(4):
+                P[i, j] += 0.25 * angle_var * basis[r, i] * basis[r, j]
 
 
 @njit(cache=True)
@@ -212,6 +224,10 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
     max_dt = params[P_MAX_DT]
     tilt_gate = params[P_TILT_GATE]
     head_gate = params[P_HEAD_GATE]
+    reacquire = params[P_REACQUIRE]
+    calm_rate2 = params[P_CALM_RATE] ** 2
+    tilt_rejected_since = np.inf
+    head_rejected_since = np.inf
     for k in range(n):
         flags = 0
         finite = True
@@ -233,10 +249,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
                 if var > 1.0:
                     var = 1.0
                 measurement_basis(x[0:4], E, basis)
-                for i in range(4):
-                    for j in range(4):
-                        P[i, j] += 0.25 * var * (basis[0, i] * basis[0, j] + basis[1, i] * basis[1, j]
-                                                 + basis[2, i] * basis[2, j])
+                inflate_attitude(P, basis, 0, 3, var)
                 t_prev = t[k]
             else:
                 predict_blocks(x, omega_m[k], dt, x_new, A, G, omega, dq, jac)
@@ -282,6 +295,8 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
                     use_row[i] = True
                 have = True
         if have:
+            # re-acquiring is allowed only while the body turns slowly
+            calm = (omega_m[k, 0] - x[4]) ** 2 + (omega_m[k, 1] - x[5]) ** 2 + (omega_m[k, 2] - x[6]) ** 2 < calm_rate2
             measurement_basis(z, E, basis)
             # innovation gates on the world-frame rotation angles (2·basis·(z − q)), widened by 3σ of P
             for r in range(4):
@@ -293,15 +308,37 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
                     for j in range(4):
                         v += basis[r, i] * P[i, j] * basis[r, j]
                 sig_p[r] = 2.0 * np.sqrt(max(v, 0.0))
+            # a measurement rejected for longer than `reacquire` means the prediction, not the
+            # measurement, is lost: widen P along the rejected directions and take it
             if use_row[0]:
                 ang = 2.0 * np.sqrt(innov[0] * innov[0] + innov[1] * innov[1])
                 if ang > tilt_gate + 3.0 * np.sqrt(sig_p[0] * sig_p[0] + sig_p[1] * sig_p[1]):
-                    use_row[0] = False
-                    use_row[1] = False
-                    flags |= FLAG_TILT_REJECTED
-            if use_row[2] and abs(2.0 * innov[2]) > head_gate + 3.0 * sig_p[2]:
-                use_row[2] = False
-                flags |= FLAG_HEADING_REJECTED
+                    if tilt_rejected_since == np.inf:
+                        tilt_rejected_since = t[k]
+                    if t[k] - tilt_rejected_since > reacquire and calm:
+                        inflate_attitude(P, basis, 0, 2, ang * ang)
+                        flags |= FLAG_REACQUIRED
+                        tilt_rejected_since = np.inf
+                    else:
+                        use_row[0] = False
+                        use_row[1] = False
+                        flags |= FLAG_TILT_REJECTED
+                else:
+                    tilt_rejected_since = np.inf
+            if use_row[2]:
+                ang = abs(2.0 * innov[2])
+                if ang > head_gate + 3.0 * sig_p[2]:
+                    if head_rejected_since == np.inf:
+                        head_rejected_since = t[k]
+                    if t[k] - head_rejected_since > reacquire and calm:
+                        inflate_attitude(P, basis, 2, 3, ang * ang)
+                        flags |= FLAG_REACQUIRED
+                        head_rejected_since = np.inf
+                    else:
+                        use_row[2] = False
+                        flags |= FLAG_HEADING_REJECTED
+                else:
+                    head_rejected_since = np.inf
             if not decoupled and not (use_row[0] and use_row[2]):
                 for r in range(4):
                     use_row[r] = False  # the paper's quaternion is used whole or not at all

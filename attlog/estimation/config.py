@@ -30,11 +30,14 @@ class EkfConfig:
     Innovation gates: a tilt / heading correction larger than tilt_gate_deg / heading_gate_deg
     (plus 3σ of the prediction) is rejected; field_norm_tol rejects the magnetometer when
     |‖m‖/‖m₀‖ − 1| exceeds it (‖m₀‖ the field strength at start-up). inf disables each.
+    After reacquire_s of rejected innovations the prediction is taken to be lost: the attitude
+    variance is widened along the rejected axes and the measurement is used again, but only
+    while the body turns slower than reacquire_max_rate_dps.
     """
 
     gyro_noise_dps_rthz: tuple[float, float, float] = (0.05, 0.05, 0.05)
     bias_rw_dps_rts: float = 0.002
-    scale_rw_rts: float = 1e-4
+    scale_rw_rts: float = 1e-5
     tilt_noise_deg_rthz: float = 0.5
     heading_noise_deg_rthz: float = 2.0
     accel_gate_mps2: float = 0.5
@@ -48,7 +51,7 @@ class EkfConfig:
     init_heading_sigma_deg: float = 5.0
     init_bias_sigma_dps: float = 0.05
     no_still_bias_sigma_dps: float = 1.0
-    init_scale_sigma: float = 0.03
+    init_scale_sigma: float = 0.02
     norm_obs_sigma: float = 1e-4
     norm_rw_sigma: float = 1e-5
     meas_norm_sigma: float = 1e-2
@@ -60,6 +63,8 @@ class EkfConfig:
     tilt_gate_deg: float = 5.0
     heading_gate_deg: float = 10.0
     field_norm_tol: float = 0.1
+    reacquire_s: float = float("inf")
+    reacquire_max_rate_dps: float = 10.0
 
     def __post_init__(self) -> None:
         g = self.gyro_noise_dps_rthz
@@ -84,7 +89,8 @@ class EkfConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("bias_rw_dps_rts", "scale_rw_rts", "norm_rw_sigma", "gap_rate_dps", "still_min_s",
-                     "tilt_gate_deg", "heading_gate_deg", "field_norm_tol"):
+                     "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "reacquire_s",
+                     "reacquire_max_rate_dps"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if any(not v > 0 for v in self.gyro_noise_dps_rthz):

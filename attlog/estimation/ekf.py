@@ -40,6 +40,8 @@ def kernel_params(config: EkfConfig, dt_median: float, update_rate_hz: float) ->
     p[kern.P_GAP_RATE] = np.radians(config.gap_rate_dps) ** 2
     p[kern.P_TILT_GATE] = np.radians(config.tilt_gate_deg)
     p[kern.P_HEAD_GATE] = np.radians(config.heading_gate_deg)
+    p[kern.P_REACQUIRE] = config.reacquire_s
+    p[kern.P_CALM_RATE] = np.radians(config.reacquire_max_rate_dps)
     return p
 
 
@@ -95,7 +97,7 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     P = init.P0.astype(np.float64).copy()
     out_x = np.empty((n, 10))
     out_sigma = np.empty((n, 9))
-    out_flags = np.empty(n, dtype=np.uint8)
+    out_flags = np.empty(n, dtype=np.uint16)
     out_nis = np.empty(n)
     E = init.world_axes
     m_ref_h = np.zeros(3)
