@@ -11,7 +11,7 @@ import numpy as np
 from . import __version__
 from .conventions import QUATERNION_CONVENTION
 from .estimation.config import EkfConfig
-from .estimation.ekf import EkfRun, run_ekf
+from .estimation.ekf import EkfRun, nominal_step, run_ekf
 from .estimation.gyro_integration import integrate_gyro
 from .estimation.measurements import accel_mag_track
 from .simulation.simulate import Truth
@@ -66,9 +66,8 @@ def estimate(log: ImuLog, config: EkfConfig | None = None) -> Estimate:
     config = config or EkfConfig()
     ekf = run_ekf(log.imu, log.mag, config)
     x0 = ekf.init.x0
-    dts = np.diff(log.imu.t)
-    max_dt = config.max_dt_factor * float(np.median(dts)) if dts.size else np.inf
-    gyro = integrate_gyro(log.imu, x0[:4], x0[4:7], x0[7:10], max_dt=max_dt)
+    gyro = integrate_gyro(log.imu, x0[:4], x0[4:7], x0[7:10],
+                          max_dt=config.max_dt_factor * nominal_step(log.imu.t))
     am = accel_mag_track(ekf.measurements) if ekf.measurements is not None else None
     return Estimate(log, config, ekf, gyro, am)
 

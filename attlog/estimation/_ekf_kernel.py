@@ -47,14 +47,24 @@ MC_MAG_DISTURBED = 16  # the field norm departed from the reference: heading not
 def scalar_update(x: np.ndarray, P: np.ndarray, h: np.ndarray, innov: float, r: float,
                   u: np.ndarray, K: np.ndarray) -> float:
     """Scalar measurement on the q block (row h, 4 entries), Joseph form
-    P⁺ = (I − K hᵀ) P (I − K hᵀ)ᵀ + r K Kᵀ expanded for rank one; returns the NIS ν²/S."""
+    P⁺ = (I − K hᵀ) P (I − K hᵀ)ᵀ + r K Kᵀ expanded for rank one; returns the NIS ν²/S.
+    Corrections of the bias and scale states are limited to 3σ per update."""
     for i in range(N_STATE):
         u[i] = P[i, 0] * h[0] + P[i, 1] * h[1] + P[i, 2] * h[2] + P[i, 3] * h[3]
     s0 = u[0] * h[0] + u[1] * h[1] + u[2] * h[2] + u[3] * h[3]
     S = s0 + r
     for i in range(N_STATE):
         K[i] = u[i] / S
-        x[i] += K[i] * innov
+        dx = K[i] * innov
+        if i >= 4:
+            # a calibration state never jumps by more than 3σ in one update: an innovation that
+            # large means the linearisation failed (e.g. after a long outage), not new information
+            lim = 3.0 * np.sqrt(max(P[i, i], 0.0))
+            if dx > lim:
+                dx = lim
+            elif dx < -lim:
+                dx = -lim
+        x[i] += dx
     for i in range(N_STATE):
         for j in range(i, N_STATE):
             v = P[i, j] - K[i] * u[j] - u[i] * K[j] + S * K[i] * K[j]

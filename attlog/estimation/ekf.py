@@ -24,6 +24,14 @@ class EkfRun:
     update_rate_hz: float  # magnetometer update rate the measurement noise was scaled with
 
 
+def nominal_step(t: np.ndarray) -> float:
+    """The IMU's nominal sample step: the larger of the median and the mean step, so that a log
+    with bursty (host-side) timestamps is not read as full of gaps."""
+    if t.shape[0] < 2:
+        return 1.0
+    return max(float(np.median(np.diff(t))), float(t[-1] - t[0]) / (t.shape[0] - 1))
+
+
 def kernel_params(config: EkfConfig, dt_median: float, update_rate_hz: float) -> np.ndarray:
     """Settings in the units of the kernel (docs/ekf.md §Noise): densities² in rad²/s, variances in rad²."""
     p = np.empty(kern.N_PARAMS)
@@ -36,7 +44,7 @@ def kernel_params(config: EkfConfig, dt_median: float, update_rate_hz: float) ->
     p[kern.P_TILT] = np.radians(config.tilt_noise_deg_rthz) ** 2 * update_rate_hz
     p[kern.P_HEADING] = np.radians(config.heading_noise_deg_rthz) ** 2 * update_rate_hz
     p[kern.P_MEAS_NORM] = config.meas_norm_sigma**2
-    p[kern.P_MAX_DT] = config.max_dt_factor * dt_median
+    p[kern.P_MAX_DT] = config.max_dt_factor * dt_median  # a longer step is a gap
     p[kern.P_GAP_RATE] = np.radians(config.gap_rate_dps) ** 2
     p[kern.P_TILT_GATE] = np.radians(config.tilt_gate_deg)
     p[kern.P_HEAD_GATE] = np.radians(config.heading_gate_deg)
@@ -90,9 +98,7 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
         span = mag.t[-1] - mag.t[0]
         rate = (len(mag) - 1) / span if span > 0 else 1.0
     meas_q, g_dir, m_dir, code = measurement_inputs(n, meas)
-    dts = np.diff(imu.t)
-    dt_median = float(np.median(dts)) if dts.size else 1.0
-    params = kernel_params(config, dt_median, max(rate, 1e-9))
+    params = kernel_params(config, nominal_step(imu.t), max(rate, 1e-9))
     x = init.x0.astype(np.float64).copy()
     P = init.P0.astype(np.float64).copy()
     out_x = np.empty((n, 10))

@@ -1,0 +1,55 @@
+"""attlog on the real recordings of ../shared/data (skipped where that folder is absent)."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from attlog.io.csv_log import read_csv_log
+from attlog.pipeline import estimate, summarize
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from broad import score_trial  # noqa: E402
+
+# Gyro bias of the consumer board at rest, as its README states (°/s).
+CONSUMER_BIAS_DPS = np.array([-4.5, 0.0, 1.1])
+
+
+@pytest.mark.parametrize("name", ["unmoved-with-x-pointing-forward", "full-sphere",
+                                  "rotate-ccw-around-z-pointing-up", "roll-and-tilt-at-45-90"])
+def test_consumer_board_bias_found_and_output_finite(shared_data, name):
+    log = read_csv_log(shared_data / "consumer-imu" / f"{name}.csv.gz")
+    est = estimate(log)
+    r = est.ekf.result
+    assert np.all(np.isfinite(r.q_nb)) and np.all(np.isfinite(r.bias_b))
+    s = summarize(est, name)
+    # from the still start where there is one, from online calibration otherwise
+    np.testing.assert_allclose(s.bias_dps, CONSUMER_BIAS_DPS, atol=0.6)
+    assert np.all(np.abs(np.array(s.scale) - 1) < 0.1)
+
+
+def test_consumer_still_log_is_detected_as_still(shared_data):
+    log = read_csv_log(shared_data / "consumer-imu" / "unmoved-with-x-pointing-forward.csv.gz")
+    est = estimate(log)
+    assert est.ekf.init.still is not None
+    assert est.ekf.init.still.duration > 100.0
+
+
+# Floors on the undisturbed BROAD trials (total RMSE, °, movement rows): regressions, not targets.
+BROAD_FLOORS = {
+    "01_undisturbed_slow_rotation_A": 4.0,
+    "06_undisturbed_fast_rotation_A": 4.0,
+    "10_undisturbed_slow_translation_A": 4.0,
+    "15_undisturbed_fast_translation_A": 4.0,
+}
+
+
+@pytest.mark.parametrize("trial", sorted(BROAD_FLOORS))
+def test_broad_undisturbed_trials(shared_data, trial):
+    path = shared_data / "broad-dev" / f"{trial}.csv.gz"
+    log = read_csv_log(path)
+    est = estimate(log)
+    score = score_trial(path, est.ekf.result.q_nb, est.ekf.result.t, log)
+    assert score.total < BROAD_FLOORS[trial], score
