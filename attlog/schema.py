@@ -34,7 +34,9 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("mag_used", "0/1", "an accel+mag quaternion corrected the state at this sample"),
     ("gated", "0/1", "a magnetometer sample arrived but the accelerometer gate rejected it"),
     ("skipped", "0/1", "sample not used (non-finite values, bad time step or gap): state held"),
-    ("flags", "bits", "1 mag used, 2 gated, 4 non-finite sample, 8 bad time step/gap, 16 invalid accel+mag"),
+    ("flags", "bits", "1 mag used, 2 gated, 4 non-finite sample, 8 bad time step/gap, 16 invalid accel+mag, "
+                      "32 tilt innovation rejected, 64 heading innovation rejected, 128 field disturbed, "
+                      "256 re-acquired"),
     ("gyro_roll_deg", "°", "gyro-only integration roll"),
     ("gyro_pitch_deg", "°", "gyro-only integration pitch"),
     ("gyro_yaw_deg", "°", "gyro-only integration yaw"),

@@ -74,6 +74,17 @@ class EkfConfig:
             raise ValueError("gyro_noise_dps_rthz needs 1 or 3 values")
         else:
             object.__setattr__(self, "gyro_noise_dps_rthz", tuple(float(v) for v in g))
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "gyro_noise_dps_rthz":
+                continue
+            if f.type in ("bool",) and not isinstance(value, bool):
+                raise ValueError(f"{f.name} must be true or false, got {value!r}")
+            if f.type == "str" and not isinstance(value, str):
+                raise ValueError(f"{f.name} must be a string, got {value!r}")
+            if f.type in ("float", "float | None") and value is not None and (
+                    isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise ValueError(f"{f.name} must be a number, got {value!r}")
         if self.init not in ("ned", "relative"):
             raise ValueError(f"init must be 'ned' or 'relative', got {self.init!r}")
         if self.measurement_model not in MEASUREMENT_MODELS:

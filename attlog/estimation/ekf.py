@@ -20,7 +20,7 @@ class EkfRun:
     result: EkfResult
     init: EkfInit
     measurements: AccelMagMeasurements | None
-    nis: np.ndarray  # (n,) NIS of the accel+mag update (4 dof), NaN where none
+    nis: np.ndarray  # (n,) NIS of the accel+mag rows applied (1–4 dof), NaN where none
     update_rate_hz: float  # magnetometer update rate the measurement noise was scaled with
 
 
@@ -95,8 +95,9 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
         meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=config.gravity_mps2,
                                       gate=config.accel_gate_mps2, method=config.wahba_method,
                                       field_norm=init.field_norm, field_norm_tol=config.field_norm_tol)
-        span = mag.t[-1] - mag.t[0]
-        rate = (len(mag) - 1) / span if span > 0 else 1.0
+        # the rate of updates the filter actually gets: one per IMU interval holding a sample
+        span = imu.t[-1] - imu.t[0]
+        rate = np.unique(meas.imu_index).size / span if span > 0 else 1.0
     meas_q, g_dir, m_dir, code = measurement_inputs(n, meas)
     params = kernel_params(config, nominal_step(imu.t), max(rate, 1e-9))
     x = init.x0.astype(np.float64).copy()

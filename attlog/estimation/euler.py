@@ -14,7 +14,7 @@ _LOCK = 1e-9
 
 
 def quat_to_euler(q_nb: np.ndarray) -> np.ndarray:
-    """(..., 3) [roll φ, pitch θ, yaw ψ] in rad from unit quaternions; yaw in (−π, π]."""
+    """(..., 3) [roll φ, pitch θ, yaw ψ] in rad from unit quaternions; roll and yaw in (−π, π]."""
     q = np.asarray(q_nb, dtype=float)
     w, x, y, z = np.moveaxis(q, -1, 0)
     c20 = 2.0 * (x * z - w * y)  # = −sin θ
@@ -34,6 +34,7 @@ def quat_to_euler(q_nb: np.ndarray) -> np.ndarray:
         roll = np.where(lock, 0.0, roll)
         yaw = np.where(lock, np.arctan2(-c01, c11), yaw)
     yaw = np.where(yaw <= -np.pi, yaw + 2 * np.pi, yaw)
+    roll = np.where(roll <= -np.pi, roll + 2 * np.pi, roll)
     return np.stack([roll, pitch, yaw], axis=-1)
 
 

@@ -88,6 +88,8 @@ def initialise(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig) -> Ek
     if still is not None:
         bias0, bias_sd = gyro_bias_from_still(imu.omega_b, still)
         bias_sigma = np.maximum(bias_sd, np.radians(config.init_bias_sigma_dps))
+        if not np.all(np.isfinite(bias_sigma)):
+            bias0, bias_sigma = np.zeros(3), np.full(3, np.radians(config.no_still_bias_sigma_dps))
     else:
         bias0 = np.zeros(3)
         bias_sigma = np.full(3, np.radians(config.no_still_bias_sigma_dps))
