@@ -107,10 +107,15 @@ class AttitudeTrack:
 
 @dataclass(frozen=True)
 class ReadReport:
-    """What a reader kept and what it skipped, with counts per reason."""
+    """What a reader kept and what it skipped, with counts per reason.
+
+    rows: records (lines, frames, messages) seen; skipped: reason → count of records dropped
+    (or bytes, for reasons that say so, e.g. "bytes skipped"); counts: other tallies a reader
+    reports (frames per type, clock wraps, ...) that are not losses."""
 
     rows: int = 0
     skipped: dict[str, int] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
 
     @property
     def total_skipped(self) -> int:
@@ -185,3 +190,34 @@ class EkfResult:
 
     def __len__(self) -> int:
         return self.t.shape[0]
+
+
+@dataclass(frozen=True)
+class RawImuLog:
+    """Sensor readings before calibration, in the units the device sent (ADC counts for the
+    paper's board): the only way to SI is a sensor model (attlog.calibration.models).
+
+    imu_t (n,) s, gyro (n, 3), accel (n, 3) raw; mag_t (m,) s, mag (m, 3) raw; events: marker
+    frames as (t, code, text) tuples; meta and report as for ImuLog."""
+
+    imu_t: np.ndarray
+    gyro: np.ndarray
+    accel: np.ndarray
+    mag_t: np.ndarray
+    mag: np.ndarray
+    meta: LogMeta = field(default_factory=LogMeta)
+    report: ReadReport = field(default_factory=ReadReport)
+    events: tuple[tuple[float, int, str], ...] = ()
+
+    def __post_init__(self) -> None:
+        t = _as_f64("imu_t", self.imu_t, None)
+        g = _as_f64("gyro", self.gyro, 3)
+        a = _as_f64("accel", self.accel, 3)
+        if g.shape[0] != a.shape[0]:
+            raise ValueError("gyro and accel must have the same number of samples")
+        _check_time("RawImuLog.imu_t", t, g.shape[0])
+        mt = _as_f64("mag_t", self.mag_t, None)
+        m = _as_f64("mag", self.mag, 3)
+        _check_time("RawImuLog.mag_t", mt, m.shape[0])
+        for name, arr in (("imu_t", t), ("gyro", g), ("accel", a), ("mag_t", mt), ("mag", m)):
+            object.__setattr__(self, name, arr)
