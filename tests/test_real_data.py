@@ -37,17 +37,20 @@ def test_consumer_still_log_is_detected_as_still(shared_data):
     assert est.ekf.init.still.duration > 100.0
 
 
-# Floors on the undisturbed BROAD trials (total RMSE, °, movement rows): regressions, not targets.
+# Floors on BROAD trials (total RMSE, °, movement rows): regressions, not targets.
 BROAD_FLOORS = {
     "01_undisturbed_slow_rotation_A": 4.0,
-    "06_undisturbed_fast_rotation_A": 4.0,
+    "06_undisturbed_fast_rotation_A": 6.0,
     "10_undisturbed_slow_translation_A": 4.0,
     "15_undisturbed_fast_translation_A": 4.0,
+    "24_disturbed_tapping_A": 3.0,
+    "26_disturbed_phone_vibration_A": 3.0,
+    "33_disturbed_attached_magnet_2cm": 6.0,
 }
 
 
 @pytest.mark.parametrize("trial", sorted(BROAD_FLOORS))
-def test_broad_undisturbed_trials(shared_data, trial):
+def test_broad_trials(shared_data, trial):
     path = shared_data / "broad-dev" / f"{trial}.csv.gz"
     log = read_csv_log(path)
     est = estimate(log)

@@ -154,8 +154,8 @@ def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_
                           E: np.ndarray, m_ref_h: np.ndarray, v: np.ndarray, tmp: np.ndarray, z: np.ndarray) -> bool:
     """Tilt/heading-decoupled accel+mag quaternion (docs/ekf.md): z = exp(δθ_h) ⊗ exp(δθ_t) ⊗ q̂, with
     δθ_t the world rotation taking the measured gravity direction C(q̂)·g_b onto the vertical e₃ and
-    δθ_h the rotation about e₃ taking the horizontal part of the (tilt-corrected) field onto the
-    reference's. The magnetometer can only turn the estimate about the vertical; the accelerometer
+    δθ_h the rotation about e₃ taking the horizontal part of the field seen with the predicted
+    attitude, C(q̂)·m_b, onto the reference's. The magnetometer can only turn the estimate about the vertical; the accelerometer
     only tilts it. Returns False when the heading is undefined (field along the vertical)."""
     for i in range(4):
         z[i] = qn[i]
@@ -173,7 +173,7 @@ def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_
                 tmp[i] = z[i]
             apply_world_rotation(ax * k, ay * k, az * k, tmp, z)
     if use_heading:
-        rotate_into(z, m_b, v)
+        rotate_into(qn, m_b, v)  # the predicted tilt, so that accelerometer errors stay out of heading
         up = v[0] * E[2, 0] + v[1] * E[2, 1] + v[2] * E[2, 2]
         hx = v[0] - up * E[2, 0]
         hy = v[1] - up * E[2, 1]

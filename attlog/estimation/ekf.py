@@ -9,7 +9,8 @@ from ..types import EkfResult, ImuSamples, MagSamples
 from . import _ekf_kernel as kern
 from .config import EkfConfig
 from .initialisation import EkfInit, initialise
-from .measurements import AccelMagMeasurements, accel_mag_measurements
+from .gyro_integration import integrate_gyro
+from .measurements import AccelMagMeasurements, accel_mag_measurements, lowpass_in_world
 from .quaternion import quat_positive
 
 
@@ -92,9 +93,15 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     meas = None
     rate = 0.0
     if mag is not None and len(mag) >= 1 and init.m_ref is not None:
+        f_b = None
+        if config.accel_lowpass_s > 0:
+            x0 = init.x0
+            q_gyro = integrate_gyro(imu, x0[:4], x0[4:7], x0[7:10]).q_nb
+            f_b = lowpass_in_world(imu.t, imu.f_b, q_gyro, config.accel_lowpass_s)
         meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=config.gravity_mps2,
                                       gate=config.accel_gate_mps2, method=config.wahba_method,
-                                      field_norm=init.field_norm, field_norm_tol=config.field_norm_tol)
+                                      field_norm=init.field_norm, field_norm_tol=config.field_norm_tol,
+                                      f_b=f_b)
         # the rate of updates the filter actually gets: one per IMU interval holding a sample
         span = imu.t[-1] - imu.t[0]
         rate = np.unique(meas.imu_index).size / span if span > 0 else 1.0
