@@ -1,19 +1,77 @@
 """The `attlog` command line: parse, lazy-import, call one documented function, print, exit code.
 
-Exit codes: 0 ok, 1 no useful output (one `attlog: error: …` line on stderr), 2 usage,
-130 interrupted.
+Exit codes: 0 ok, 1 no useful output (one `attlog: error: …` line on stderr), 2 usage
+(one `attlog: error: …` line naming the option), 130 interrupted. Results go to stdout,
+diagnostics (warnings, errors, and the summary when the table itself goes to stdout) to stderr.
+
+Every command body runs inside :func:`error_boundary`; usage errors are turned into one line by
+:class:`AttlogGroup`. Neither ever lets a traceback through (set ``ATTLOG_DEBUG=1`` to see the
+traceback of an unexpected internal error).
 """
 from __future__ import annotations
 
 import functools
 import json
+import math
+import os
 import sys
 from pathlib import Path
 from typing import Annotated, Any, Callable, Optional
 
 import typer
+from typer.core import TyperGroup
+
+#: Output tables `attlog run` writes, by name ending ('-' is CSV on stdout).
+RUN_OUTPUT_SUFFIXES = (".csv", ".csv.gz", ".parquet")
+#: Logs `attlog simulate` writes.
+SIM_OUTPUT_SUFFIXES = (".csv", ".csv.gz")
+PLOT_FORMATS = ("png", "svg", "pdf")
+INIT_MODES = ("ned", "relative")
+#: `attlog simulate` keeps the whole flight in memory (~0.5 kB per sample).
+MAX_SIM_SAMPLES = 2_000_000
+
+
+def _err(msg: str) -> None:
+    typer.echo(msg, err=True)
+
+
+def _one_line(exc: BaseException) -> str:
+    """An exception's message on one line (never empty)."""
+    text = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+    return text or type(exc).__name__
+
+
+class AttlogGroup(TyperGroup):
+    """Typer's group with usage errors as one `attlog: error: …` line (exit 2) instead of a
+    boxed panel, and the exit code of the command passed through."""
+
+    def main(self, args: Any = None, prog_name: Optional[str] = None, complete_var: Optional[str] = None,
+             standalone_mode: bool = True, **extra: Any) -> Any:
+        from typer._click import exceptions as click_exc
+        from typer.exceptions import Abort
+
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except click_exc.NoArgsIsHelpError as exc:  # bare `attlog`: the help text
+            exc.show()
+            sys.exit(exc.exit_code)
+        except click_exc.UsageError as exc:
+            hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+            _err(f"attlog: error: {_one_line(Exception(exc.format_message()))}{hint}")
+            sys.exit(exc.exit_code)
+        except click_exc.ClickException as exc:
+            _err(f"attlog: error: {_one_line(Exception(exc.format_message()))}")
+            sys.exit(exc.exit_code)
+        except Abort:
+            _err("attlog: interrupted")
+            sys.exit(130)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
 
 app = typer.Typer(
+    cls=AttlogGroup,
     add_completion=False,
     no_args_is_help=True,
     help="Attitude from low-cost IMU logs: quaternion EKF with online gyro calibration.",
@@ -21,25 +79,58 @@ app = typer.Typer(
 )
 
 
-def _err(msg: str) -> None:
-    typer.echo(msg, err=True)
+def _silence_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so that the exit flush cannot fail again."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        return  # not a real file (tests)
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, fd)
+        os.close(devnull)
+    except OSError:
+        pass
 
 
 def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """The single error boundary: AttlogError and OS errors become one line and exit 1."""
+    """The single error boundary: AttlogError, OS and value errors become one line and exit 1;
+    KeyboardInterrupt exits 130; anything unexpected is reported as an internal error (one line,
+    exit 1; ATTLOG_DEBUG=1 re-raises it). Usage errors (click exceptions) pass through."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from typer._click.exceptions import ClickException
+        from typer.exceptions import Abort, Exit
+
         from .errors import AttlogError
 
         try:
             return fn(*args, **kwargs)
-        except (AttlogError, OSError, ValueError) as exc:
-            _err(f"attlog: error: {exc}")
-            raise typer.Exit(1) from None
+        except (ClickException, Exit, Abort):
+            raise
         except KeyboardInterrupt:
             _err("attlog: interrupted")
             raise typer.Exit(130) from None
+        except BrokenPipeError:
+            _silence_stdout()  # the reader went away (`attlog run x -o - | head`)
+            raise typer.Exit(1) from None
+        except (AttlogError, ValueError) as exc:
+            _err(f"attlog: error: {_one_line(exc)}")
+            raise typer.Exit(1) from None
+        except OSError as exc:
+            where = f"{exc.filename}: " if exc.filename else ""
+            _err(f"attlog: error: {where}{exc.strerror or _one_line(exc)}")
+            raise typer.Exit(1) from None
+        except MemoryError:
+            _err("attlog: error: out of memory")
+            raise typer.Exit(1) from None
+        except Exception as exc:  # noqa: BLE001 - the promise is: never a traceback
+            if os.environ.get("ATTLOG_DEBUG"):
+                raise
+            _err(f"attlog: error: internal error ({type(exc).__name__}: {_one_line(exc)}); "
+                 "please report it (ATTLOG_DEBUG=1 shows the traceback)")
+            raise typer.Exit(1) from None
 
     return wrapper
 
@@ -50,45 +141,160 @@ def _load_config(path: Optional[Path]) -> Any:
     return load_config(path)
 
 
+# ------------------------------------------------------------------------------------------
+# Checks done before any work, so that a bad path fails in a second, not after the EKF
+# ------------------------------------------------------------------------------------------
+
+
+def _check_suffix(value: str, allowed: tuple[str, ...], option: str) -> None:
+    if not any(value.endswith(s) for s in allowed):
+        raise typer.BadParameter(f"{value!r} must end in {', '.join(allowed)}", param_hint=option)
+
+
+def _check_can_create(path: Path) -> None:
+    """Raise AttlogError unless a file could be created at `path` (parents may be missing)."""
+    from .errors import AttlogError
+
+    if path.is_dir():
+        raise AttlogError(f"cannot write {path}: it is a directory")
+    anc = path.parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if anc.exists() and not anc.is_dir():
+        raise AttlogError(f"cannot write {path}: {anc} is not a directory")
+    if anc.is_dir() and not os.access(anc, os.W_OK | os.X_OK):
+        raise AttlogError(f"cannot write {path}: no write permission in {anc}")
+
+
+def _same_path(a: Path, b: Path) -> bool:
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return a.resolve() == b.resolve()
+
+
+def _check_plot_dir(d: Path) -> None:
+    from .errors import AttlogError
+
+    try:
+        _check_can_create(d / "plot")
+    except AttlogError as exc:
+        raise AttlogError(f"cannot write plots to {d}: {str(exc).split(': ', 1)[-1]}") from None
+
+
+def _check_degrees(name: str, value: Optional[float], option: str) -> None:
+    from .config_file import check_setting
+    from .errors import ConfigError
+
+    if value is None:
+        return
+    try:
+        check_setting(name, value)
+    except ConfigError as exc:
+        raise typer.BadParameter(str(exc).split(": ", 1)[-1], param_hint=option) from None
+
+
+# ------------------------------------------------------------------------------------------
+# attlog run
+# ------------------------------------------------------------------------------------------
+
+
 @app.command()
 @error_boundary
 def run(
     log: Annotated[str, typer.Argument(help="Input log (.csv, .csv.gz); '-' reads CSV from stdin.")],
-    output: Annotated[Optional[str], typer.Option("-o", "--output", help="Output .csv, .csv.gz or .parquet; '-' for CSV on stdout. Default: LOG's name + .attlog.csv beside it.")] = None,
+    output: Annotated[Optional[str], typer.Option("-o", "--output", help="Output .csv, .csv.gz or .parquet; '-' for CSV on stdout. Default: LOG's name + .attlog.csv beside it. Never the input itself.")] = None,
     plots: Annotated[Optional[Path], typer.Option("--plots", help="Directory for the Fig. 5/6-style plots (default: beside the output).")] = None,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Write no figures.")] = False,
     plot_format: Annotated[str, typer.Option("--plot-format", help="png, svg or pdf.")] = "png",
     config: Annotated[Optional[Path], typer.Option("--config", "-c", help="TOML file of filter settings (docs/config.md).")] = None,
-    declination: Annotated[Optional[float], typer.Option("--declination", help="Magnetic declination (°, + east) for true-north heading; default 0 (magnetic north).")] = None,
-    inclination: Annotated[Optional[float], typer.Option("--inclination", help="Magnetic inclination (°, + down); default: measured at start-up.")] = None,
+    declination: Annotated[Optional[float], typer.Option("--declination", help="Magnetic declination (°, + east, -180..180) for true-north heading; default 0 (magnetic north).")] = None,
+    inclination: Annotated[Optional[float], typer.Option("--inclination", help="Magnetic inclination (°, + down, -90..90); default: measured at start-up.")] = None,
     init: Annotated[Optional[str], typer.Option("--init", help="ned (absolute, default) or relative (q = [1,0,0,0] at start).")] = None,
     truth: Annotated[Optional[str], typer.Option("--truth", help="Simulator truth file to draw in the figures.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the run summary as JSON on stdout.")] = False,
 ) -> None:
     """Estimate attitude from LOG with the EKF; write the filtered log and the figures."""
+    from .io.atomic import check_not_input
     from .pipeline import default_output_path, run as run_pipeline
 
-    if plot_format not in ("png", "svg", "pdf"):
-        raise typer.BadParameter("must be png, svg or pdf", param_hint="--plot-format")
+    # usage (exit 2) ---------------------------------------------------------------------
+    plot_format = plot_format.lower()
+    if plot_format not in PLOT_FORMATS:
+        raise typer.BadParameter(f"{plot_format!r} is not one of {', '.join(PLOT_FORMATS)}", param_hint="'--plot-format'")
+    if init is not None:
+        init = init.lower()
+        if init not in INIT_MODES:
+            raise typer.BadParameter(f"{init!r} is not one of {', '.join(INIT_MODES)}", param_hint="'--init'")
+    _check_degrees("declination_deg", declination, "'--declination'")
+    _check_degrees("inclination_deg", inclination, "'--inclination'")
+    if not log:
+        raise typer.BadParameter("empty path", param_hint="'LOG'")
+    out = output if output is not None else (str(default_output_path(log)) if log != "-" else "-")
+    if out != "-":
+        _check_suffix(out, RUN_OUTPUT_SUFFIXES, "'-o' / '--output'")
+    if out == "-" and as_json:
+        raise typer.BadParameter("cannot be combined with '-o -' (stdout carries the table); "
+                                 "write the table to a file", param_hint="'--json'")
+
+    # settings and paths (exit 1) ----------------------------------------------------------
     cfg = _load_config(config)
     overrides = {k: v for k, v in (("declination_deg", declination), ("inclination_deg", inclination),
                                     ("init", init)) if v is not None}
     if overrides:
         cfg = cfg.updated(**overrides)
-    out = output if output is not None else str(default_output_path(log)) if log != "-" else "-"
     plots_dir: Optional[str] = None
     if not no_plots:
         plots_dir = str(plots) if plots is not None else (str(Path(out).parent) if out != "-" else None)
+    if out != "-":
+        check_not_input(out, [p for p in (log, truth) if p is not None])
+        _check_can_create(Path(out))
+    if plots_dir is not None:
+        _check_plot_dir(Path(plots_dir))
+
     summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth)
-    if summary.read_skipped and sum(summary.read_skipped.values()):
-        parts = ", ".join(f"{k}: {v}" for k, v in summary.read_skipped.items() if v)
-        _err(f"attlog: warning: skipped input rows ({parts})")
+
+    warning = _read_warning(summary)
+    if warning:
+        _err(warning)
     for w in summary.warnings:
         _err(f"attlog: warning: {w}")
     if as_json:
-        typer.echo(json.dumps(summary.to_dict(), indent=None if out == "-" else 2))
+        typer.echo(json.dumps(_json_safe(summary.to_dict()), indent=2))
     else:
         _print_summary(summary, to_stderr=(out == "-"))
+
+
+def _json_safe(obj: Any) -> Any:
+    """NaN/inf → null, so that the JSON is valid JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def _read_warning(s: Any) -> Optional[str]:
+    """One warning line about what the reader dropped or flagged, with counts, or None."""
+    skipped = {k: v for k, v in dict(s.read_skipped).items() if v}
+    if not skipped:
+        return None
+    truncated = skipped.pop("truncated file", 0)
+    nonfinite = skipped.pop("non-finite values", 0)
+    parts = []
+    if truncated:
+        parts.append("the file is truncated (compressed stream ends early; the rest of the log is lost)")
+    if skipped:
+        reasons = ", ".join(f"{k}: {v}" for k, v in skipped.items())
+        parts.append(f"skipped rows of {s.input_rows} read ({reasons})")
+    if nonfinite:
+        parts.append(f"{nonfinite} samples with NaN/inf values kept but not used by the filter")
+    return (f"attlog: warning: {s.input}: " + "; ".join(parts)
+            + f"; used {s.samples} IMU samples over {s.duration_s:.1f} s")
 
 
 def _fmt3(v: list[float], sd: list[float], digits: int) -> str:
@@ -111,6 +317,11 @@ def _print_summary(s: Any, to_stderr: bool) -> None:
         typer.echo(line, err=to_stderr)
 
 
+# ------------------------------------------------------------------------------------------
+# attlog simulate
+# ------------------------------------------------------------------------------------------
+
+
 @app.command()
 @error_boundary
 def simulate(
@@ -119,11 +330,26 @@ def simulate(
     duration: Annotated[float, typer.Option("--duration", help="Length in seconds.")] = 300.0,
     rate: Annotated[float, typer.Option("--rate", help="IMU rate (Hz).")] = 100.0,
     mag_rate: Annotated[float, typer.Option("--mag-rate", help="Magnetometer rate (Hz).")] = 20.0,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed (same seed, same bytes).")] = 0,
-    truth: Annotated[Optional[Path], typer.Option("--truth", help="Truth file (.csv): t, q_nb, true biases and scales.")] = None,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed (same seed, same bytes).")] = 0,
+    truth: Annotated[Optional[Path], typer.Option("--truth", help="Truth file (.csv or .csv.gz): t, q_nb, true biases and scales.")] = None,
 ) -> None:
     """Simulate the paper's device (gyros, accelerometer, slower magnetometer) with known truth."""
     from .simulation.files import write_simulation
+
+    if str(output) == "-":
+        raise typer.BadParameter("simulate writes a file; '-' (stdout) is not supported", param_hint="'-o' / '--output'")
+    _check_suffix(str(output), SIM_OUTPUT_SUFFIXES, "'-o' / '--output'")
+    if truth is not None:
+        _check_suffix(str(truth), SIM_OUTPUT_SUFFIXES, "'--truth'")
+    n = duration * max(rate, mag_rate)
+    if math.isfinite(n) and n > MAX_SIM_SAMPLES:
+        raise typer.BadParameter(f"{duration:g} s at {max(rate, mag_rate):g} Hz is {n:.3g} samples; "
+                                 f"at most {MAX_SIM_SAMPLES:,} fit in memory", param_hint="'--duration'")
+    if truth is not None:
+        if _same_path(truth, output):
+            raise typer.BadParameter("the truth file must not be the log file (-o)", param_hint="'--truth'")
+        _check_can_create(truth)
+    _check_can_create(output)
 
     written = write_simulation(output, truth, scenario=scenario, duration=duration, rate=rate,
                                mag_rate=mag_rate, seed=seed)

@@ -1,8 +1,19 @@
-"""Filter settings from a TOML file (docs/config.md): a `[filter]` table of EkfConfig fields."""
+"""Filter settings from a TOML file (docs/config.md): a `[filter]` table of EkfConfig fields.
+
+Values are checked against the field's type before EkfConfig validates its ranges: a number
+where a number is expected (a TOML integer is fine, a boolean is not), true/false for a
+boolean, a string for a string; NaN and ±inf are refused. Magnetic inclination must lie in
+[-90, 90]° and declination in [-180, 180]°. Every failure is a one-line ConfigError naming
+the file and the key.
+"""
 from __future__ import annotations
 
+import dataclasses
+import difflib
+import math
 import sys
 from pathlib import Path
+from typing import Any
 
 from .errors import ConfigError
 from .estimation.config import EkfConfig
@@ -12,19 +23,87 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+#: Closed ranges of settings that EkfConfig itself does not range-check.
+RANGES: dict[str, tuple[float, float]] = {
+    "inclination_deg": (-90.0, 90.0),
+    "declination_deg": (-180.0, 180.0),
+}
 
-def config_from_mapping(table: dict, source: str = "config") -> EkfConfig:
-    """EkfConfig from a dict of settings; unknown keys and bad values raise ConfigError."""
-    known = set(EkfConfig.field_names())
-    unknown = sorted(set(table) - known)
+
+def _kinds() -> dict[str, str]:
+    """Field name → 'float', 'bool', 'str', 'floats' (1 or 3 numbers) or '' (not checked)."""
+    out = {}
+    for f in dataclasses.fields(EkfConfig):
+        t = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+        t = t.replace(" ", "")
+        if t in ("float", "float|None", "Optional[float]", "int", "int|None"):
+            out[f.name] = "float"
+        elif t in ("bool",):
+            out[f.name] = "bool"
+        elif t in ("str", "str|None"):
+            out[f.name] = "str"
+        elif t.startswith("tuple[float"):
+            out[f.name] = "floats"
+        else:
+            out[f.name] = ""
+    return out
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def check_setting(name: str, value: Any) -> Any:
+    """Check one setting's type (and range, see RANGES); returns the value as EkfConfig takes
+    it. Raises ConfigError with a message that starts with the key."""
+    kind = _kinds().get(name, "")
+    if kind == "float":
+        if not _is_number(value):
+            raise ConfigError(f"{name}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{name}: expected a finite number, got {value!r}")
+        value = float(value)
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name}: expected true or false, got {value!r}")
+    elif kind == "str":
+        if not isinstance(value, str):
+            raise ConfigError(f"{name}: expected a string, got {value!r}")
+    elif kind == "floats":
+        items = value if isinstance(value, (list, tuple)) else [value]
+        if not items or not all(_is_number(v) and math.isfinite(v) for v in items) or len(items) not in (1, 3):
+            raise ConfigError(f"{name}: expected a finite number or a list of 3, got {value!r}")
+        value = tuple(float(v) for v in items) if isinstance(value, (list, tuple)) else float(value)
+    if name in RANGES:
+        lo, hi = RANGES[name]
+        if not lo <= value <= hi:
+            raise ConfigError(f"{name}: must be in [{lo:g}, {hi:g}] degrees, got {value!r}")
+    return value
+
+
+def config_from_mapping(table: dict, source: str = "config", base: EkfConfig | None = None) -> EkfConfig:
+    """EkfConfig from a dict of settings (over `base`, default EkfConfig()); unknown keys,
+    wrong types and bad values raise ConfigError naming `source` and the key."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: 'filter' must be a table ([filter] followed by key = value lines), "
+                          f"got {type(table).__name__}")
+    known = EkfConfig.field_names()
+    unknown = [k for k in table if k not in known]
     if unknown:
-        raise ConfigError(f"{source}: unknown filter setting(s) {', '.join(unknown)}; "
+        hints = []
+        for k in unknown:
+            close = difflib.get_close_matches(k, known, n=1)
+            hints.append(f"{k} (did you mean {close[0]}?)" if close else k)
+        raise ConfigError(f"{source}: unknown filter setting(s) {', '.join(hints)}; "
                           f"known: {', '.join(sorted(known))}")
-    values = dict(table)
-    if "gyro_noise_dps_rthz" in values and isinstance(values["gyro_noise_dps_rthz"], list):
-        values["gyro_noise_dps_rthz"] = tuple(values["gyro_noise_dps_rthz"])
+    values = {}
+    for k, v in table.items():
+        try:
+            values[k] = check_setting(k, v)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: [filter] {exc}") from None
     try:
-        return EkfConfig(**values)
+        return dataclasses.replace(base, **values) if base is not None else EkfConfig(**values)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{source}: {exc}") from None
 
@@ -35,12 +114,20 @@ def load_config(path: str | Path | None) -> EkfConfig:
         return EkfConfig()
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        raw = p.read_bytes()
     except FileNotFoundError:
         raise ConfigError(f"{p}: no such config file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a directory, not a config file") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read config file: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a text (UTF-8) TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML ({exc})") from None
     extra = sorted(set(data) - {"filter"})
     if extra:
-        raise ConfigError(f"{p}: unknown table(s) {', '.join(extra)}; settings go under [filter]")
+        raise ConfigError(f"{p}: unknown table(s) or key(s) {', '.join(extra)}; settings go under [filter]")
     return config_from_mapping(data.get("filter", {}), str(p))

@@ -52,6 +52,7 @@ class RunSummary:
     scale: list[float]
     scale_sigma: list[float]
     read_skipped: dict[str, int] = field(default_factory=dict)
+    input_rows: int = 0
     outputs: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
@@ -111,6 +112,7 @@ def summarize(est: Estimate, input_name: str = "") -> RunSummary:
         scale=r.scale_b[last].tolist(),
         scale_sigma=r.sigma_scale[last].tolist(),
         read_skipped=dict(est.log.report.skipped),
+        input_rows=int(est.log.report.rows),
         warnings=warnings,
     )
 
@@ -150,10 +152,11 @@ def write_outputs(est: Estimate, output: str | Path, input_name: str) -> str:
                           meas.imu_index if meas is not None else None)
     meta = output_metadata(est, input_name)
     out = str(output)
+    protect = [input_name] if input_name and input_name != "-" else []
     if out.endswith(".parquet"):
-        write_attitude_parquet(out, cols, meta)
+        write_attitude_parquet(out, cols, meta, protect=protect)
     else:
-        write_attitude_csv(out, cols, meta)
+        write_attitude_csv(out, cols, meta, protect=protect)
     return out
 
 
