@@ -74,7 +74,8 @@ def main() -> None:
         x, P = init.x0.copy(), init.P0.copy()
         t0 = time.perf_counter()
         kern.ekf_loop(imu.t, imu.omega_b, mq, g_dir, m_dir, code, x, P, -np.inf, params, True,
-                      cfg.measurement_model == "decoupled", init.world_axes, m_ref_h, *outs)
+                      cfg.measurement_model == "decoupled", init.world_axes, m_ref_h, *outs,
+                      np.empty((0, 10, 10)), np.empty((0, 2)))
         best_kernel = min(best_kernel, time.perf_counter() - t0)
     print(f"log: {n} IMU samples ({args.duration:.0f} s at {args.rate:.0f} Hz), {len(mag)} magnetometer samples")
     print(f"EKF kernel (warm, best of {args.repeat}): {n / best_kernel:,.0f} steps/s")

@@ -104,7 +104,8 @@ def test_kernel_step_matches_reference(with_meas):
         outs = (np.empty((1, 10)), np.empty((1, 9)), np.empty(1, np.uint16), np.empty(1))
         nan3 = np.full((1, 3), np.nan)
         t_prev = kern.ekf_loop(t[1:], om[1:], mq[1:], nan3, nan3, code[1:], xk, Pk, 0.0, params, True,
-                               False, np.eye(3), np.array([1.0, 0, 0]), *outs)
+                               False, np.eye(3), np.array([1.0, 0, 0]), *outs,
+                               np.empty((0, 10, 10)), np.empty((0, 2)))
         assert t_prev == dt
         np.testing.assert_allclose(xk, x_ref, atol=1e-10, rtol=0)
         np.testing.assert_allclose(Pk, P_ref, atol=1e-10, rtol=0)

@@ -113,6 +113,28 @@ def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndar
 
 
 @njit(cache=True)
+def state_sigmas(x: np.ndarray, P: np.ndarray, h: np.ndarray, out: np.ndarray) -> None:
+    """1σ of [attitude about body x, y, z (rad), b (3), s (3)] from P: with q_true = q ⊗ [1, δθ/2],
+    δθ_i = 2·(L(q) e_i)ᵀ δq / ‖q‖² (h is a 4-element scratch array)."""
+    qn2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3]
+    for a in range(3):
+        # column a+1 of L(q)
+        if a == 0:
+            h[0] = -x[1]; h[1] = x[0]; h[2] = x[3]; h[3] = -x[2]
+        elif a == 1:
+            h[0] = -x[2]; h[1] = -x[3]; h[2] = x[0]; h[3] = x[1]
+        else:
+            h[0] = -x[3]; h[1] = x[2]; h[2] = -x[1]; h[3] = x[0]
+        v = 0.0
+        for i in range(4):
+            for j in range(4):
+                v += h[i] * P[i, j] * h[j]
+        out[a] = 2.0 * np.sqrt(max(v, 0.0)) / qn2
+    for a in range(6):
+        out[3 + a] = np.sqrt(max(P[4 + a, 4 + a], 0.0))
+
+
+@njit(cache=True)
 def inflate_attitude(P: np.ndarray, basis: np.ndarray, r0: int, r1: int, angle_var: float) -> None:
     """P_qq += ¼·angle_var·Σ_r u_r u_rᵀ over basis rows r0..r1−1 (attitude variance about those axes)."""
     for r in range(r0, r1):
@@ -197,7 +219,8 @@ def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_
 def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.ndarray, m_dir: np.ndarray,
              meas_code: np.ndarray, x: np.ndarray, P: np.ndarray, t_prev: float, params: np.ndarray,
              calibrate: bool, decoupled: bool, E: np.ndarray, m_ref_h: np.ndarray,
-             out_x: np.ndarray, out_sigma: np.ndarray, out_flags: np.ndarray, out_nis: np.ndarray) -> float:
+             out_x: np.ndarray, out_sigma: np.ndarray, out_flags: np.ndarray, out_nis: np.ndarray,
+             out_P: np.ndarray, out_prop: np.ndarray) -> float:
     """Run the EKF over every IMU sample; x and P are updated in place (state carried across calls).
 
     t_prev is the time of the last propagated sample (−inf before the first); returns the new one.
@@ -205,7 +228,9 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
     model), g_dir / m_dir the body gravity and field directions (decoupled model); E (3×3) the world
     axes (rows, e₃ vertical) and m_ref_h the unit horizontal reference field.
     Outputs: out_x (n,10) state, out_sigma (n,9) 1σ of [attitude about body x,y,z (rad), b, s],
-    out_flags (n,) FLAG_* bits, out_nis (n,) NIS of the applied accel+mag rows (NaN where none)."""
+    out_flags (n,) FLAG_* bits, out_nis (n,) NIS of the applied accel+mag rows (NaN where none);
+    for the smoother (pass empty arrays otherwise): out_P (n,10,10) the updated covariance and
+    out_prop (n,2) how the step was propagated: [Δt used (0: not propagated), gap variance]."""
     n = t.shape[0]
     x_new = np.empty(N_STATE)
     A = np.empty((4, 4))
@@ -238,8 +263,11 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
     calm_rate2 = params[P_CALM_RATE] ** 2
     tilt_rejected_since = np.inf
     head_rejected_since = np.inf
+    store = out_P.shape[0] == n
     for k in range(n):
         flags = 0
+        dt_used = 0.0
+        gap_var = 0.0
         finite = True
         for a in range(3):
             if not np.isfinite(omega_m[k, a]):
@@ -260,12 +288,14 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
                     var = 1.0
                 measurement_basis(x[0:4], E, basis)
                 inflate_attitude(P, basis, 0, 3, var)
+                gap_var = var
                 t_prev = t[k]
             else:
                 predict_blocks(x, omega_m[k], dt, x_new, A, G, omega, dq, jac)
                 for i in range(N_STATE):
                     x[i] = x_new[i]
                 propagate_covariance(P, A, G, x, omega, dt, params, calibrate, T, B)
+                dt_used = dt
                 t_prev = t[k]
         # norm pseudo-observation at every step (paper eq. 3): z = 1 observed through ‖q‖
         e = norm_observation(x, h)
@@ -368,22 +398,12 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
         # outputs
         for i in range(N_STATE):
             out_x[k, i] = x[i]
-        # attitude error about body axes: q_true = q ⊗ [1, δθ/2]  →  δθ_i = 2·(L(q) e_i)ᵀ δq / ‖q‖²
-        qn2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3]
-        for a in range(3):
-            # column a+1 of L(q)
-            if a == 0:
-                h[0] = -x[1]; h[1] = x[0]; h[2] = x[3]; h[3] = -x[2]
-            elif a == 1:
-                h[0] = -x[2]; h[1] = -x[3]; h[2] = x[0]; h[3] = x[1]
-            else:
-                h[0] = -x[3]; h[1] = x[2]; h[2] = -x[1]; h[3] = x[0]
-            v = 0.0
-            for i in range(4):
-                for j in range(4):
-                    v += h[i] * P[i, j] * h[j]
-            out_sigma[k, a] = 2.0 * np.sqrt(max(v, 0.0)) / qn2
-        for a in range(6):
-            out_sigma[k, 3 + a] = np.sqrt(max(P[4 + a, 4 + a], 0.0))
+        state_sigmas(x, P, h, out_sigma[k])
         out_flags[k] = flags
+        if store:
+            for i in range(N_STATE):
+                for j in range(N_STATE):
+                    out_P[k, i, j] = P[i, j]
+            out_prop[k, 0] = dt_used
+            out_prop[k, 1] = gap_var
     return t_prev

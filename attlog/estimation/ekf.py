@@ -23,6 +23,10 @@ class EkfRun:
     measurements: AccelMagMeasurements | None
     nis: np.ndarray  # (n,) NIS of the accel+mag rows applied (1–4 dof), NaN where none
     update_rate_hz: float  # magnetometer update rate the measurement noise was scaled with
+    params: np.ndarray  # the kernel's settings vector (for the smoother)
+    x_post: np.ndarray | None = None  # (n, 10) filtered state, unnormalised (store_covariance)
+    P_post: np.ndarray | None = None  # (n, 10, 10) filtered covariance (store_covariance)
+    prop: np.ndarray | None = None  # (n, 2) [Δt propagated, gap variance] per step (store_covariance)
 
 
 def nominal_step(t: np.ndarray) -> float:
@@ -76,15 +80,29 @@ def measurement_inputs(n: int, meas: AccelMagMeasurements | None) -> tuple[np.nd
     return q, g, m, code
 
 
+def covariance_storage(n: int, directory: str | None = None, max_ram_bytes: int = 2 << 30) -> np.ndarray:
+    """(n, 10, 10) float64 array for the smoother: in memory up to max_ram_bytes, else a
+    temporary memory-mapped file (deleted when the array is released)."""
+    nbytes = n * 100 * 8
+    if nbytes <= max_ram_bytes:
+        return np.empty((n, 10, 10))
+    import tempfile
+
+    fh = tempfile.TemporaryFile(dir=directory)
+    fh.truncate(nbytes)
+    return np.memmap(fh, dtype=np.float64, mode="w+", shape=(n, 10, 10))
+
+
 def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None,
-            init: EkfInit | None = None) -> EkfRun:
+            init: EkfInit | None = None, *, store_covariance: bool = False) -> EkfRun:
     """Run the paper's 10-state EKF over a whole log (docs/ekf.md).
 
     imu: gyro (rad/s) and specific force (m/s²); mag: magnetometer on its own time base (any
     unit, only directions are used) or None. Returns per-sample attitude q_nb (body→NED in
     "ned" mode, body→start-frame in "relative" mode), gyro biases and scale factors with 1σ,
     and flags. Never raises on bad samples: non-finite samples and bad time steps hold the
-    state and are flagged.
+    state and are flagged. store_covariance keeps what the RTS smoother needs (800 bytes per
+    sample for the covariances, on disk beyond 2 GiB).
     """
     config = config or EkfConfig()
     if init is None:
@@ -113,6 +131,8 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     out_sigma = np.empty((n, 9))
     out_flags = np.empty(n, dtype=np.uint16)
     out_nis = np.empty(n)
+    out_P = covariance_storage(n) if store_covariance else np.empty((0, 10, 10))
+    out_prop = np.empty((n if store_covariance else 0, 2))
     E = init.world_axes
     m_ref_h = np.zeros(3)
     if init.m_ref is not None:
@@ -120,7 +140,7 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
         m_ref_h = h / np.linalg.norm(h)
     kern.ekf_loop(imu.t, imu.omega_b, meas_q, g_dir, m_dir, code, x, P, -np.inf, params,
                   config.online_calibration, config.measurement_model == "decoupled", E, m_ref_h,
-                  out_x, out_sigma, out_flags, out_nis)
+                  out_x, out_sigma, out_flags, out_nis, out_P, out_prop)
     q = out_x[:, :4] / np.linalg.norm(out_x[:, :4], axis=1, keepdims=True)
     result = EkfResult(
         t=imu.t,
@@ -134,4 +154,6 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
         x_final=x,
         P_final=P,
     )
-    return EkfRun(result, init, meas, out_nis, rate)
+    if not store_covariance:
+        return EkfRun(result, init, meas, out_nis, rate, params)
+    return EkfRun(result, init, meas, out_nis, rate, params, out_x, out_P, out_prop)

@@ -1,0 +1,76 @@
+"""The compiled Rauch–Tung–Striebel backward pass over a stored forward EKF run (numba)."""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ._ekf_kernel import inflate_attitude, propagate_covariance, state_sigmas
+from .ekf_model import N_STATE, measurement_basis, predict_blocks
+
+
+@njit(cache=True)
+def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: np.ndarray, params: np.ndarray,
+             calibrate: bool, E: np.ndarray, out_x: np.ndarray, out_sigma: np.ndarray) -> None:
+    """Smoothed states: x_s(k) = x(k) + C_k (x_s(k+1) − x⁻(k+1)), P_s(k) = P(k) + C_k (P_s(k+1) − P⁻(k+1)) C_kᵀ,
+    C_k = P(k) F_kᵀ P⁻(k+1)⁻¹, with the prediction x⁻, P⁻, F recomputed exactly as the forward pass
+    made it (prop[k+1] = [Δt used, gap variance]). Without online calibration only the q block is
+    smoothed (b and s are constants with zero covariance)."""
+    n = x_post.shape[0]
+    nact = N_STATE if calibrate else 4
+    x_s = x_post[n - 1].copy()
+    P_s = P_post[n - 1].copy()
+    for i in range(N_STATE):
+        out_x[n - 1, i] = x_s[i]
+    h = np.empty(4)
+    state_sigmas(x_s, P_s, h, out_sigma[n - 1])
+    x_pred = np.empty(N_STATE)
+    A = np.empty((4, 4))
+    G = np.empty((4, 3))
+    omega = np.empty(3)
+    dq = np.empty(4)
+    jac = np.empty((4, 3))
+    T = np.empty((4, N_STATE))
+    B = np.empty((4, 6))
+    F = np.empty((N_STATE, N_STATE))
+    P_pred = np.empty((N_STATE, N_STATE))
+    basis = np.empty((4, 4))
+    for k in range(n - 2, -1, -1):
+        xk = x_post[k]
+        Pk = P_post[k]
+        for i in range(N_STATE):
+            for j in range(N_STATE):
+                P_pred[i, j] = Pk[i, j]
+                F[i, j] = 1.0 if i == j else 0.0
+        dt = prop[k + 1, 0]
+        if dt > 0.0:
+            predict_blocks(xk, omega_m[k + 1], dt, x_pred, A, G, omega, dq, jac)
+            propagate_covariance(P_pred, A, G, x_pred, omega, dt, params, calibrate, T, B)
+            for i in range(4):
+                for j in range(4):
+                    F[i, j] = A[i, j]
+                for j in range(3):
+                    F[i, 4 + j] = -G[i, j] / xk[7 + j]
+                    F[i, 7 + j] = -G[i, j] * omega[j] / xk[7 + j]
+        else:
+            for i in range(N_STATE):
+                x_pred[i] = xk[i]
+            if prop[k + 1, 1] > 0.0:
+                measurement_basis(xk[0:4], E, basis)
+                inflate_attitude(P_pred, basis, 0, 3, prop[k + 1, 1])
+        # Cᵀ = P⁻⁻¹ (F P)   on the active block
+        FP = np.ascontiguousarray(F[:nact, :nact]) @ np.ascontiguousarray(Pk[:nact, :nact])
+        Ct = np.linalg.solve(P_pred[:nact, :nact], FP)
+        dx = x_s[:nact] - x_pred[:nact]
+        dP = P_s[:nact, :nact] - P_pred[:nact, :nact]
+        new_x = xk.copy()
+        new_x[:nact] += Ct.T @ dx
+        new_P = Pk.copy()
+        corr = Ct.T @ dP @ Ct
+        for i in range(nact):
+            for j in range(nact):
+                new_P[i, j] += 0.5 * (corr[i, j] + corr[j, i])
+        x_s = new_x
+        P_s = new_P
+        for i in range(N_STATE):
+            out_x[k, i] = x_s[i]
+        state_sigmas(x_s, P_s, h, out_sigma[k])
