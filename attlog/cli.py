@@ -214,6 +214,7 @@ def run(
     inclination: Annotated[Optional[float], typer.Option("--inclination", help="Magnetic inclination (°, + down, -90..90); default: measured at start-up.")] = None,
     init: Annotated[Optional[str], typer.Option("--init", help="ned (absolute, default) or relative (q = [1,0,0,0] at start).")] = None,
     truth: Annotated[Optional[str], typer.Option("--truth", help="Simulator truth file to draw in the figures.")] = None,
+    smooth: Annotated[bool, typer.Option("--smooth", help="After the forward EKF, an RTS smoother pass: every sample uses the whole log (800 bytes per sample while it runs).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the run summary as JSON on stdout.")] = False,
 ) -> None:
     """Estimate attitude from LOG with the EKF; write the filtered log and the figures."""
@@ -254,7 +255,8 @@ def run(
     if plots_dir is not None:
         _check_plot_dir(Path(plots_dir))
 
-    summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth)
+    summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth,
+                           smooth=smooth)
 
     warning = _read_warning(summary)
     if warning:
@@ -307,8 +309,12 @@ def _print_summary(s: Any, to_stderr: bool) -> None:
         f"{s.mag_samples} magnetometer samples ({s.mag_rate_hz:.1f} Hz)",
         f"  still start-up {s.still_start_s:.1f} s; init {s.init}"
         + (f", inclination {s.inclination_deg:.1f}°" if s.inclination_deg is not None else ""),
-        f"  magnetometer updates used {s.mag_used_pct:.1f} %, gated {s.gated_pct:.1f} %, "
-        f"invalid {s.invalid_accel_mag}; skipped samples {s.skipped_samples}, bad time steps {s.bad_time_steps}",
+        f"  magnetometer updates used {s.mag_used_pct:.1f} % (tilt {s.tilt_used_pct:.1f} %, heading "
+        f"{s.heading_used_pct:.1f} %); accelerometer gated {s.gated_pct:.1f} %, tilt rejected "
+        f"{s.tilt_rejected_pct:.1f} %, heading rejected {s.heading_rejected_pct:.1f} %, field disturbed "
+        f"{s.mag_disturbed_pct:.1f} %, invalid {s.invalid_accel_mag}",
+        f"  skipped samples {s.skipped_samples}, bad time steps {s.bad_time_steps}"
+        + ("; RTS-smoothed" if s.smoothed else ""),
         f"  final gyro bias (°/s)   x y z: {_fmt3(s.bias_dps, s.bias_sigma_dps, 3)}",
         f"  final gyro scale factor x y z: {_fmt3(s.scale, s.scale_sigma, 4)}",
         "  wrote " + ", ".join(s.outputs),

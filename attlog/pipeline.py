@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +15,19 @@ from .estimation.ekf import EkfRun, nominal_step, run_ekf
 from .estimation.gyro_integration import integrate_gyro
 from .estimation.measurements import accel_mag_track
 from .simulation.simulate import Truth
-from .types import FLAG_BAD_DT, FLAG_SKIPPED, AttitudeTrack, ImuLog
+from .types import (
+    FLAG_BAD_DT,
+    FLAG_GATED,
+    FLAG_HEADING_REJECTED,
+    FLAG_INVALID_MEAS,
+    FLAG_MAG_DISTURBED,
+    FLAG_MAG_USED,
+    FLAG_SKIPPED,
+    FLAG_TILT_REJECTED,
+    AttitudeTrack,
+    EkfResult,
+    ImuLog,
+)
 
 
 @dataclass(frozen=True)
@@ -27,6 +39,12 @@ class Estimate:
     ekf: EkfRun
     gyro: AttitudeTrack
     accel_mag: AttitudeTrack | None
+    smoothed: EkfResult | None = None
+
+    @property
+    def result(self) -> EkfResult:
+        """The estimate written out: the smoothed one when there is one, else the forward EKF's."""
+        return self.smoothed if self.smoothed is not None else self.ekf.result
 
 
 @dataclass
@@ -40,7 +58,12 @@ class RunSummary:
     mag_samples: int
     mag_rate_hz: float
     mag_used_pct: float
+    tilt_used_pct: float
+    heading_used_pct: float
     gated_pct: float
+    tilt_rejected_pct: float
+    heading_rejected_pct: float
+    mag_disturbed_pct: float
     invalid_accel_mag: int
     skipped_samples: int
     bad_time_steps: int
@@ -51,6 +74,7 @@ class RunSummary:
     bias_sigma_dps: list[float]
     scale: list[float]
     scale_sigma: list[float]
+    smoothed: bool = False
     read_skipped: dict[str, int] = field(default_factory=dict)
     input_rows: int = 0
     outputs: list[str] = field(default_factory=list)
@@ -61,30 +85,46 @@ class RunSummary:
         return asdict(self)
 
 
-def estimate(log: ImuLog, config: EkfConfig | None = None) -> Estimate:
-    """Run the EKF and the two single-source attitudes (gyro-only from the EKF's initial state,
-    accel+mag alone) on a log."""
+def estimate(log: ImuLog, config: EkfConfig | None = None, *, smooth: bool = False) -> Estimate:
+    """Run the EKF (and, with smooth, the RTS smoother after it) and the two single-source
+    attitudes (gyro-only from the EKF's initial state, accel+mag alone) on a log."""
     config = config or EkfConfig()
-    ekf = run_ekf(log.imu, log.mag, config)
+    ekf = run_ekf(log.imu, log.mag, config, store_covariance=smooth)
     x0 = ekf.init.x0
     gyro = integrate_gyro(log.imu, x0[:4], x0[4:7], x0[7:10],
                           max_dt=config.max_dt_factor * nominal_step(log.imu.t))
     am = accel_mag_track(ekf.measurements) if ekf.measurements is not None else None
-    return Estimate(log, config, ekf, gyro, am)
+    smoothed = None
+    if smooth:
+        from .estimation.smoother import smooth as rts
+
+        smoothed = rts(log.imu, ekf, config)
+        ekf = replace(ekf, x_post=None, P_post=None, prop=None)  # release the stored covariances
+    return Estimate(log, config, ekf, gyro, am, smoothed)
 
 
 def summarize(est: Estimate, input_name: str = "") -> RunSummary:
     """Counts and final estimates of a run (samples, rates, % magnetometer updates used, % gated,
     final bias and scale with 1σ)."""
-    r = est.ekf.result
+    r = est.result
     imu = est.log.imu
     n = len(imu)
     duration = float(imu.t[-1] - imu.t[0])
     meas = est.ekf.measurements
     n_mag = 0 if est.log.mag is None else len(est.log.mag)
-    used = int(np.count_nonzero(r.flags & 1))
-    gated = int(np.count_nonzero(meas.gated)) if meas is not None else 0
     invalid = int(np.count_nonzero(~meas.valid)) if meas is not None else 0
+    # shares of the IMU intervals that held a magnetometer sample
+    rows = np.unique(meas.imu_index) if meas is not None else np.zeros(0, dtype=int)
+    f = r.flags[rows]
+    used = f & FLAG_MAG_USED > 0
+
+    def pct(mask: np.ndarray) -> float:
+        return 100.0 * float(np.count_nonzero(mask)) / rows.size if rows.size else 0.0
+
+    bad_tilt = (f & (FLAG_GATED | FLAG_TILT_REJECTED | FLAG_INVALID_MEAS)) > 0
+    bad_heading = (f & (FLAG_HEADING_REJECTED | FLAG_MAG_DISTURBED | FLAG_INVALID_MEAS)) > 0
+    if est.config.measurement_model == "quaternion":  # the paper's measurement: both or nothing
+        bad_tilt = bad_heading = ~used
     warnings = []
     if est.log.mag is None or n_mag == 0:
         warnings.append("no magnetometer samples: attitude from gyro integration only (no correction)")
@@ -99,8 +139,13 @@ def summarize(est: Estimate, input_name: str = "") -> RunSummary:
         imu_rate_hz=(n - 1) / duration if duration > 0 else 0.0,
         mag_samples=n_mag,
         mag_rate_hz=est.ekf.update_rate_hz,
-        mag_used_pct=100.0 * used / n_mag if n_mag else 0.0,
-        gated_pct=100.0 * gated / n_mag if n_mag else 0.0,
+        mag_used_pct=pct(used),
+        tilt_used_pct=pct(used & ~bad_tilt),
+        heading_used_pct=pct(used & ~bad_heading),
+        gated_pct=pct(f & FLAG_GATED > 0),
+        tilt_rejected_pct=pct(f & FLAG_TILT_REJECTED > 0),
+        heading_rejected_pct=pct(f & FLAG_HEADING_REJECTED > 0),
+        mag_disturbed_pct=pct(f & FLAG_MAG_DISTURBED > 0),
         invalid_accel_mag=invalid,
         skipped_samples=int(np.count_nonzero(r.flags & FLAG_SKIPPED)),
         bad_time_steps=int(np.count_nonzero(r.flags & FLAG_BAD_DT)),
@@ -111,6 +156,7 @@ def summarize(est: Estimate, input_name: str = "") -> RunSummary:
         bias_sigma_dps=np.degrees(r.sigma_bias[last]).tolist(),
         scale=r.scale_b[last].tolist(),
         scale_sigma=r.sigma_scale[last].tolist(),
+        smoothed=est.smoothed is not None,
         read_skipped=dict(est.log.report.skipped),
         input_rows=int(est.log.report.rows),
         warnings=warnings,
@@ -128,8 +174,10 @@ def output_metadata(est: Estimate, input_name: str) -> dict[str, str]:
         "quaternion": QUATERNION_CONVENTION,
         "euler": "ZYX aerospace: C_nb = Rz(yaw) Ry(pitch) Rx(roll), degrees",
         "time": "seconds since the log's first sample",
+        "estimate": "RTS-smoothed EKF (uses the whole log)" if est.smoothed is not None else "forward EKF (causal)",
         "config": repr(est.config),
-    }
+    } | {k: str(v) for k, v in (("t0_utc_ns", est.log.meta.t0_utc_ns),
+                                ("t_first_s", est.log.meta.extra.get("t_first_s"))) if v is not None}
 
 
 def default_output_path(log_path: str) -> Path:
@@ -148,7 +196,7 @@ def write_outputs(est: Estimate, output: str | Path, input_name: str) -> str:
     from .schema import result_columns
 
     meas = est.ekf.measurements
-    cols = result_columns(est.ekf.result, est.gyro, est.accel_mag,
+    cols = result_columns(est.result, est.gyro, est.accel_mag,
                           meas.imu_index if meas is not None else None)
     meta = output_metadata(est, input_name)
     out = str(output)
@@ -166,11 +214,13 @@ def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png
     from .report import figure_attitude, figure_gyro_calibration, save_figure
     from .report.axes import flag_spans
 
-    r = est.ekf.result
+    r = est.result
     tracks = [est.gyro]
     if est.accel_mag is not None:
         tracks.append(est.accel_mag)
-    tracks.append(AttitudeTrack(r.t, r.q_nb, "ekf"))
+    tracks.append(AttitudeTrack(est.ekf.result.t, est.ekf.result.q_nb, "ekf"))
+    if est.smoothed is not None:
+        tracks.append(AttitudeTrack(r.t, r.q_nb, "ekf smoothed"))
     if est.log.reference is not None and est.ekf.init.mode == "ned":
         tracks.append(est.log.reference)
     if truth is not None:
@@ -190,9 +240,10 @@ def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png
 
 
 def run(log_path: str, output: str | None = None, plots_dir: str | None = None, *,
-        config: EkfConfig | None = None, plot_format: str = "png", truth_path: str | None = None) -> RunSummary:
-    """Read a log, run the EKF, write the filtered log and (when plots_dir is given) the figures;
-    a simulator truth file, when given, is drawn in the figures."""
+        config: EkfConfig | None = None, plot_format: str = "png", truth_path: str | None = None,
+        smooth: bool = False) -> RunSummary:
+    """Read a log, run the EKF (then the RTS smoother with smooth), write the filtered log and
+    (when plots_dir is given) the figures; a simulator truth file, when given, is drawn in them."""
     from .io.readers import read_log
     from .simulation.files import read_truth
 
@@ -200,7 +251,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
 
     start = time.perf_counter()
     log = read_log(log_path)
-    est = estimate(log, config)
+    est = estimate(log, config, smooth=smooth)
     summary = summarize(est, log_path)
     out = output if output is not None else str(default_output_path(log_path))
     summary.outputs.append(write_outputs(est, out, log_path))
