@@ -56,18 +56,22 @@ def broad(config) -> None:
     if not paths:
         print(f"BROAD dev trials not found at {DATA}: skipped")
         return
-    print("\nBROAD dev trials (RMSE over movement rows, degrees)")
-    print(f"{'trial':<36} {'total':>7} {'heading':>8} {'incl.':>7}")
-    scores = []
+    print("\nBROAD dev trials (RMSE over movement rows, degrees; causal forward EKF and RTS-smoothed)")
+    print(f"{'trial':<36} {'total':>7} {'heading':>8} {'incl.':>7}   {'smoothed':>8} {'heading':>8} {'incl.':>7}")
+    fwd, smo = [], []
     t0 = time.perf_counter()
     for p in paths:
         log = read_csv_log(p)
-        est = estimate(log, config)
+        est = estimate(log, config, smooth=True)
         s = score_trial(p, est.ekf.result.q_nb, est.ekf.result.t, log)
-        scores.append(s)
-        print(f"{s.name:<36} {s.total:7.2f} {s.heading:8.2f} {s.inclination:7.2f}")
-    tot = np.array([s.total for s in scores])
-    print(f"{'mean total RMSE':<36} {tot.mean():7.2f}   (worst {tot.max():.2f}, {time.perf_counter() - t0:.1f} s)")
+        m = score_trial(p, est.smoothed.q_nb, est.smoothed.t, log)
+        fwd.append(s.total)
+        smo.append(m.total)
+        print(f"{s.name:<36} {s.total:7.2f} {s.heading:8.2f} {s.inclination:7.2f}   "
+              f"{m.total:8.2f} {m.heading:8.2f} {m.inclination:7.2f}")
+    fwd, smo = np.array(fwd), np.array(smo)
+    print(f"{'mean total RMSE':<36} {fwd.mean():7.2f} {'':16}   {smo.mean():8.2f}   "
+          f"(worst {fwd.max():.2f} / {smo.max():.2f}; {time.perf_counter() - t0:.1f} s)")
 
 
 def main() -> None:
