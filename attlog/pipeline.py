@@ -128,6 +128,9 @@ def summarize(est: Estimate, input_name: str = "") -> RunSummary:
     warnings = []
     if est.log.mag is None or n_mag == 0:
         warnings.append("no magnetometer samples: attitude from gyro integration only (no correction)")
+    if rows.size and np.count_nonzero(f & FLAG_MAG_DISTURBED) > 0.5 * rows.size:
+        warnings.append(f"the magnetometer disagreed with the start-up field on {pct(f & FLAG_MAG_DISTURBED > 0):.0f} % "
+                        "of its samples (heading from the gyros there): calibrate it or check for magnetic disturbance")
     still = est.ekf.init.still
     if still is None:
         warnings.append("no still start-up period found: initial gyro biases set to 0")

@@ -33,7 +33,13 @@ P_TILT_GATE = 12  # tilt innovation gate (rad, widened by 3σ of P); inf disable
 P_HEAD_GATE = 13  # heading innovation gate (rad, widened by 3σ of P); inf disables
 P_REACQUIRE = 14  # after this long (s) of rejected innovations, trust the measurement again
 P_CALM_RATE = 15  # body rate (rad/s) below which re-acquiring is allowed
-N_PARAMS = 16
+P_DIP_REF = 16  # dip of the reference field (rad, + down)
+P_DIP_TOL = 17  # the field is disturbed when its dip (seen with the predicted tilt) is off by more (rad)
+N_PARAMS = 18
+
+HEADING_OK = 0
+HEADING_UNDEFINED = 1  # field along the vertical
+HEADING_DIP_OFF = 2  # field dip differs from the reference's
 
 # Bits of the per-IMU-sample measurement code handed to the kernel.
 MC_TILT = 1  # an accelerometer direction that passed the gate (tilt measurable)
@@ -173,7 +179,8 @@ def apply_world_rotation(rx: float, ry: float, rz: float, q: np.ndarray, out: np
 
 @njit(cache=True)
 def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_tilt: bool, use_heading: bool,
-                          E: np.ndarray, m_ref_h: np.ndarray, v: np.ndarray, tmp: np.ndarray, z: np.ndarray) -> bool:
+                          E: np.ndarray, m_ref_h: np.ndarray, dip_ref: float, dip_tol: float,
+                          v: np.ndarray, tmp: np.ndarray, z: np.ndarray) -> int:
     """Tilt/heading-decoupled accel+mag quaternion (docs/ekf.md): z = exp(δθ_h) ⊗ exp(δθ_t) ⊗ q̂, with
     δθ_t the world rotation taking the measured gravity direction C(q̂)·g_b onto the vertical e₃ and
     δθ_h the rotation about e₃ taking the horizontal part of the field seen with the predicted
@@ -197,12 +204,14 @@ def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_
     if use_heading:
         rotate_into(qn, m_b, v)  # the predicted tilt, so that accelerometer errors stay out of heading
         up = v[0] * E[2, 0] + v[1] * E[2, 1] + v[2] * E[2, 2]
+        if abs(np.arcsin(min(1.0, max(-1.0, up))) - dip_ref) > dip_tol:
+            return HEADING_DIP_OFF
         hx = v[0] - up * E[2, 0]
         hy = v[1] - up * E[2, 1]
         hz = v[2] - up * E[2, 2]
         hn = np.sqrt(hx * hx + hy * hy + hz * hz)
         if hn < 1e-6:
-            return False
+            return HEADING_UNDEFINED
         # signed angle about e3 from h to m_ref_h
         cx = hy * m_ref_h[2] - hz * m_ref_h[1]
         cy = hz * m_ref_h[0] - hx * m_ref_h[2]
@@ -212,7 +221,7 @@ def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_
         for i in range(4):
             tmp[i] = z[i]
         apply_world_rotation(psi * E[2, 0], psi * E[2, 1], psi * E[2, 2], tmp, z)
-    return True
+    return HEADING_OK
 
 
 @njit(cache=True)
@@ -316,10 +325,13 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
             for i in range(4):
                 qn[i] = x[i] / qnorm
             if decoupled:
-                have = decoupled_measurement(qn, g_dir[k], m_dir[k], tilt_ok, head_ok, E, m_ref_h, v3, tmp, z)
+                status = decoupled_measurement(qn, g_dir[k], m_dir[k], tilt_ok, head_ok, E, m_ref_h,
+                                               params[P_DIP_REF], params[P_DIP_TOL], v3, tmp, z)
+                if head_ok and status == HEADING_DIP_OFF:
+                    flags |= FLAG_MAG_DISTURBED
                 use_row[0] = tilt_ok
                 use_row[1] = tilt_ok
-                use_row[2] = head_ok and have
+                use_row[2] = head_ok and status == HEADING_OK
                 use_row[3] = False
                 have = tilt_ok or use_row[2]
             elif tilt_ok and head_ok:

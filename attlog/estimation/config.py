@@ -31,7 +31,9 @@ class EkfConfig:
     (tilt from the accelerometer, heading from the magnetometer about the vertical only).
     Innovation gates: a tilt / heading correction larger than tilt_gate_deg / heading_gate_deg
     (plus 3σ of the prediction) is rejected; field_norm_tol rejects the magnetometer when
-    |‖m‖/‖m₀‖ − 1| exceeds it (‖m₀‖ the field strength at start-up). inf disables each.
+    |‖m‖/‖m₀‖ − 1| exceeds it (‖m₀‖ the field strength at start-up), dip_tol_deg when the
+    field's dip seen with the predicted tilt differs from the reference's by more (decoupled
+    model). inf disables each.
     After reacquire_s of rejected innovations the prediction is taken to be lost: the attitude
     variance is widened along the rejected axes and the measurement is used again, but only
     while the body turns slower than reacquire_max_rate_dps.
@@ -66,6 +68,7 @@ class EkfConfig:
     tilt_gate_deg: float = 5.0
     heading_gate_deg: float = 10.0
     field_norm_tol: float = 0.1
+    dip_tol_deg: float = 2.0
     reacquire_s: float = float("inf")
     reacquire_max_rate_dps: float = 10.0
 
@@ -103,7 +106,7 @@ class EkfConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("bias_rw_dps_rts", "scale_rw_rts", "norm_rw_sigma", "gap_rate_dps", "still_min_s",
-                     "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "reacquire_s", "accel_lowpass_s",
+                     "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "reacquire_s", "accel_lowpass_s", "dip_tol_deg",
                      "reacquire_max_rate_dps"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")

@@ -135,9 +135,12 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     out_prop = np.empty((n if store_covariance else 0, 2))
     E = init.world_axes
     m_ref_h = np.zeros(3)
+    params[kern.P_DIP_REF] = 0.0
+    params[kern.P_DIP_TOL] = np.radians(config.dip_tol_deg)
     if init.m_ref is not None:
         h = init.m_ref - np.dot(init.m_ref, E[2]) * E[2]
         m_ref_h = h / np.linalg.norm(h)
+        params[kern.P_DIP_REF] = float(np.arcsin(np.clip(np.dot(init.m_ref, E[2]) / np.linalg.norm(init.m_ref), -1, 1)))
     kern.ekf_loop(imu.t, imu.omega_b, meas_q, g_dir, m_dir, code, x, P, -np.inf, params,
                   config.online_calibration, config.measurement_model == "decoupled", E, m_ref_h,
                   out_x, out_sigma, out_flags, out_nis, out_P, out_prop)
