@@ -324,6 +324,80 @@ def _print_summary(s: Any, to_stderr: bool) -> None:
 
 
 # ------------------------------------------------------------------------------------------
+# attlog compare
+# ------------------------------------------------------------------------------------------
+
+
+def _parse_spans(text: str) -> list[tuple[float, float]]:
+    spans = []
+    for part in text.split(","):
+        a, sep, b = part.partition(":")
+        try:
+            lo = float(a) if a.strip() else -math.inf
+            hi = float(b) if b.strip() else math.inf
+        except ValueError:
+            raise typer.BadParameter(f"{part!r} is not START:END in seconds", param_hint="'--mask'") from None
+        if not sep or hi < lo:
+            raise typer.BadParameter(f"{part!r} is not START:END in seconds", param_hint="'--mask'")
+        spans.append((lo, hi))
+    return spans
+
+
+@app.command()
+@error_boundary
+def compare(
+    est: Annotated[str, typer.Argument(help="Attitude to score: an attlog output table (or any file with t, q_w..q_z).")],
+    ref: Annotated[str, typer.Argument(help="Reference: an attlog table, a truth file, or a log with qw..qz columns.")],
+    world_est: Annotated[Optional[str], typer.Option("--world-est", help="ned or enu for EST (default: from its metadata).")] = None,
+    world_ref: Annotated[Optional[str], typer.Option("--world-ref", help="ned or enu for REF (default: from the file; BROAD logs are enu).")] = None,
+    align_heading: Annotated[bool, typer.Option("--align-heading", help="Remove a constant heading offset first (references with an arbitrary yaw).")] = False,
+    max_offset: Annotated[float, typer.Option("--max-offset", help="Search a constant time offset within ±this many seconds.")] = 0.0,
+    mask: Annotated[Optional[str], typer.Option("--mask", help="Score only these spans of EST time: START:END[,START:END...] (s).")] = None,
+    plots: Annotated[Optional[Path], typer.Option("--plots", help="Directory for a plot of the errors over time.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """Time-align two attitude logs and report total / heading / inclination error (BROAD's metric)."""
+    from .compare import compare_tracks, load_attitude
+
+    for name, w in (("'--world-est'", world_est), ("'--world-ref'", world_ref)):
+        if w is not None and w not in ("ned", "enu"):
+            raise typer.BadParameter(f"{w!r} is not ned or enu", param_hint=name)
+    if not (max_offset >= 0 and math.isfinite(max_offset)):
+        raise typer.BadParameter("must be a finite number >= 0", param_hint="'--max-offset'")
+    spans = _parse_spans(mask) if mask else None
+    e = load_attitude(est, world_est)
+    r = load_attitude(ref, world_ref)
+    rows = None
+    if spans:
+        import numpy as np
+
+        rows = np.zeros(len(e), dtype=bool)
+        for lo, hi in spans:
+            rows |= (e.t >= lo) & (e.t <= hi)
+    c = compare_tracks(e, r, align_heading=align_heading, max_time_offset_s=max_offset, mask=rows)
+    out = {"est": est, "ref": ref, **c.to_dict()}
+    if plots is not None:
+        from .report import figure_errors, save_figure
+        import numpy as np
+
+        fig = figure_errors(c.t, {k: np.where(c.scored, v, np.nan) for k, v in
+                                  (("total", c.total_deg), ("heading", c.heading_deg), ("inclination", c.inclination_deg))},
+                            groups={"total": ["total"], "heading and inclination": ["heading", "inclination"]},
+                            title=f"{Path(est).name} against {Path(ref).name}")
+        out["plot"] = str(save_figure(fig, plots / f"{Path(est).name.split('.')[0]}_errors.png"))
+    if as_json:
+        typer.echo(json.dumps(_json_safe(out), indent=2))
+        return
+    typer.echo(f"{est} against {ref}: {out['rows_scored']} rows scored, time offset {c.time_offset_s:+.3f} s"
+               + (f", heading offset {c.heading_offset_deg:+.2f}°" if align_heading else ""))
+    for k in ("total", "heading", "inclination"):
+        st = c.stats[k]
+        typer.echo(f"  {k:<12} RMSE {st.rmse:7.3f}°   median {st.median:7.3f}°   max {st.max:7.3f}°")
+    if "plot" in out:
+        typer.echo(f"  wrote {out['plot']}")
+
+
+# ------------------------------------------------------------------------------------------
 # attlog simulate
 # ------------------------------------------------------------------------------------------
 

@@ -16,7 +16,8 @@ def attitude_errors_deg(q_est: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarra
     z = np.abs(e[..., 3])
     total = 2.0 * np.degrees(np.arctan2(np.linalg.norm(e[..., 1:], axis=-1), w))
     heading = 2.0 * np.degrees(np.arctan2(z, w))
-    inclination = 2.0 * np.degrees(np.arccos(np.clip(np.sqrt(w * w + z * z), 0.0, 1.0)))
+    # = 2·acos√(w² + z²), written with atan2 to stay exact near zero
+    inclination = 2.0 * np.degrees(np.arctan2(np.hypot(e[..., 1], e[..., 2]), np.hypot(w, z)))
     return total, heading, inclination
 
 

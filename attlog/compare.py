@@ -1,0 +1,140 @@
+"""`attlog compare`: time-align two attitude logs and report their error (BROAD's metric).
+
+Both tracks are brought into NED; the error quaternion q_err = q_est ⊗ q_ref* (world frame) is
+split into total 2·acos|w|, heading 2·atan|z/w| and inclination 2·acos√(w² + z²) (attlog.metrics).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .conventions import Q_ENU_NED
+from .errors import LogFormatError
+from .estimation.quaternion import quat_conj, quat_multiply, quat_normalize, quat_slerp
+from .metrics import attitude_errors_deg
+from .types import AttitudeTrack
+
+_Q_NED_ENU = quat_conj(Q_ENU_NED)
+
+
+@dataclass(frozen=True)
+class ErrorStats:
+    rmse: float
+    median: float
+    max: float
+
+    @classmethod
+    def of(cls, e: np.ndarray) -> "ErrorStats":
+        e = e[np.isfinite(e)]
+        if e.size == 0:
+            return cls(float("nan"), float("nan"), float("nan"))
+        return cls(float(np.sqrt(np.mean(e**2))), float(np.median(e)), float(np.max(e)))
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Errors of `est` against `ref` on est's time base (degrees), and how the two were aligned."""
+
+    t: np.ndarray
+    total_deg: np.ndarray
+    heading_deg: np.ndarray
+    inclination_deg: np.ndarray
+    scored: np.ndarray  # rows that count (both present, inside the mask)
+    time_offset_s: float
+    heading_offset_deg: float
+    stats: dict[str, ErrorStats] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "rows_scored": int(np.count_nonzero(self.scored)),
+            "time_offset_s": self.time_offset_s,
+            "heading_offset_deg": self.heading_offset_deg,
+            **{k: vars(v) for k, v in self.stats.items()},
+        }
+
+
+def to_ned(track: AttitudeTrack) -> AttitudeTrack:
+    """The same attitudes with NED as the world frame (q_ned,b = q_ned,enu ⊗ q_enu,b)."""
+    if track.world == "ned":
+        return track
+    return AttitudeTrack(track.t, quat_multiply(_Q_NED_ENU, track.q_nb), track.source, "ned")
+
+
+def load_attitude(path: str, world: str | None = None) -> AttitudeTrack:
+    """An attitude track from an attlog output table (q_w..q_z, world from its metadata), a
+    simulator truth file, or a sensor log with qw..qz reference columns. `world` overrides."""
+    from .io.csv_log import read_attitude_table, read_csv_log
+
+    cols, meta = read_attitude_table(path)
+    if all(c in cols for c in ("t", "q_w", "q_x", "q_y", "q_z")):
+        q = np.column_stack([cols[c] for c in ("q_w", "q_x", "q_y", "q_z")])
+        wf = meta.get("world_frame", "NED").strip().lower()
+        if world is None:
+            if wf not in ("ned", "enu"):
+                raise LogFormatError(f"{path}: attitude relative to a start frame ({wf}); "
+                                     "compare needs --world ned|enu for it")
+            world = wf
+        t = np.asarray(cols["t"], dtype=float)
+        ok = np.all(np.isfinite(q), axis=1) & np.isfinite(t)
+        return AttitudeTrack(t[ok], quat_normalize(q[ok]), "estimate", world)
+    log = read_csv_log(path)
+    if log.reference is None:
+        raise LogFormatError(f"{path}: no attitude columns (q_w..q_z or qw..qz) found")
+    ref = log.reference
+    return AttitudeTrack(ref.t, ref.q_nb, "reference", world or ref.world)
+
+
+def yaw_quaternion(angle_rad: float) -> np.ndarray:
+    return np.array([np.cos(angle_rad / 2), 0.0, 0.0, np.sin(angle_rad / 2)])
+
+
+def _heading_offset(q_est: np.ndarray, q_ref: np.ndarray) -> float:
+    """Constant world yaw δ minimising the heading error of Rz(δ)·q_ref against q_est
+    (circular mean of the per-sample heading differences)."""
+    e = quat_multiply(q_est, quat_conj(q_ref))
+    ok = np.all(np.isfinite(e), axis=1)
+    if not np.any(ok):
+        return 0.0
+    e = e[ok] * np.sign(e[ok, :1] + (e[ok, :1] == 0))
+    ang = 2.0 * np.arctan2(e[:, 3], e[:, 0])
+    return float(np.arctan2(np.mean(np.sin(ang)), np.mean(np.cos(ang))))
+
+
+def compare_tracks(est: AttitudeTrack, ref: AttitudeTrack, *, align_heading: bool = False,
+                   max_time_offset_s: float = 0.0, time_offset_s: float = 0.0,
+                   mask: np.ndarray | None = None) -> Comparison:
+    """Errors of est against ref (ref interpolated onto est's times by slerp, shifted by a time
+    offset: given, or searched within ±max_time_offset_s to minimise the total RMSE), optionally
+    after removing a constant heading offset. mask (on est's rows) selects the rows scored."""
+    est = to_ned(est)
+    ref = to_ned(ref)
+    if len(ref) < 2:
+        raise LogFormatError("the reference has fewer than two attitudes")
+
+    def errors(offset: float, heading: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q_ref = quat_slerp(est.t + offset, ref.t, ref.q_nb)
+        if heading:
+            q_ref = quat_multiply(yaw_quaternion(heading), q_ref)
+        return attitude_errors_deg(est.q_nb, q_ref)
+
+    def score(total: np.ndarray) -> float:
+        sel = np.isfinite(total) & (mask if mask is not None else True)
+        return float(np.sqrt(np.mean(total[sel] ** 2))) if np.any(sel) else np.inf
+
+    offset = time_offset_s
+    if max_time_offset_s > 0:
+        dt = float(np.median(np.diff(est.t))) if len(est) > 1 else 0.01
+        coarse = np.arange(-max_time_offset_s, max_time_offset_s + dt / 2, max(dt, max_time_offset_s / 200))
+        best = min(coarse, key=lambda o: score(errors(o, 0.0)[0]))
+        fine = np.linspace(best - (coarse[1] - coarse[0]), best + (coarse[1] - coarse[0]), 41) if coarse.size > 1 else [best]
+        offset = float(min(fine, key=lambda o: score(errors(o, 0.0)[0])))
+    heading = 0.0
+    if align_heading:
+        heading = _heading_offset(est.q_nb, quat_slerp(est.t + offset, ref.t, ref.q_nb))
+    total, head, incl = errors(offset, heading)
+    scored = np.isfinite(total) & (mask if mask is not None else True)
+    stats = {name: ErrorStats.of(np.where(scored, e, np.nan))
+             for name, e in (("total", total), ("heading", head), ("inclination", incl))}
+    return Comparison(est.t, total, head, incl, scored, offset, float(np.degrees(heading)), stats)
