@@ -26,7 +26,8 @@ class EkfConfig:
       heading_noise_deg_rthz — attitude error about the world D axis, °/√Hz
     Gate (paper): the accelerometer is ignored when (‖f‖ − g)² > accel_gate_mps2².
     accel_lowpass_s: the tilt is measured from the specific force averaged over this past
-    window in a frame that does not turn with the body (vibration averages out); 0 = raw.
+    window in a frame that does not turn with the body (vibration averages out); 0 = raw. The
+    window shortens so that the body turns at most accel_lowpass_max_turn_deg within it.
     Measurement model: "quaternion" (paper: the Wahba quaternion as a whole) or "decoupled"
     (tilt from the accelerometer, heading from the magnetometer about the vertical only).
     Innovation gates: a tilt / heading correction larger than tilt_gate_deg / heading_gate_deg
@@ -65,6 +66,7 @@ class EkfConfig:
     still_min_s: float = 1.0
     measurement_model: str = "decoupled"
     accel_lowpass_s: float = 0.3
+    accel_lowpass_max_turn_deg: float = 60.0
     tilt_gate_deg: float = 5.0
     heading_gate_deg: float = 10.0
     field_norm_tol: float = 0.1
@@ -107,6 +109,7 @@ class EkfConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("bias_rw_dps_rts", "scale_rw_rts", "norm_rw_sigma", "gap_rate_dps", "still_min_s",
                      "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "reacquire_s", "accel_lowpass_s", "dip_tol_deg",
+                     "accel_lowpass_max_turn_deg",
                      "reacquire_max_rate_dps"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")

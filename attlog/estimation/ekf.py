@@ -115,7 +115,11 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
         if config.accel_lowpass_s > 0:
             x0 = init.x0
             q_gyro = integrate_gyro(imu, x0[:4], x0[4:7], x0[7:10]).q_nb
-            f_b = lowpass_in_world(imu.t, imu.f_b, q_gyro, config.accel_lowpass_s)
+            # shorter windows while turning fast: the gyro frame must stay good over the window
+            rate = np.linalg.norm((imu.omega_b - x0[4:7]) / x0[7:10], axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                window = np.minimum(config.accel_lowpass_s, np.radians(config.accel_lowpass_max_turn_deg) / rate)
+            f_b = lowpass_in_world(imu.t, imu.f_b, q_gyro, np.where(np.isfinite(window), window, 0.0))
         meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=config.gravity_mps2,
                                       gate=config.accel_gate_mps2, method=config.wahba_method,
                                       field_norm=init.field_norm, field_norm_tol=config.field_norm_tol,

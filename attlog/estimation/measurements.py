@@ -42,11 +42,12 @@ def _unit_rows(v: np.ndarray) -> np.ndarray:
     return np.where((n > 0) & np.isfinite(n), u, np.nan)
 
 
-def lowpass_in_world(t: np.ndarray, f_b: np.ndarray, q_nb: np.ndarray, window_s: float) -> np.ndarray:
-    """Specific force averaged over the past `window_s` in a frame that does not turn with the
-    body (q_nb, e.g. gyro integration over the short window), then rotated back into the body:
-    vibration and short accelerations average out, gravity stays. Causal; NaN samples ignored."""
-    if window_s <= 0:
+def lowpass_in_world(t: np.ndarray, f_b: np.ndarray, q_nb: np.ndarray, window_s: float | np.ndarray) -> np.ndarray:
+    """Specific force averaged over the past `window_s` (a number, or one per sample) in a frame
+    that does not turn with the body (q_nb, e.g. gyro integration over the short window), then
+    rotated back into the body: vibration and short accelerations average out, gravity stays.
+    Causal; NaN samples ignored."""
+    if np.all(np.asarray(window_s) <= 0):
         return f_b
     f_n = quat_rotate(q_nb, f_b)
     ok = np.all(np.isfinite(f_n), axis=1)
