@@ -18,6 +18,13 @@ Datasheet values used by default (`PAPER_SENSORS`):
   the accelerometers beforehand);
 * magnetometer: PNI MicroMag3, 0.08 µT per-axis white noise per sample, no hard/soft iron
   (calibrated beforehand as well).
+
+Optional uncalibrated-sensor errors (used by the `six-position` and `mag-sweep` scenarios to
+give `attlog calibrate` known truth; all off by default): accelerometer
+raw = T·f_b + b + η (`accel_matrix` T: scale and misalignment, `accel_bias_ms2` b) and
+magnetometer raw = S·m_b + h + η (`mag_soft_iron` S: symmetric soft iron, `mag_hard_iron_ut` h).
+The calibration that undoes them is si = T⁻¹ (raw − b), resp. S⁻¹ (raw − h)
+(`attlog.calibration.models.LinearSensorModel`).
 """
 from __future__ import annotations
 
@@ -46,7 +53,10 @@ class SensorSpec:
     gyro_scale0: tuple[float, float, float] | None = None
     accel_noise_density_ug: float = 350.0  # µg/√Hz
     accel_bias_ms2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    accel_matrix: tuple[tuple[float, float, float], ...] | None = None  # T of raw = T·f + b; None = I
     mag_noise_ut: float = 0.08  # σ per sample and axis, µT
+    mag_hard_iron_ut: tuple[float, float, float] = (0.0, 0.0, 0.0)  # h of raw = S·m + h, µT
+    mag_soft_iron: tuple[tuple[float, float, float], ...] | None = None  # S (symmetric); None = I
 
 
 #: The paper's board (IDG300 + ADXRS150 gyros, MMA7260QT accelerometer, MicroMag3).
@@ -123,3 +133,10 @@ def add_white_noise(
 ) -> np.ndarray:
     """x + bias + N(0, σ²) per element (σ broadcast over the last axis)."""
     return x + bias + rng.standard_normal(x.shape) * np.asarray(sigma, dtype=float)
+
+
+def distort(x: np.ndarray, matrix: np.ndarray | None) -> np.ndarray:
+    """Rows of x (n, 3) mapped through a sensor's 3×3 error matrix (raw = matrix · x); None: x itself."""
+    if matrix is None:
+        return x
+    return np.asarray(x, dtype=float) @ np.asarray(matrix, dtype=float).T

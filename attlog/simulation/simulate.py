@@ -23,6 +23,9 @@ truth to rounding error, for any profile. The measured sample is ω̃_k = s_k·�
 Accelerometer sample k is the specific force at the instant t[k]: f_b = a_b − C_bn g_n + η.
 Magnetometer samples have their own time base t_m = Δt/2 + j/mag_rate (offset by half an IMU
 period, so they fall between IMU samples) and read m_b = C_bn(q(t_m)) m_n + η, in µT.
+With the optional uncalibrated-sensor errors of `SensorSpec` they read T·f_b + b + η and
+S·m_b + h + η; the calibration that undoes them is recorded in `meta.extra["accel_truth"]` /
+`["mag_truth"]` as {"offset", "matrix"} of si = matrix · (raw − offset).
 
 Random numbers: `np.random.SeedSequence(seed)` spawns one independent stream per error source
 (gyro parameters, bias/scale walks, gyro noise, accel noise, mag noise), so the drawn bias and
@@ -48,6 +51,7 @@ from .sensors import (
     PAPER_SENSORS,
     SensorSpec,
     add_white_noise,
+    distort,
     draw_gyro_parameters,
     gyro_measure,
     mag_model,
@@ -207,7 +211,8 @@ def simulate(
     accel_b = profile.accel_b(t)
     accel_sigma = float(white_noise_sigma(spec.accel_noise_density_ug * 1e-6 * gravity, rate))
     f_meas = add_white_noise(
-        specific_force(q, accel_b, gravity), noise * accel_sigma, rng_accel, np.asarray(spec.accel_bias_ms2)
+        distort(specific_force(q, accel_b, gravity), spec.accel_matrix), noise * accel_sigma, rng_accel,
+        np.asarray(spec.accel_bias_ms2)
     )
 
     # Magnetometer on its own time base, offset by half an IMU period.
@@ -216,7 +221,8 @@ def simulate(
     t_mag = mag_offset + np.arange(max(m, 0)) / mag_rate
     m_ref_n = field_ut * magnetic_reference_ned(inclination_deg, declination_deg)
     q_mag = _attitude_at(profile, t_mag, t, q, dt, substeps)
-    m_meas = add_white_noise(mag_model(q_mag, m_ref_n), noise * spec.mag_noise_ut, rng_mag)
+    m_meas = add_white_noise(distort(mag_model(q_mag, m_ref_n), spec.mag_soft_iron), noise * spec.mag_noise_ut,
+                             rng_mag, np.asarray(spec.mag_hard_iron_ut))
 
     segments = {k: (float(a), float(b)) for k, (a, b) in profile.segments.items()}
     extra = {
@@ -242,6 +248,16 @@ def simulate(
         "segments": {k: list(v) for k, v in segments.items()},
         "gyro_sample": "constant rate carrying q(t[k-1]) to q(t[k]) (mean rate over (t[k-1], t[k]])",
     }
+    if spec.accel_matrix is not None or any(spec.accel_bias_ms2):
+        t_acc = np.eye(3) if spec.accel_matrix is None else np.asarray(spec.accel_matrix, dtype=float)
+        # Truth of the accelerometer calibration si = M (raw − offset): M = T⁻¹, offset = b.
+        extra["accel_truth"] = {"offset": list(map(float, spec.accel_bias_ms2)),
+                                "matrix": np.linalg.inv(t_acc).tolist(), "error_matrix": t_acc.tolist()}
+    if spec.mag_soft_iron is not None or any(spec.mag_hard_iron_ut):
+        s_mag = np.eye(3) if spec.mag_soft_iron is None else np.asarray(spec.mag_soft_iron, dtype=float)
+        # Truth of the magnetometer calibration si = M (raw − offset): M = S⁻¹, offset = h (µT).
+        extra["mag_truth"] = {"offset": list(map(float, spec.mag_hard_iron_ut)),
+                              "matrix": np.linalg.inv(s_mag).tolist(), "error_matrix": s_mag.tolist()}
     log = ImuLog(
         imu=ImuSamples(t=t, omega_b=omega_meas, f_b=f_meas),
         mag=MagSamples(t=t_mag, m_b=m_meas),

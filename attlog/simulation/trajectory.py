@@ -265,10 +265,133 @@ def paper_flight(duration: float) -> Profile:
     )
 
 
+# ----------------------------------------------------------------- calibration scenarios
+
+#: Still orientations of `six-position`, (roll, pitch) in degrees, heading 0: the six
+#: axis-aligned positions (±z, ±y, ±x along gravity) then six tilted ones, so that both the
+#: aligned six-position fit and the ellipsoid fit of `attlog.calibration.accel` are determined.
+SIX_POSITIONS_DEG: tuple[tuple[float, float], ...] = (
+    (0.0, 0.0), (180.0, 0.0), (90.0, 0.0), (-90.0, 0.0), (0.0, 90.0), (0.0, -90.0),
+    (45.0, 45.0), (-45.0, 45.0), (135.0, -45.0), (-135.0, -45.0), (30.0, -60.0), (-120.0, 60.0),
+)
+_SIX_TRANSITION = 3.0  # s per change of orientation
+_SIX_TURN = 6.0  # s per whole turn (peak rate 120 °/s)
+#: Uncalibrated accelerometer of `six-position`: raw = T·f + b (scale 0.9–2.5 %, misalignment
+#: up to 0.6 %, offsets 0.08–0.2 m/s²); the truth is recorded in meta.extra["accel_truth"].
+SIX_POSITION_ACCEL_MATRIX = ((1.012, 0.004, -0.003), (0.002, 0.991, 0.006), (-0.005, 0.003, 1.025))
+SIX_POSITION_ACCEL_BIAS = (0.12, -0.08, 0.20)
+
+
+def six_position(duration: float) -> Profile:
+    """Accelerometer and gyro-scale calibration on a table, for any duration ≥ 120 s.
+
+    The board rests in each orientation of `SIX_POSITIONS_DEG` (segments "position_01" …
+    "position_12"), changing orientation by smooth steps of `_SIX_TRANSITION` s; then it goes
+    back to level ("level") and makes one whole turn about body x, y and z in turn (segments
+    "turn_x", "turn_y", "turn_z", `_SIX_TURN` s each), resting ("rest_x", "rest_y", "rest_z")
+    after each. Every rest lasts (duration − 54)/16 s. The accelerometer has the scale,
+    misalignment and offset errors `SIX_POSITION_ACCEL_*` (sensor overrides).
+    """
+    d = float(duration)
+    n_hold = len(SIX_POSITIONS_DEG) + 4
+    fixed = len(SIX_POSITIONS_DEG) * _SIX_TRANSITION + 3 * _SIX_TURN
+    if not d >= 120.0:
+        raise ValueError(f"scenario 'six-position' needs duration >= 120 s, got {duration}")
+    hold = (d - fixed) / n_hold
+    events: list[AngleEvent] = []
+    segments: dict[str, tuple[float, float]] = {}
+    t = 0.0
+    prev = SIX_POSITIONS_DEG[0]
+    targets = list(SIX_POSITIONS_DEG) + [(0.0, 0.0)]
+    for i, (roll, pitch) in enumerate(targets):
+        if i:
+            for axis, delta in ((ROLL, roll - prev[0]), (PITCH, pitch - prev[1])):
+                if delta:
+                    events.append(AngleEvent(axis, "step", t, _SIX_TRANSITION, float(np.radians(delta))))
+            t += _SIX_TRANSITION
+            prev = (roll, pitch)
+        name = f"position_{i + 1:02d}" if i < len(SIX_POSITIONS_DEG) else "level"
+        segments[name] = (t, t + hold)
+        t += hold
+    for axis, label in ((ROLL, "x"), (PITCH, "y"), (YAW, "z")):
+        events.append(AngleEvent(axis, "step", t, _SIX_TURN, _TWO_PI))
+        segments[f"turn_{label}"] = (t, t + _SIX_TURN)
+        t += _SIX_TURN
+        segments[f"rest_{label}"] = (t, t + hold)
+        t += hold
+    return Profile(
+        name="six-position",
+        euler0=(0.0, 0.0, 0.0),
+        angle_events=tuple(events),
+        segments=segments,
+        sensor_overrides={"accel_matrix": SIX_POSITION_ACCEL_MATRIX, "accel_bias_ms2": SIX_POSITION_ACCEL_BIAS},
+    )
+
+
+#: Attitudes (roll, pitch) in degrees at which `mag-sweep` makes one whole turn in heading.
+MAG_SWEEP_STATIONS_DEG: tuple[tuple[float, float], ...] = (
+    (0.0, 0.0), (90.0, 30.0), (180.0, 0.0), (270.0, -30.0), (0.0, 60.0), (0.0, -60.0), (90.0, -40.0),
+    (270.0, 40.0),
+)
+_SWEEP_STILL = 5.0  # s still at the start (gyro bias)
+_SWEEP_TRANSITION = 3.0  # s between stations
+_SWEEP_TAIL = 3.0  # s still at the end
+#: Uncalibrated magnetometer of `mag-sweep`: raw = S·m + h (µT), S symmetric; the truth is
+#: recorded in meta.extra["mag_truth"].
+MAG_SWEEP_HARD_IRON_UT = (12.0, -8.0, 25.0)
+MAG_SWEEP_SOFT_IRON = ((1.08, 0.03, -0.02), (0.03, 0.95, 0.04), (-0.02, 0.04, 1.02))
+
+
+def mag_sweep(duration: float) -> Profile:
+    """Magnetometer calibration sweep (hard and soft iron), for any duration ≥ 60 s.
+
+    Still and level for `_SWEEP_STILL` s (segment "still", which lasts until the first motion);
+    then, at each attitude of
+    `MAG_SWEEP_STATIONS_DEG` (reached by a smooth step of `_SWEEP_TRANSITION` s), one whole
+    turn in heading (alternating direction; segments "turn_1" …), each lasting
+    (duration − 35)/8 s; back to level and still for `_SWEEP_TAIL` s ("tail"). The field seen
+    in body axes covers the sphere. The magnetometer has the hard- and soft-iron errors
+    `MAG_SWEEP_*` (sensor overrides).
+    """
+    d = float(duration)
+    n = len(MAG_SWEEP_STATIONS_DEG)
+    if not d >= 60.0:
+        raise ValueError(f"scenario 'mag-sweep' needs duration >= 60 s, got {duration}")
+    turn = (d - _SWEEP_STILL - _SWEEP_TAIL - (n + 1) * _SWEEP_TRANSITION) / n
+    events: list[AngleEvent] = []
+    segments: dict[str, tuple[float, float]] = {"still": (0.0, _SWEEP_STILL)}
+    t = _SWEEP_STILL
+    prev = (0.0, 0.0)
+    for i, (roll, pitch) in enumerate(list(MAG_SWEEP_STATIONS_DEG) + [(0.0, 0.0)]):
+        for axis, delta in ((ROLL, roll - prev[0]), (PITCH, pitch - prev[1])):
+            if delta:
+                events.append(AngleEvent(axis, "step", t, _SWEEP_TRANSITION, float(np.radians(delta))))
+        if i == n:
+            break
+        t += _SWEEP_TRANSITION
+        prev = (roll, pitch)
+        events.append(AngleEvent(YAW, "step", t, turn, _TWO_PI if i % 2 == 0 else -_TWO_PI))
+        segments[f"turn_{i + 1}"] = (t, t + turn)
+        t += turn
+    # Still until the first motion (the first station may be level already); the last
+    # transition (back to level) ends at t + _SWEEP_TRANSITION.
+    segments["still"] = (0.0, min(e.t0 for e in events))
+    segments["tail"] = (t + _SWEEP_TRANSITION, d)
+    return Profile(
+        name="mag-sweep",
+        euler0=(0.0, 0.0, 0.0),
+        angle_events=tuple(events),
+        segments=segments,
+        sensor_overrides={"mag_hard_iron_ut": MAG_SWEEP_HARD_IRON_UT, "mag_soft_iron": MAG_SWEEP_SOFT_IRON},
+    )
+
+
 #: Scenario name → builder(duration) -> Profile. The one place to register a new scenario.
 SCENARIO_BUILDERS: dict[str, Callable[[float], Profile]] = {
     "static": static,
     "paper-flight": paper_flight,
+    "six-position": six_position,
+    "mag-sweep": mag_sweep,
 }
 
 
