@@ -1,0 +1,151 @@
+"""`attlog convert`: any log attlog reads → CSV, CSV.gz, Parquet or MCAP (docs/mcap.md, "convert").
+
+Reading goes through :func:`attlog.io.readers.read_log` (format detection by content), or
+straight to :func:`attlog.io.mcap_reader.read_mcap_log` when MCAP reader options are given and
+the dispatcher does not take them. Writing is chosen by the destination's name:
+
+* ``.mcap`` — :func:`attlog.io.mcap_writer.write_mcap_log` (ROS 2 bag, sensor_msgs CDR);
+* ``.parquet`` — :func:`write_log_parquet`: the columns of the CSV default schema;
+* anything else (``.csv``, ``.csv.gz``, ``-`` for stdout) — :func:`attlog.io.csv_log.write_log_csv`.
+
+Every IMU and magnetometer sample is kept on its own time base, with the absolute start
+(meta.t0_utc_ns) and the source-clock offset (meta.extra["t_first_s"]) carried over: CSV →
+MCAP → CSV gives back the same samples (times to the nanosecond, MCAP's resolution; gyro and
+accelerometer values bit for bit; the field within 1 ulp through tesla; the reference attitude
+within a few ulp through ENU/FLU).
+"""
+from __future__ import annotations
+
+import inspect
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from attlog.errors import LogFormatError
+from attlog.types import ImuLog, ReadReport
+
+__all__ = ["convert", "output_format", "write_log_parquet", "read_any"]
+
+PathLike = str | os.PathLike[str]
+
+_MCAP_OPTIONS = ("imu_topic", "mag_topic", "time", "frame")
+
+
+def output_format(dst: str) -> str:
+    """"mcap", "parquet" or "csv" from the destination name."""
+    name = str(dst).lower()
+    if name.endswith(".mcap"):
+        return "mcap"
+    if name.endswith(".parquet"):
+        return "parquet"
+    return "csv"
+
+
+def _is_mcap(path: str) -> bool:
+    from attlog.io.mcap_reader import looks_like_mcap
+
+    if path == "-":
+        return False
+    try:
+        with open(path, "rb") as fh:
+            return looks_like_mcap(fh.read(8))
+    except OSError:
+        return False
+
+
+def read_any(src: str, fmt: str | None = None, **reader_options: Any) -> ImuLog:
+    """Read `src` with the dispatcher, passing on the options it accepts; MCAP options
+    (imu_topic, mag_topic, time, frame) go to read_mcap_log when the dispatcher lacks them."""
+    from attlog.io import readers
+
+    unknown = [k for k in reader_options if k not in _MCAP_OPTIONS and k != "mapping"]
+    if unknown:
+        raise TypeError(f"unknown reader option(s): {', '.join(unknown)}")
+    params = inspect.signature(readers.read_log).parameters
+    takes_all = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    passed = {k: v for k, v in reader_options.items() if v is not None}
+    dispatcher_reads_mcap = "mcap" in getattr(readers, "FORMATS", ())
+    if all(k in params or takes_all for k in passed) and (dispatcher_reads_mcap or not _is_mcap(src)):
+        return readers.read_log(src, fmt, **passed)
+    if _is_mcap(src):
+        from attlog.io.mcap_reader import read_mcap_log
+
+        return read_mcap_log(src, **{k: v for k, v in passed.items() if k in _MCAP_OPTIONS})
+    raise LogFormatError(f"{src}: options {', '.join(passed)} apply to MCAP input only")
+
+
+def _log_columns(log: ImuLog) -> tuple[dict[str, Any], dict[str, str]]:
+    """The default-schema columns of write_log_csv (union of the streams' times, nulls where a
+    stream has no sample) and its metadata."""
+    import pyarrow as pa
+
+    streams = [(log.imu.t, np.column_stack([log.imu.omega_b, log.imu.f_b]), ("gx", "gy", "gz", "ax", "ay", "az"))]
+    if log.mag is not None and len(log.mag):
+        streams.append((log.mag.t, log.mag.m_b, ("mx", "my", "mz")))
+    if log.reference is not None and len(log.reference):
+        streams.append((log.reference.t, log.reference.q_nb, ("qw", "qx", "qy", "qz")))
+    t = np.unique(np.concatenate([s[0] for s in streams]))
+    columns: dict[str, Any] = {"t": pa.array(t)}
+    for ts, vals, names in streams:
+        idx = np.searchsorted(t, ts)
+        absent = np.ones(t.shape[0], bool)
+        absent[idx] = False
+        for j, name in enumerate(names):
+            col = np.zeros(t.shape[0])
+            col[idx] = vals[:, j]
+            columns[name] = pa.array(col, mask=absent)
+    meta = log.meta
+    md: dict[str, str] = {"format": "attlog-imu-csv 1", "body_frame": meta.body_frame}
+    if log.reference is not None and len(log.reference):
+        md["reference_world"] = log.reference.world
+    md["t_first_s"] = repr(float(meta.extra.get("t_first_s", 0.0) or 0.0))
+    if meta.t0_utc_ns is not None:
+        md["t0_utc_ns"] = str(int(meta.t0_utc_ns))
+    if meta.source:
+        md["source"] = meta.source
+    return columns, md
+
+
+def write_log_parquet(path: PathLike, log: ImuLog, *, protect: Sequence[PathLike] = ()) -> Path:
+    """Write `log` as Parquet with the columns and metadata of the CSV default schema
+    (t, gx gy gz, ax ay az, mx my mz, qw qx qy qz; nulls where a stream has no sample), atomically."""
+    from attlog.io.csv_log import write_attitude_parquet
+
+    columns, md = _log_columns(log)
+    return write_attitude_parquet(path, columns, md, protect=protect)
+
+
+def convert(src: str, dst: str, *, fmt: str | None = None, **reader_options: Any) -> ReadReport:
+    """Read `src` (any format attlog reads; `fmt` overrides detection) and write it to `dst` in
+    the format its name says (see the module docstring), atomically and never onto `src`.
+
+    reader_options: imu_topic, mag_topic, time, frame (MCAP input), mapping (CSV input).
+    Returns the input's ReadReport, with what was written added to its counts
+    ("written imu", "written mag", ...)."""
+    log = read_any(src, fmt, **reader_options)
+    kind = output_format(dst)
+    protect = [src] if src != "-" else []
+    written: dict[str, int] = {"imu": len(log.imu)}
+    if log.mag is not None:
+        written["mag"] = len(log.mag)
+    if log.reference is not None:
+        written["reference"] = len(log.reference)
+    if kind == "mcap":
+        if dst == "-":
+            raise LogFormatError("MCAP output needs a file path, not '-'")
+        from attlog.io.mcap_writer import write_mcap_log
+
+        _, written = write_mcap_log(dst, log, protect=protect)
+    elif kind == "parquet":
+        write_log_parquet(dst, log, protect=protect)
+    else:
+        from attlog.io.csv_log import write_log_csv
+
+        write_log_csv(dst, log, protect=protect)
+    report = log.report
+    counts = dict(report.counts)
+    counts.update({f"written {k}": int(v) for k, v in written.items()})
+    return ReadReport(rows=report.rows, skipped=dict(report.skipped), counts=counts)
