@@ -135,10 +135,10 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
-def _load_config(path: Optional[Path]) -> Any:
+def _load_config(path: Optional[Path], base: Any = None) -> Any:
     from .config_file import load_config
 
-    return load_config(path)
+    return load_config(path, base)
 
 
 # ------------------------------------------------------------------------------------------
@@ -209,7 +209,8 @@ def run(
     plots: Annotated[Optional[Path], typer.Option("--plots", help="Directory for the Fig. 5/6-style plots (default: beside the output).")] = None,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Write no figures.")] = False,
     plot_format: Annotated[str, typer.Option("--plot-format", help="png, svg or pdf.")] = "png",
-    config: Annotated[Optional[Path], typer.Option("--config", "-c", help="TOML file of filter settings (docs/config.md).")] = None,
+    config: Annotated[Optional[Path], typer.Option("--config", help="TOML file of filter settings (docs/config.md).")] = None,
+    calibration: Annotated[Optional[Path], typer.Option("-c", "--calibration", help="Calibration file from 'attlog calibrate': corrects the sensors and sets the measured noise (under --config and the options here).")] = None,
     declination: Annotated[Optional[float], typer.Option("--declination", help="Magnetic declination (°, + east, -180..180) for true-north heading; default 0 (magnetic north).")] = None,
     inclination: Annotated[Optional[float], typer.Option("--inclination", help="Magnetic inclination (°, + down, -90..90); default: measured at start-up.")] = None,
     init: Annotated[Optional[str], typer.Option("--init", help="ned (absolute, default) or relative (q = [1,0,0,0] at start).")] = None,
@@ -241,7 +242,15 @@ def run(
                                  "write the table to a file", param_hint="'--json'")
 
     # settings and paths (exit 1) ----------------------------------------------------------
-    cfg = _load_config(config)
+    calib = None
+    base = None
+    if calibration is not None:
+        from .calibration.calfile import load_calibration
+        from .config_file import config_from_mapping
+
+        calib = load_calibration(calibration)
+        base = config_from_mapping(calib.filter_settings, str(calibration))
+    cfg = _load_config(config, base)
     overrides = {k: v for k, v in (("declination_deg", declination), ("inclination_deg", inclination),
                                     ("init", init)) if v is not None}
     if overrides:
@@ -256,7 +265,7 @@ def run(
         _check_plot_dir(Path(plots_dir))
 
     summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth,
-                           smooth=smooth)
+                           smooth=smooth, calibration=calib)
 
     warning = _read_warning(summary)
     if warning:
@@ -321,6 +330,73 @@ def _print_summary(s: Any, to_stderr: bool) -> None:
     ]
     for line in lines:
         typer.echo(line, err=to_stderr)
+
+
+# ------------------------------------------------------------------------------------------
+# attlog calibrate
+# ------------------------------------------------------------------------------------------
+
+
+@app.command()
+@error_boundary
+def calibrate(
+    logs: Annotated[list[str], typer.Argument(help="Logs to calibrate from: still periods, six-position, magnetometer sweep, long still log.")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Calibration file to write (.toml).")],
+    only: Annotated[Optional[str], typer.Option("--only", help="Comma list of gyro, accel, mag, noise: calibrate these and fail if one cannot be.")] = None,
+    merge: Annotated[bool, typer.Option("--merge", help="Merge into an existing calibration file instead of replacing it.")] = False,
+    plots: Annotated[Optional[Path], typer.Option("--plots", help="Directory for the report figures (magnetometer, accelerometer residuals, Allan).")] = None,
+    plot_format: Annotated[str, typer.Option("--plot-format", help="png, svg or pdf.")] = "png",
+    lat: Annotated[Optional[float], typer.Option("--lat", help="Site latitude (°) to check field strength and dip against WMM.")] = None,
+    lon: Annotated[Optional[float], typer.Option("--lon", help="Site longitude (°).")] = None,
+    alt: Annotated[float, typer.Option("--alt", help="Site altitude (m).")] = 0.0,
+    date: Annotated[Optional[str], typer.Option("--date", help="Date of the recording, YYYY-MM-DD.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON on stdout.")] = False,
+) -> None:
+    """Calibrate gyro, accelerometer and magnetometer, and measure noise, from logs; write a calibration file."""
+    from .calibration.calfile import write_calibration
+    from .calibration.calibrate import calibrate as run_calibration
+    from .calibration.mag import Site
+    from .io.readers import read_log
+
+    what = ("gyro", "accel", "mag", "noise")
+    if only is not None:
+        what = tuple(w.strip() for w in only.split(",") if w.strip())
+        bad = [w for w in what if w not in ("gyro", "accel", "mag", "noise")]
+        if bad or not what:
+            raise typer.BadParameter(f"{only!r}: choose from gyro, accel, mag, noise", param_hint="'--only'")
+    plot_format = plot_format.lower()
+    if plot_format not in PLOT_FORMATS:
+        raise typer.BadParameter(f"{plot_format!r} is not one of {', '.join(PLOT_FORMATS)}", param_hint="'--plot-format'")
+    site_given = [v is not None for v in (lat, lon, date)]
+    if any(site_given) and not all(site_given):
+        raise typer.BadParameter("--lat, --lon and --date go together", param_hint="'--lat/--lon/--date'")
+    _check_suffix(str(output), (".toml",), "'-o' / '--output'")
+    check_inputs = [p for p in logs if p != "-"]
+    from .io.atomic import check_not_input
+
+    check_not_input(output, check_inputs)
+    _check_can_create(output)
+    site = None
+    if all(site_given):
+        import datetime as _dt
+
+        try:
+            site = Site(lat, lon, alt, _dt.date.fromisoformat(date))
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc), param_hint="'--lat/--lon/--date'") from None
+    read = [read_log(p) for p in logs]
+    result = run_calibration(read, what=what, site=site, strict=only is not None, sources=list(logs))
+    written = [str(write_calibration(output, result, merge=merge))]
+    if plots is not None:
+        from .report.calibration_figures import calibration_report_figures
+
+        written += [str(p) for p in calibration_report_figures(result, plots, plot_format)]
+    if as_json:
+        typer.echo(json.dumps(_json_safe(result.to_json_dict() | {"outputs": written}), indent=2))
+        _err(result.summary())
+    else:
+        typer.echo(result.summary())
+        typer.echo("wrote " + ", ".join(written))
 
 
 # ------------------------------------------------------------------------------------------

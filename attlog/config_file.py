@@ -108,10 +108,11 @@ def config_from_mapping(table: dict, source: str = "config", base: EkfConfig | N
         raise ConfigError(f"{source}: {exc}") from None
 
 
-def load_config(path: str | Path | None) -> EkfConfig:
-    """Read `[filter]` settings from a TOML file; None gives the documented defaults."""
+def load_config(path: str | Path | None, base: EkfConfig | None = None) -> EkfConfig:
+    """Read `[filter]` settings from a TOML file over `base` (default: the documented
+    defaults); None gives `base`."""
     if path is None:
-        return EkfConfig()
+        return base or EkfConfig()
     p = Path(path)
     try:
         raw = p.read_bytes()
@@ -130,4 +131,4 @@ def load_config(path: str | Path | None) -> EkfConfig:
     extra = sorted(set(data) - {"filter"})
     if extra:
         raise ConfigError(f"{p}: unknown table(s) or key(s) {', '.join(extra)}; settings go under [filter]")
-    return config_from_mapping(data.get("filter", {}), str(p))
+    return config_from_mapping(data.get("filter", {}), str(p), base=base)

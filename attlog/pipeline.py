@@ -244,9 +244,10 @@ def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png
 
 def run(log_path: str, output: str | None = None, plots_dir: str | None = None, *,
         config: EkfConfig | None = None, plot_format: str = "png", truth_path: str | None = None,
-        smooth: bool = False) -> RunSummary:
-    """Read a log, run the EKF (then the RTS smoother with smooth), write the filtered log and
-    (when plots_dir is given) the figures; a simulator truth file, when given, is drawn in them."""
+        smooth: bool = False, calibration: Any = None) -> RunSummary:
+    """Read a log, apply a calibration (attlog.calibration.calfile.Calibration) when given, run
+    the EKF (then the RTS smoother with smooth), write the filtered log and (when plots_dir is
+    given) the figures; a simulator truth file, when given, is drawn in them."""
     from .io.readers import read_log
     from .simulation.files import read_truth
 
@@ -254,6 +255,10 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
 
     start = time.perf_counter()
     log = read_log(log_path)
+    if calibration is not None:
+        from .calibration.calfile import apply_calibration
+
+        log = apply_calibration(log, calibration)
     est = estimate(log, config, smooth=smooth)
     summary = summarize(est, log_path)
     out = output if output is not None else str(default_output_path(log_path))
