@@ -1,22 +1,32 @@
-"""One entry point for every input format: `read_log(path)` picks the reader by content."""
+"""One entry point for every input format: `read_log(path)` picks the reader by content.
+
+Detection looks at the first bytes (through gzip), never at the extension alone: an attlog
+serial dump (its sync word and a valid frame), MCAP (its magic), a text serial dump (mostly
+numeric lines, no header), CSV (a header line of column names). `fmt` overrides it; a custom
+binary frame needs its layout file (`layout`), since nothing in the bytes names it.
+"""
 from __future__ import annotations
 
 import io
+import os
+import shutil
 import sys
+import tempfile
 import zlib
 from pathlib import Path
+from typing import IO, Any
 
 import numpy as np
 
 from ..errors import LogFormatError
-from ..types import ImuLog
-from .csv_log import ColumnMapping, read_csv_log
+from ..types import ImuLog, RawImuLog
 
-#: Formats attlog reads, in the order auto-detection tries them.
-FORMATS: tuple[str, ...] = ("csv",)
+#: Formats attlog reads, in the order auto-detection tries them ("binary-layout" needs a layout).
+FORMATS: tuple[str, ...] = ("attlog-serial", "mcap", "text-dump", "csv", "binary-layout")
 
 _GZIP_MAGIC = b"\x1f\x8b"
 _PARQUET_MAGIC = b"PAR1"
+_HEAD = 65536
 
 
 def _gunzip_head(head: bytes, limit: int = 4096) -> bytes | None:
@@ -29,25 +39,39 @@ def _gunzip_head(head: bytes, limit: int = 4096) -> bytes | None:
         return None
 
 
-def sniff_format(head: bytes) -> str | None:
-    """Format of a log from its first bytes (gzip is looked through), or None."""
-    if head[:2] == _GZIP_MAGIC:
-        inner = _gunzip_head(head)
-        if inner is None:
-            return None
-        head = inner
-    text = head[:4096]
+def _is_text(text: bytes) -> bool:
     if b"\x00" in text:
-        return None
+        return False
     try:
         text.decode("utf-8")
     except UnicodeDecodeError:
-        # a cut in the middle of a multi-byte character at the end is fine
-        try:
+        try:  # a cut in the middle of a multi-byte character at the end is fine
             text[:-3].decode("utf-8")
         except UnicodeDecodeError:
+            return False
+    return True
+
+
+def sniff_format(head: bytes) -> str | None:
+    """Format of a log from its first bytes (gzip is looked through), or None."""
+    from .mcap_reader import looks_like_mcap
+    from .serial_reader import looks_like_serial
+    from .text_dump import looks_like_text_dump
+
+    if looks_like_mcap(head):
+        return "mcap"
+    if looks_like_serial(head):
+        return "attlog-serial"
+    inner = head
+    if head[:2] == _GZIP_MAGIC:
+        inner = _gunzip_head(head, _HEAD)
+        if inner is None:
             return None
-    if b"," in text or b"\n" in text:
+    if not _is_text(inner[:4096]):
+        return None
+    if looks_like_text_dump(head):
+        return "text-dump"
+    if b"," in inner[:4096] or b"\n" in inner[:4096]:
         return "csv"
     return None
 
@@ -56,14 +80,16 @@ def _what_is(head: bytes) -> str:
     """A short description of an unrecognised file, for the error message."""
     if head.startswith(_PARQUET_MAGIC):
         return "a Parquet file (attlog output?), not an IMU log"
+    if head.startswith(b"\x89PNG"):
+        return "a PNG image, not an IMU log"
     if head[:2] == _GZIP_MAGIC:
         inner = _gunzip_head(head)
         if inner is None:
             return "not a valid gzip file"
-        if len(head) < 65536 and b"\n" not in inner:
+        if len(head) < _HEAD and b"\n" not in inner:
             return (f"truncated gzip file: its {len(head)} bytes decompress to {len(inner)} bytes, "
                     "not even a header line")
-        return "gzip-compressed, but not a CSV log inside"
+        return "gzip-compressed, but no log format inside"
     return "not a recognised log"
 
 
@@ -80,58 +106,148 @@ def _check_usable(log: ImuLog, label: str) -> ImuLog:
     return log
 
 
-def read_log(path: str, fmt: str | None = None, mapping: ColumnMapping | None = None) -> ImuLog:
-    """Read a log in any supported format; `fmt` overrides detection ("csv").
+class _Prefixed(io.RawIOBase):
+    """A stream that yields `head` and then the rest of `rest` (stdin after sniffing)."""
 
-    Raises LogFormatError (one line naming the path) for a missing, unreadable, empty or
-    unrecognised file, for anything the format's reader refuses, and for a log with fewer
+    def __init__(self, head: bytes, rest: IO[bytes]) -> None:
+        self._head = memoryview(head)
+        self._rest = rest
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, b: Any) -> int:
+        if self._head.nbytes:
+            n = min(len(b), self._head.nbytes)
+            b[:n] = self._head[:n]
+            self._head = self._head[n:]
+            return n
+        data = self._rest.read(len(b))
+        b[: len(data)] = data
+        return len(data)
+
+
+def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: Any = None,
+             profile: Any = None, imu_topic: str | None = None, mag_topic: str | None = None,
+             time: str = "header", frame: str | None = None) -> ImuLog:
+    """Read a log in any supported format (FORMATS), in SI units.
+
+    fmt overrides detection; mapping (csv_log.ColumnMapping) renames CSV columns; layout (a
+    layout TOML path or object, docs/layouts.md) describes a text dump or a custom binary frame;
+    profile (a device profile path or DeviceModel) turns raw counts into SI (default: the
+    paper's device); imu_topic, mag_topic, time ("header"|"log") and frame ("flu"|"frd") are
+    for MCAP. Raises LogFormatError (one line naming the path) for a missing, unreadable, empty
+    or unrecognised file, for anything the format's reader refuses, and for a log with fewer
     than two IMU samples whose gyro and accelerometer values are all finite."""
     label = "<stdin>" if path == "-" else str(path)
+    if fmt is not None and fmt not in FORMATS:
+        raise LogFormatError(f"unknown format {fmt!r} (known: {', '.join(FORMATS)})")
+    if fmt is None and layout is not None:
+        fmt = _layout_kind(layout)
+    source: Any = path
     if path == "-":
-        return _check_usable(_read_stdin(fmt, mapping), label)
-    if fmt is None:
+        stdin = getattr(sys.stdin, "buffer", None)
+        if stdin is None:
+            raise LogFormatError("<stdin>: not a binary stream")
+        head = stdin.read(_HEAD)
+        if not head:
+            raise LogFormatError("<stdin>: empty input")
+        source = io.BufferedReader(_Prefixed(head, stdin))
+    else:
         p = Path(path)
         if p.is_dir():
             raise LogFormatError(f"{path}: is a directory, not a log file")
         try:
             with open(p, "rb") as fh:
-                head = fh.read(65536)
+                head = fh.read(_HEAD)
         except FileNotFoundError:
             raise LogFormatError(f"{path}: no such file") from None
         except OSError as exc:
             raise LogFormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
         if not head:
             raise LogFormatError(f"{path}: empty file")
+    if fmt is None:
         fmt = sniff_format(head)
         if fmt is None:
-            raise LogFormatError(f"{path}: {_what_is(head)} (formats read: {', '.join(FORMATS)})")
-    return _check_usable(_read_as(path, fmt, mapping), label)
+            raise LogFormatError(f"{label}: {_what_is(head)} (formats tried: "
+                                 f"{', '.join(f for f in FORMATS if f != 'binary-layout')}; "
+                                 "a custom binary frame needs --layout)")
+    log = _read_as(source, label, fmt, mapping=mapping, layout=layout, profile=profile,
+                   imu_topic=imu_topic, mag_topic=mag_topic, time=time, frame=frame)
+    return _check_usable(log, label)
 
 
-def _read_as(path: str, fmt: str, mapping: ColumnMapping | None) -> ImuLog:
-    if fmt not in FORMATS:
-        raise LogFormatError(f"unknown format {fmt!r} (known: {', '.join(FORMATS)})")
+def _layout_kind(layout: Any) -> str:
+    from .layout import load_layout
+
+    lay = load_layout(layout) if isinstance(layout, (str, os.PathLike)) else layout
+    return "binary-layout" if getattr(lay, "binary", None) is not None else "text-dump"
+
+
+def _to_si(log: ImuLog | RawImuLog, profile: Any) -> ImuLog:
+    if isinstance(log, ImuLog):
+        return log
+    from ..calibration.device_profile import load_device_profile
+    from ..calibration.models import DeviceModel
+
+    model = profile if isinstance(profile, DeviceModel) else load_device_profile(profile)
+    return model.to_imu_log(log)
+
+
+def _spooled(source: Any, label: str) -> tuple[str, bool]:
+    """A path for readers that need a file: the path itself, or stdin copied to a temporary file."""
+    if isinstance(source, (str, os.PathLike)):
+        return str(source), False
+    fd, tmp = tempfile.mkstemp(prefix="attlog-stdin-")
+    with os.fdopen(fd, "wb") as out:
+        shutil.copyfileobj(source, out, 1 << 20)
+    return tmp, True
+
+
+def _read_as(source: Any, label: str, fmt: str, **opts: Any) -> ImuLog:
+    if fmt == "attlog-serial":
+        from .serial_reader import read_serial_log
+
+        return read_serial_log(source, opts["profile"])
+    if fmt == "binary-layout":
+        from .binary_layout import read_binary_layout
+
+        if opts["layout"] is None:
+            raise LogFormatError(f"{label}: a custom binary frame needs its layout file (--layout)")
+        return _to_si(read_binary_layout(_bytes_or_path(source), opts["layout"]), opts["profile"])
+    if fmt == "text-dump":
+        from .text_dump import read_text_dump
+
+        return _to_si(read_text_dump(_bytes_or_path(source), opts["layout"]), opts["profile"])
+    if fmt == "mcap":
+        from .mcap_reader import read_mcap_log
+
+        path, temporary = _spooled(source, label)
+        try:
+            return read_mcap_log(path, imu_topic=opts["imu_topic"], mag_topic=opts["mag_topic"],
+                                 time=opts["time"], frame=opts["frame"])
+        finally:
+            if temporary:
+                os.unlink(path)
+    from .csv_log import read_csv_log
+
     try:
-        return read_csv_log(path, mapping)
+        if isinstance(source, (str, os.PathLike)):
+            return read_csv_log(source, opts["mapping"])
+        saved = sys.stdin  # the CSV reader takes stdin as "-"
+        sys.stdin = io.TextIOWrapper(io.BytesIO(source.read()), encoding="utf-8")
+        try:
+            return read_csv_log("-", opts["mapping"])
+        finally:
+            sys.stdin = saved
     except LogFormatError as exc:
         # csv_log appends "skipped 0 of 0 rows ()" when the file has a header and no data
         msg = str(exc).replace("; skipped 0 of 0 rows ()", "; the file has no data rows")
         raise LogFormatError(msg) from None
 
 
-def _read_stdin(fmt: str | None, mapping: ColumnMapping | None) -> ImuLog:
-    """Read all of stdin, sniff it like a file, and hand the bytes to the reader as stdin."""
-    buf = getattr(sys.stdin, "buffer", None)
-    data = buf.read() if buf is not None else sys.stdin.read().encode("utf-8")
-    if fmt is None:
-        if not data:
-            raise LogFormatError("<stdin>: empty input")
-        fmt = sniff_format(data[:65536])
-        if fmt is None:
-            raise LogFormatError(f"<stdin>: {_what_is(data[:65536])} (formats read: {', '.join(FORMATS)})")
-    saved = sys.stdin
-    sys.stdin = io.TextIOWrapper(io.BytesIO(data), encoding="utf-8")
-    try:
-        return _read_as("-", fmt, mapping)
-    finally:
-        sys.stdin = saved
+def _bytes_or_path(source: Any) -> Any:
+    """Paths stay paths; a stream (stdin) is read into bytes for the readers that parse in memory."""
+    if isinstance(source, (str, os.PathLike)):
+        return source
+    return source.read()
