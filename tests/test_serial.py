@@ -377,6 +377,7 @@ def test_stdin_and_stdout(monkeypatch, tmp_path):
     monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(data)))
     back = read_serial_raw("-")
     assert back.meta.source == "<stdin>" and np.array_equal(back.gyro, raw.gyro)
+    assert read_serial_log(io.BytesIO(data), label="<pipe>").meta.source == "<pipe>"
     p = write_serial_dump(tmp_path / "d.bin", raw, {}, seed=2)
     assert p.read_bytes() == data
     assert [x.name for x in tmp_path.iterdir()] == ["d.bin"]  # atomic: no temporary left

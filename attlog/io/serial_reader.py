@@ -392,7 +392,9 @@ def _read_into(fh: IO[bytes], view: memoryview) -> int:
     return len(data)
 
 
-def read_serial_raw(source: str | os.PathLike[str] | IO[bytes], *, chunk_size: int = 8 << 20) -> RawImuLog:
+def read_serial_raw(
+    source: str | os.PathLike[str] | IO[bytes], *, chunk_size: int = 8 << 20, label: str | None = None
+) -> RawImuLog:
     """Decode an attlog serial dump into raw counts.
 
     `source`: a path, "-" for standard input (sys.stdin.buffer), or a binary stream. Returns a
@@ -400,10 +402,11 @@ def read_serial_raw(source: str | os.PathLike[str] | IO[bytes], *, chunk_size: i
     events (t, code, text); meta.extra holds the HEADER contents, the device time of the first
     frame and the clock-wrap count; report as described in docs/serial-protocol.md.
     Raises LogFormatError (one line naming the source) when no valid frame is found or fewer
-    than two IMU frames are."""
+    than two IMU frames are. `label` names the source in messages and meta.source (default:
+    the path, "<stdin>" for "-", or the stream's .name)."""
     if chunk_size < 1:
         raise ValueError("chunk_size must be positive")
-    label = _label(source)
+    label = label or _label(source)
     fh, close = _open(source, label)
     try:
         size_hint = os.fstat(fh.fileno()).st_size if close else 0
@@ -509,10 +512,11 @@ def _resolve_profile(profile: Any, raw: RawImuLog) -> tuple[Any, str, list[str]]
 
 
 def read_serial(
-    source: str | os.PathLike[str] | IO[bytes], profile: Any = None, *, chunk_size: int = 8 << 20
+    source: str | os.PathLike[str] | IO[bytes], profile: Any = None, *, chunk_size: int = 8 << 20,
+    label: str | None = None,
 ) -> tuple[RawImuLog, ImuLog]:
     """Both the raw counts and the SI log of a dump (see read_serial_raw / read_serial_log)."""
-    raw = read_serial_raw(source, chunk_size=chunk_size)
+    raw = read_serial_raw(source, chunk_size=chunk_size, label=label)
     model, name, notes = _resolve_profile(profile, raw)
     extra = dict(raw.meta.extra) | {"profile": name, "profile_notes": notes}
     meta = LogMeta(source=raw.meta.source, format=raw.meta.format, t0_utc_ns=raw.meta.t0_utc_ns,
@@ -522,11 +526,12 @@ def read_serial(
 
 
 def read_serial_log(
-    source: str | os.PathLike[str] | IO[bytes], profile: Any = None, *, chunk_size: int = 8 << 20
+    source: str | os.PathLike[str] | IO[bytes], profile: Any = None, *, chunk_size: int = 8 << 20,
+    label: str | None = None,
 ) -> ImuLog:
     """Read a dump and convert counts to SI through a device profile.
 
     `profile`: a DeviceModel, a DeviceProfile, a profile TOML path, or None — then the shipped
     paper profile, which is the right one when the HEADER's device id is its id; otherwise it is
     used as a nominal fallback and meta.extra["profile_notes"] says so."""
-    return read_serial(source, profile, chunk_size=chunk_size)[1]
+    return read_serial(source, profile, chunk_size=chunk_size, label=label)[1]
