@@ -22,7 +22,8 @@ import typer
 from typer.core import TyperGroup
 
 #: Output tables `attlog run` writes, by name ending ('-' is CSV on stdout).
-RUN_OUTPUT_SUFFIXES = (".csv", ".csv.gz", ".parquet")
+RUN_OUTPUT_SUFFIXES = (".csv", ".csv.gz", ".parquet", ".mcap")
+CONVERT_OUTPUT_SUFFIXES = (".csv", ".csv.gz", ".parquet", ".mcap")
 #: Logs `attlog simulate` writes.
 SIM_OUTPUT_SUFFIXES = (".csv", ".csv.gz")
 PLOT_FORMATS = ("png", "svg", "pdf")
@@ -135,6 +136,21 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
+def _read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[Path], imu_topic: Optional[str],
+                  mag_topic: Optional[str], time_source: str, frame: Optional[str]) -> dict[str, Any]:
+    """Reader options of `attlog.io.readers.read_log`, checked (usage errors exit 2)."""
+    from .io.readers import FORMATS
+
+    if fmt is not None and fmt not in FORMATS:
+        raise typer.BadParameter(f"{fmt!r} is not one of {', '.join(FORMATS)}", param_hint="'--format'")
+    if time_source not in ("header", "log"):
+        raise typer.BadParameter(f"{time_source!r} is not header or log", param_hint="'--time'")
+    if frame is not None and frame not in ("flu", "frd"):
+        raise typer.BadParameter(f"{frame!r} is not flu or frd", param_hint="'--frame'")
+    return {"fmt": fmt, "layout": str(layout) if layout else None, "profile": str(profile) if profile else None,
+            "imu_topic": imu_topic, "mag_topic": mag_topic, "time": time_source, "frame": frame}
+
+
 def _load_config(path: Optional[Path], base: Any = None) -> Any:
     from .config_file import load_config
 
@@ -215,6 +231,14 @@ def run(
     inclination: Annotated[Optional[float], typer.Option("--inclination", help="Magnetic inclination (°, + down, -90..90); default: measured at start-up.")] = None,
     init: Annotated[Optional[str], typer.Option("--init", help="ned (absolute, default) or relative (q = [1,0,0,0] at start).")] = None,
     truth: Annotated[Optional[str], typer.Option("--truth", help="Simulator truth file to draw in the figures.")] = None,
+    fmt: Annotated[Optional[str], typer.Option("--format", help="Input format instead of detection: attlog-serial, mcap, text-dump, csv, binary-layout.")] = None,
+    layout: Annotated[Optional[Path], typer.Option("--layout", help="Layout TOML of a text dump or custom binary frame (docs/layouts.md).")] = None,
+    profile: Annotated[Optional[Path], typer.Option("--profile", help="Device profile TOML: raw counts → SI (default: the paper's board).")] = None,
+    imu_topic: Annotated[Optional[str], typer.Option("--imu-topic", help="MCAP: the IMU topic (default: found by schema).")] = None,
+    mag_topic: Annotated[Optional[str], typer.Option("--mag-topic", help="MCAP: the magnetometer topic ('' for none).")] = None,
+    time_source: Annotated[str, typer.Option("--time", help="MCAP: header (header.stamp) or log (log_time).")] = "header",
+    frame: Annotated[Optional[str], typer.Option("--frame", help="MCAP: body axes of the messages, flu (ROS, default) or frd.")] = None,
+    include_raw: Annotated[bool, typer.Option("--include-raw", help="With MCAP in and .mcap out: copy the input's sensor channels byte for byte.")] = False,
     smooth: Annotated[bool, typer.Option("--smooth", help="After the forward EKF, an RTS smoother pass: every sample uses the whole log (800 bytes per sample while it runs).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the run summary as JSON on stdout.")] = False,
 ) -> None:
@@ -264,8 +288,12 @@ def run(
     if plots_dir is not None:
         _check_plot_dir(Path(plots_dir))
 
+    read_options = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame)
+    if include_raw and not out.endswith(".mcap"):
+        raise typer.BadParameter("needs a .mcap output", param_hint="'--include-raw'")
     summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth,
-                           smooth=smooth, calibration=calib)
+                           smooth=smooth, calibration=calib, read_options=read_options,
+                           include_raw=include_raw)
 
     warning = _read_warning(summary)
     if warning:
@@ -301,7 +329,7 @@ def _read_warning(s: Any) -> Optional[str]:
         parts.append("the file is truncated (compressed stream ends early; the rest of the log is lost)")
     if skipped:
         reasons = ", ".join(f"{k}: {v}" for k, v in skipped.items())
-        parts.append(f"skipped rows of {s.input_rows} read ({reasons})")
+        parts.append(f"damaged or skipped input ({reasons}; {s.input_rows} records read)")
     if nonfinite:
         parts.append(f"{nonfinite} samples with NaN/inf values kept but not used by the filter")
     return (f"attlog: warning: {s.input}: " + "; ".join(parts)
@@ -330,6 +358,77 @@ def _print_summary(s: Any, to_stderr: bool) -> None:
     ]
     for line in lines:
         typer.echo(line, err=to_stderr)
+
+
+# ------------------------------------------------------------------------------------------
+# attlog info, attlog convert
+# ------------------------------------------------------------------------------------------
+
+
+@app.command()
+@error_boundary
+def info(
+    log: Annotated[str, typer.Argument(help="Any log attlog reads; '-' for stdin.")],
+    fmt: Annotated[Optional[str], typer.Option("--format", help="Input format instead of detection.")] = None,
+    layout: Annotated[Optional[Path], typer.Option("--layout", help="Layout TOML of a text dump or custom binary frame.")] = None,
+    profile: Annotated[Optional[Path], typer.Option("--profile", help="Device profile TOML for raw counts.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print as JSON.")] = False,
+) -> None:
+    """What a log holds: format, streams and their rates (median, jitter), duration, gaps, damage, still periods."""
+    from .info import log_info
+
+    d = log_info(log, **_read_options(fmt, layout, profile, None, None, "header", None))
+    if as_json:
+        typer.echo(json.dumps(_json_safe(d), indent=2, default=str))
+        return
+    typer.echo(f"{log}: {d['format'] or 'log'}, body frame {d['body_frame']}")
+    for name in ("imu", "mag", "reference"):
+        st = d[name]
+        if st is None:
+            typer.echo(f"  {name:<9} none")
+            continue
+        typer.echo(f"  {name:<9} {st['samples']} samples over {st['duration_s']:.2f} s, {st['rate_hz']:.2f} Hz "
+                   f"(median step; mean {st.get('mean_rate_hz', 0):.2f} Hz), jitter {st['jitter_pct']:.1f} %, "
+                   f"{st['gaps']} gaps" + (f" (longest {st['longest_gap_s']:.3f} s)" if st["gaps"] else ""))
+    rep = d["read_report"]
+    skipped = {k: v for k, v in rep["skipped"].items() if v}
+    typer.echo(f"  read      {rep['rows']} records" + (f"; skipped {skipped}" if skipped else "; nothing skipped")
+               + (f"; {rep['counts']}" if rep["counts"] else ""))
+    spans = ", ".join(f"{s['t_start']:.1f}–{s['t_end']:.1f} s" for s in d["still_periods"]) or "none"
+    typer.echo(f"  still     {spans}")
+    if "mcap" in d:
+        m = d["mcap"]
+        typer.echo(f"  mcap      {len(m.get('channels', []))} channels; "
+                   + ", ".join(f"{k}: {m[k]}" for k in ("indexed", "complete", "stop_reason") if k in m))
+        for ch in m.get("channels", []):
+            typer.echo(f"    {ch.get('topic')}  {ch.get('schema')}  {ch.get('messages')} msgs  "
+                       f"{ch.get('rate_hz') or 0:.1f} Hz")
+
+
+@app.command()
+@error_boundary
+def convert(
+    log: Annotated[str, typer.Argument(help="Any log attlog reads.")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Output: .csv, .csv.gz, .parquet or .mcap (ROS 2 sensor_msgs).")],
+    fmt: Annotated[Optional[str], typer.Option("--format", help="Input format instead of detection.")] = None,
+    layout: Annotated[Optional[Path], typer.Option("--layout", help="Layout TOML of a text dump or custom binary frame.")] = None,
+    profile: Annotated[Optional[Path], typer.Option("--profile", help="Device profile TOML for raw counts.")] = None,
+    imu_topic: Annotated[Optional[str], typer.Option("--imu-topic", help="MCAP input: the IMU topic.")] = None,
+    mag_topic: Annotated[Optional[str], typer.Option("--mag-topic", help="MCAP input: the magnetometer topic.")] = None,
+    time_source: Annotated[str, typer.Option("--time", help="MCAP input: header or log.")] = "header",
+    frame: Annotated[Optional[str], typer.Option("--frame", help="MCAP input: flu or frd.")] = None,
+) -> None:
+    """Convert a sensor log between formats, keeping every sample and the time base."""
+    from .io.atomic import check_not_input
+    from .io.convert import convert as run_convert
+
+    _check_suffix(str(output), CONVERT_OUTPUT_SUFFIXES, "'-o' / '--output'")
+    if log != "-":
+        check_not_input(output, [log])
+    _check_can_create(output)
+    opts = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame)
+    report = run_convert(log, str(output), **opts)
+    typer.echo(f"wrote {output} ({', '.join(f'{k}: {v}' for k, v in report.counts.items() if k.startswith('written'))})")
 
 
 # ------------------------------------------------------------------------------------------
@@ -488,13 +587,20 @@ def simulate(
     mag_rate: Annotated[float, typer.Option("--mag-rate", help="Magnetometer rate (Hz).")] = 20.0,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed (same seed, same bytes).")] = 0,
     truth: Annotated[Optional[Path], typer.Option("--truth", help="Truth file (.csv or .csv.gz): t, q_nb, true biases and scales.")] = None,
+    fmt: Annotated[str, typer.Option("--format", help="csv (default), bin (attlog serial protocol, raw ADC counts of the paper's board) or txt (text serial dump).")] = "csv",
+    faults: Annotated[Optional[str], typer.Option("--faults", help="bin only: damage to inject, e.g. 'loss=1e-4,flips=1e-5,truncate' (docs/serial-protocol.md).")] = None,
 ) -> None:
     """Simulate the paper's device (gyros, accelerometer, slower magnetometer) with known truth."""
     from .simulation.files import write_simulation
 
     if str(output) == "-":
         raise typer.BadParameter("simulate writes a file; '-' (stdout) is not supported", param_hint="'-o' / '--output'")
-    _check_suffix(str(output), SIM_OUTPUT_SUFFIXES, "'-o' / '--output'")
+    if fmt not in ("csv", "bin", "txt"):
+        raise typer.BadParameter(f"{fmt!r} is not csv, bin or txt", param_hint="'--format'")
+    if faults is not None and fmt != "bin":
+        raise typer.BadParameter("faults are injected into bin dumps only", param_hint="'--faults'")
+    if fmt == "csv":
+        _check_suffix(str(output), SIM_OUTPUT_SUFFIXES, "'-o' / '--output'")
     if truth is not None:
         _check_suffix(str(truth), SIM_OUTPUT_SUFFIXES, "'--truth'")
     n = duration * max(rate, mag_rate)
@@ -507,8 +613,17 @@ def simulate(
         _check_can_create(truth)
     _check_can_create(output)
 
-    written = write_simulation(output, truth, scenario=scenario, duration=duration, rate=rate,
-                               mag_rate=mag_rate, seed=seed)
+    if fmt == "bin":
+        from .simulation.dump import write_simulation_dump
+
+        dump = write_simulation_dump(output, fmt="bin", scenario=scenario, duration=duration, rate=rate,
+                                     mag_rate=mag_rate, seed=seed, faults=faults, truth_path=truth)
+        written = dump.paths
+        for note in dump.notes:
+            _err(f"attlog: note: {note}")
+    else:
+        written = write_simulation(output, truth, scenario=scenario, duration=duration, rate=rate,
+                                   mag_rate=mag_rate, seed=seed, fmt=fmt)
     typer.echo("wrote " + ", ".join(str(p) for p in written))
 
 

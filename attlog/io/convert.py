@@ -16,7 +16,6 @@ within a few ulp through ENU/FLU).
 """
 from __future__ import annotations
 
-import inspect
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,12 +26,9 @@ import numpy as np
 from attlog.errors import LogFormatError
 from attlog.types import ImuLog, ReadReport
 
-__all__ = ["convert", "output_format", "write_log_parquet", "read_any"]
+__all__ = ["convert", "output_format", "write_log_parquet"]
 
 PathLike = str | os.PathLike[str]
-
-_MCAP_OPTIONS = ("imu_topic", "mag_topic", "time", "frame")
-
 
 def output_format(dst: str) -> str:
     """"mcap", "parquet" or "csv" from the destination name."""
@@ -42,39 +38,6 @@ def output_format(dst: str) -> str:
     if name.endswith(".parquet"):
         return "parquet"
     return "csv"
-
-
-def _is_mcap(path: str) -> bool:
-    from attlog.io.mcap_reader import looks_like_mcap
-
-    if path == "-":
-        return False
-    try:
-        with open(path, "rb") as fh:
-            return looks_like_mcap(fh.read(8))
-    except OSError:
-        return False
-
-
-def read_any(src: str, fmt: str | None = None, **reader_options: Any) -> ImuLog:
-    """Read `src` with the dispatcher, passing on the options it accepts; MCAP options
-    (imu_topic, mag_topic, time, frame) go to read_mcap_log when the dispatcher lacks them."""
-    from attlog.io import readers
-
-    unknown = [k for k in reader_options if k not in _MCAP_OPTIONS and k != "mapping"]
-    if unknown:
-        raise TypeError(f"unknown reader option(s): {', '.join(unknown)}")
-    params = inspect.signature(readers.read_log).parameters
-    takes_all = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
-    passed = {k: v for k, v in reader_options.items() if v is not None}
-    dispatcher_reads_mcap = "mcap" in getattr(readers, "FORMATS", ())
-    if all(k in params or takes_all for k in passed) and (dispatcher_reads_mcap or not _is_mcap(src)):
-        return readers.read_log(src, fmt, **passed)
-    if _is_mcap(src):
-        from attlog.io.mcap_reader import read_mcap_log
-
-        return read_mcap_log(src, **{k: v for k, v in passed.items() if k in _MCAP_OPTIONS})
-    raise LogFormatError(f"{src}: options {', '.join(passed)} apply to MCAP input only")
 
 
 def _log_columns(log: ImuLog) -> tuple[dict[str, Any], dict[str, str]]:
@@ -122,10 +85,12 @@ def convert(src: str, dst: str, *, fmt: str | None = None, **reader_options: Any
     """Read `src` (any format attlog reads; `fmt` overrides detection) and write it to `dst` in
     the format its name says (see the module docstring), atomically and never onto `src`.
 
-    reader_options: imu_topic, mag_topic, time, frame (MCAP input), mapping (CSV input).
+    reader_options: those of attlog.io.readers.read_log (mapping, layout, profile, MCAP topics...).
     Returns the input's ReadReport, with what was written added to its counts
     ("written imu", "written mag", ...)."""
-    log = read_any(src, fmt, **reader_options)
+    from attlog.io.readers import read_log
+
+    log = read_log(src, fmt, **reader_options)
     kind = output_format(dst)
     protect = [src] if src != "-" else []
     written: dict[str, int] = {"imu": len(log.imu)}

@@ -203,7 +203,7 @@ def write_mcap_result(path: str | os.PathLike[str], est: Any, *, include_raw_fro
 
     if world not in ("ned", "enu"):
         raise AttlogError(f"world must be 'ned' or 'enu', got {world!r}")
-    r = est.ekf.result
+    r = getattr(est, "result", est.ekf.result)  # the smoothed estimate when there is one
     log = est.log
     meas = getattr(est.ekf, "measurements", None)
     cols = result_columns(r, est.gyro, est.accel_mag, meas.imu_index if meas is not None else None)

@@ -172,6 +172,10 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
             raise LogFormatError(f"{label}: {_what_is(head)} (formats tried: "
                                  f"{', '.join(f for f in FORMATS if f != 'binary-layout')}; "
                                  "a custom binary frame needs --layout)")
+    mcap_only = [name for name, v in (("imu_topic", imu_topic), ("mag_topic", mag_topic), ("frame", frame),
+                                      ("time", None if time == "header" else time)) if v is not None]
+    if mcap_only and fmt != "mcap":
+        raise LogFormatError(f"{label}: options {', '.join(mcap_only)} apply to MCAP input only (this is {fmt})")
     log = _read_as(source, label, fmt, mapping=mapping, layout=layout, profile=profile,
                    imu_topic=imu_topic, mag_topic=mag_topic, time=time, frame=frame)
     return _check_usable(log, label)
@@ -208,7 +212,7 @@ def _read_as(source: Any, label: str, fmt: str, **opts: Any) -> ImuLog:
     if fmt == "attlog-serial":
         from .serial_reader import read_serial_log
 
-        return read_serial_log(source, opts["profile"])
+        return read_serial_log(source, opts["profile"], label=label)
     if fmt == "binary-layout":
         from .binary_layout import read_binary_layout
 

@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from .simulate import simulate, truth_to_frame
+from .files import write_truth
+from .simulate import simulate
 
 __all__ = ["SimulationDump", "write_simulation_dump"]
 
@@ -88,21 +89,8 @@ def write_simulation_dump(
     if out is not None:
         written.append(out)
     if truth_path is not None:
-        written.append(_write_truth(truth_path, flight, scenario, seed))
+        written.append(write_truth(truth_path, flight, scenario, seed))
     notes = [f"{k}: {v} values clipped at the ADC range" for k, v in counts.saturated.items() if v]
     return SimulationDump(written, len(data), counts.saturated, quantisation_steps(info), fault_log, notes)
 
 
-def _write_truth(truth_path: str | Path, flight: Any, scenario: str, seed: int) -> Path:
-    """The truth file exactly as attlog.simulation.files.write_simulation writes it."""
-    from ..io.csv_log import write_attitude_csv
-
-    meta = {
-        "scenario": scenario,
-        "seed": str(seed),
-        "world_frame": "NED",
-        "quaternion": "q_nb, Hamilton, scalar first, body->NED",
-        "m_ref_n_ut": " ".join(f"{v:.6f}" for v in np.asarray(flight.m_ref_n)),
-    }
-    meta |= {f"segment_{k}": f"{a:.3f} {b:.3f}" for k, (a, b) in flight.truth.segments.items()}
-    return Path(write_attitude_csv(truth_path, truth_to_frame(flight.truth), meta))

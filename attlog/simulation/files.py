@@ -5,27 +5,43 @@ from pathlib import Path
 
 import numpy as np
 
-from .simulate import Truth, simulate, truth_to_frame
+from .simulate import SimulatedFlight, Truth, simulate, truth_to_frame
+
+
+def write_truth(truth_path: str | Path, flight: SimulatedFlight, scenario: str, seed: int) -> Path:
+    """Write a flight's truth (t, q_nb, biases in °/s, scale factors; segments in the metadata)."""
+    from ..io.csv_log import write_attitude_csv
+
+    meta = {
+        "scenario": scenario,
+        "seed": str(seed),
+        "world_frame": "NED",
+        "quaternion": "q_nb, Hamilton, scalar first, body->NED",
+        "m_ref_n_ut": " ".join(f"{v:.6f}" for v in np.asarray(flight.m_ref_n)),
+    }
+    meta |= {f"segment_{k}": f"{a:.3f} {b:.3f}" for k, (a, b) in flight.truth.segments.items()}
+    return Path(write_attitude_csv(truth_path, truth_to_frame(flight.truth), meta))
 
 
 def write_simulation(output: str | Path, truth_path: str | Path | None = None, *, scenario: str = "paper-flight",
                      duration: float = 300.0, rate: float = 100.0, mag_rate: float = 20.0,
-                     seed: int = 0) -> list[Path]:
-    """Write a simulated log (CSV, default schema) and optionally its truth file; returns the paths."""
-    from ..io.csv_log import write_attitude_csv, write_log_csv
+                     seed: int = 0, fmt: str = "csv") -> list[Path]:
+    """Write a simulated log — CSV (default schema) or a text serial dump ("txt": a terminal
+    capture with a banner and a few noise lines) — and optionally its truth file; returns the paths."""
+    from ..io.csv_log import write_log_csv
 
+    if fmt not in ("csv", "txt"):
+        raise ValueError(f"format must be csv or txt here (bin: attlog.simulation.dump), got {fmt!r}")
     flight = simulate(scenario, duration=duration, rate=rate, mag_rate=mag_rate, seed=seed)
-    written = [Path(write_log_csv(output, flight.log))]
+    if fmt == "txt":
+        from ..io.text_dump import write_text_dump
+
+        write_text_dump(output, flight.log, None, banner=True, noise_lines=5, seed=seed)
+        written = [Path(output)]
+    else:
+        written = [Path(write_log_csv(output, flight.log))]
     if truth_path is not None:
-        meta = {
-            "scenario": scenario,
-            "seed": str(seed),
-            "world_frame": "NED",
-            "quaternion": "q_nb, Hamilton, scalar first, body->NED",
-            "m_ref_n_ut": " ".join(f"{v:.6f}" for v in np.asarray(flight.m_ref_n)),
-        }
-        meta |= {f"segment_{k}": f"{a:.3f} {b:.3f}" for k, (a, b) in flight.truth.segments.items()}
-        written.append(Path(write_attitude_csv(truth_path, truth_to_frame(flight.truth), meta)))
+        written.append(write_truth(truth_path, flight, scenario, seed))
     return written
 
 

@@ -1,0 +1,58 @@
+"""`attlog info` as a function: what a log holds, before any estimation."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .types import ImuLog
+
+
+def stream_stats(t: np.ndarray, gap_factor: float = 5.0) -> dict[str, Any]:
+    """Samples, span, median rate, step jitter (std of the step, relative to the median step) and
+    gaps (steps longer than gap_factor median steps) of one time base."""
+    n = int(t.shape[0])
+    if n < 2:
+        return {"samples": n, "duration_s": 0.0, "rate_hz": 0.0, "jitter_pct": 0.0, "gaps": 0, "longest_gap_s": 0.0}
+    dt = np.diff(t)
+    med = float(np.median(dt))
+    gaps = dt > gap_factor * med
+    return {
+        "samples": n,
+        "duration_s": float(t[-1] - t[0]),
+        "rate_hz": 1.0 / med if med > 0 else 0.0,
+        "mean_rate_hz": (n - 1) / float(t[-1] - t[0]) if t[-1] > t[0] else 0.0,
+        "jitter_pct": 100.0 * float(np.std(dt)) / med if med > 0 else 0.0,
+        "gaps": int(np.count_nonzero(gaps)),
+        "longest_gap_s": float(dt.max()) if gaps.any() else 0.0,
+    }
+
+
+def log_info(path: str, **read_options: Any) -> dict[str, Any]:
+    """Format, streams with measured rates (median, jitter), duration, gaps, the read report and
+    the still periods of a log; MCAP files add their channels, CRC and index status."""
+    from .calibration.still_periods import detect_still_periods
+    from .io.readers import read_log, sniff_format
+
+    log: ImuLog = read_log(path, **read_options)
+    out: dict[str, Any] = {
+        "path": path,
+        "format": log.meta.format or read_options.get("fmt") or "",
+        "body_frame": log.meta.body_frame,
+        "t0_utc_ns": log.meta.t0_utc_ns,
+        "imu": stream_stats(log.imu.t),
+        "mag": stream_stats(log.mag.t) if log.mag is not None else None,
+        "reference": stream_stats(log.reference.t) if log.reference is not None else None,
+        "read_report": {"rows": log.report.rows, "skipped": dict(log.report.skipped),
+                        "counts": dict(log.report.counts)},
+    }
+    stills = detect_still_periods(log.imu.t, log.imu.omega_b, log.imu.f_b)
+    out["still_periods"] = [{"t_start": s.period.t_start, "t_end": s.period.t_end} for s in stills]
+    if path != "-":
+        with open(path, "rb") as fh:
+            head = fh.read(65536)
+        if sniff_format(head) == "mcap":
+            from .io.mcap_reader import mcap_info
+
+            out["mcap"] = mcap_info(path)
+    return out
