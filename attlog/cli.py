@@ -239,6 +239,8 @@ def run(
     time_source: Annotated[str, typer.Option("--time", help="MCAP: header (header.stamp) or log (log_time).")] = "header",
     frame: Annotated[Optional[str], typer.Option("--frame", help="MCAP: body axes of the messages, flu (ROS, default) or frd.")] = None,
     include_raw: Annotated[bool, typer.Option("--include-raw", help="With MCAP in and .mcap out: copy the input's sensor channels byte for byte.")] = False,
+    preset: Annotated[Optional[str], typer.Option("--preset", help="Named settings under --config: default, or paper (the method as published: improved-TRIAD quaternion measurement, norm gate only).")] = None,
+    world: Annotated[str, typer.Option("--world", help="World frame of the output quaternion and Euler angles: ned (default) or enu.")] = "ned",
     smooth: Annotated[bool, typer.Option("--smooth", help="After the forward EKF, an RTS smoother pass: every sample uses the whole log (800 bytes per sample while it runs).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the run summary as JSON on stdout.")] = False,
 ) -> None:
@@ -274,6 +276,14 @@ def run(
 
         calib = load_calibration(calibration)
         base = config_from_mapping(calib.filter_settings, str(calibration))
+    if preset is not None:
+        from .estimation.presets import PRESETS, preset_config
+
+        if preset not in PRESETS:
+            raise typer.BadParameter(f"{preset!r} is not one of {', '.join(PRESETS)}", param_hint="'--preset'")
+        base = preset_config(preset, base)
+    if world not in ("ned", "enu"):
+        raise typer.BadParameter(f"{world!r} is not ned or enu", param_hint="'--world'")
     cfg = _load_config(config, base)
     overrides = {k: v for k, v in (("declination_deg", declination), ("inclination_deg", inclination),
                                     ("init", init)) if v is not None}
@@ -293,7 +303,7 @@ def run(
         raise typer.BadParameter("needs a .mcap output", param_hint="'--include-raw'")
     summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth,
                            smooth=smooth, calibration=calib, read_options=read_options,
-                           include_raw=include_raw)
+                           include_raw=include_raw, world=world)
 
     warning = _read_warning(summary)
     if warning:

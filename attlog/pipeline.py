@@ -166,9 +166,12 @@ def summarize(est: Estimate, input_name: str = "") -> RunSummary:
     )
 
 
-def output_metadata(est: Estimate, input_name: str) -> dict[str, str]:
+def output_metadata(est: Estimate, input_name: str, world: str = "ned") -> dict[str, str]:
     """Metadata written beside the output table: frames, quaternion convention, provenance."""
-    world = "NED" if est.ekf.init.mode == "ned" else "start frame (attitude relative to the first sample)"
+    if est.ekf.init.mode == "ned":
+        world = world.upper()
+    else:
+        world = "start frame (attitude relative to the first sample)"
     return {
         "attlog_version": __version__,
         "input": input_name,
@@ -193,24 +196,29 @@ def default_output_path(log_path: str) -> Path:
     return p.with_name(name + ".attlog.csv")
 
 
-def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include_raw: bool = False) -> str:
+def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include_raw: bool = False,
+                  world: str = "ned") -> str:
     """Write the output table (.csv, .csv.gz, .parquet, or '-' for CSV on stdout) or a
     Foxglove-viewable .mcap (include_raw: copy an MCAP input's sensor channels), atomically."""
     from .io.csv_log import write_attitude_csv, write_attitude_parquet
     from .schema import result_columns
 
-    meta = output_metadata(est, input_name)
+    if world == "enu" and est.ekf.init.mode != "ned":
+        from .errors import ConfigError
+
+        raise ConfigError("--world enu needs an absolute attitude (init ned), not one relative to the start")
+    meta = output_metadata(est, input_name, world)
     out = str(output)
     protect = [input_name] if input_name and input_name != "-" else []
     if out.endswith(".mcap"):
         from .io.mcap_writer import write_mcap_result
 
         raw = input_name if include_raw else None
-        write_mcap_result(out, est, include_raw_from=raw, metadata=meta, protect=protect)
+        write_mcap_result(out, est, include_raw_from=raw, world=world, metadata=meta, protect=protect)
         return out
     meas = est.ekf.measurements
     cols = result_columns(est.result, est.gyro, est.accel_mag,
-                          meas.imu_index if meas is not None else None)
+                          meas.imu_index if meas is not None else None, world)
     if out.endswith(".parquet"):
         write_attitude_parquet(out, cols, meta, protect=protect)
     else:
@@ -252,7 +260,7 @@ def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png
 def run(log_path: str, output: str | None = None, plots_dir: str | None = None, *,
         config: EkfConfig | None = None, plot_format: str = "png", truth_path: str | None = None,
         smooth: bool = False, calibration: Any = None, read_options: dict[str, Any] | None = None,
-        include_raw: bool = False) -> RunSummary:
+        include_raw: bool = False, world: str = "ned") -> RunSummary:
     """Read a log, apply a calibration (attlog.calibration.calfile.Calibration) when given, run
     the EKF (then the RTS smoother with smooth), write the filtered log and (when plots_dir is
     given) the figures; a simulator truth file, when given, is drawn in them. read_options go
@@ -271,7 +279,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     est = estimate(log, config, smooth=smooth)
     summary = summarize(est, log_path)
     out = output if output is not None else str(default_output_path(log_path))
-    summary.outputs.append(write_outputs(est, out, log_path, include_raw=include_raw))
+    summary.outputs.append(write_outputs(est, out, log_path, include_raw=include_raw, world=world))
     if plots_dir is not None:
         stem = Path(out).name.split(".")[0] if out != "-" else "attlog"
         summary.outputs.extend(write_plots(est, plots_dir, stem, plot_format, truth))

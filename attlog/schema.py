@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .conventions import Q_ENU_NED
 from .estimation.euler import quat_to_euler
+from .estimation.quaternion import quat_multiply, quat_positive
 from .types import FLAG_BAD_DT, FLAG_GATED, FLAG_MAG_USED, FLAG_SKIPPED, AttitudeTrack, EkfResult
 
 #: (name, unit, meaning) of every column, in output order.
@@ -70,17 +72,23 @@ def _quat(prefix: str, q: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def result_columns(result: EkfResult, gyro: AttitudeTrack, accel_mag: AttitudeTrack | None,
-                   accel_mag_rows: np.ndarray | None) -> dict[str, np.ndarray]:
+                   accel_mag_rows: np.ndarray | None, world: str = "ned") -> dict[str, np.ndarray]:
     """The output table as ordered columns (COLUMNS): the EKF result plus Fig. 5's other two
-    sources; the accel+mag attitude sits on the IMU rows its magnetometer samples attach to."""
+    sources; the accel+mag attitude sits on the IMU rows its magnetometer samples attach to.
+    world "enu" rotates every quaternion (and so the Euler angles) to body→ENU: q_enu = q_enu,ned ⊗ q."""
     n = len(result)
     am = np.full((n, 4), np.nan)
     if accel_mag is not None and accel_mag_rows is not None:
         am[accel_mag_rows] = accel_mag.q_nb
+    q_ekf, q_gyro = result.q_nb, gyro.q_nb
+    if world == "enu":
+        q_ekf, q_gyro, am = (quat_positive(quat_multiply(Q_ENU_NED, q)) for q in (q_ekf, q_gyro, am))
+    elif world != "ned":
+        raise ValueError(f"world must be ned or enu, got {world!r}")
     flags = result.flags
     cols: dict[str, np.ndarray] = {"t": result.t}
-    cols |= _quat("", result.q_nb)
-    cols |= _euler("", result.q_nb)
+    cols |= _quat("", q_ekf)
+    cols |= _euler("", q_ekf)
     cols |= _xyz("bias", "_dps", np.degrees(result.bias_b))
     cols |= _xyz("scale", "", result.scale_b)
     cols |= _xyz("sigma_att", "_deg", np.degrees(result.sigma_att))
@@ -90,8 +98,8 @@ def result_columns(result: EkfResult, gyro: AttitudeTrack, accel_mag: AttitudeTr
     cols["gated"] = ((flags & FLAG_GATED) > 0).astype(np.int8)
     cols["skipped"] = ((flags & (FLAG_SKIPPED | FLAG_BAD_DT)) > 0).astype(np.int8)
     cols["flags"] = flags.astype(np.int16)
-    cols |= _euler("gyro_", gyro.q_nb)
+    cols |= _euler("gyro_", q_gyro)
     cols |= _euler("am_", am)
-    cols |= _quat("gyro_", gyro.q_nb)
+    cols |= _quat("gyro_", q_gyro)
     cols |= _quat("am_", am)
     return cols
