@@ -11,17 +11,13 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
 from .estimation.config import EkfConfig
+from .toml_file import read_toml
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 #: Closed ranges of settings that EkfConfig itself does not range-check.
 RANGES: dict[str, tuple[float, float]] = {
@@ -114,20 +110,7 @@ def load_config(path: str | Path | None, base: EkfConfig | None = None) -> EkfCo
     if path is None:
         return base or EkfConfig()
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such config file") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{p}: is a directory, not a config file") from None
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read config file: {exc.strerror or exc}") from None
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise ConfigError(f"{p}: not a text (UTF-8) TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    data = read_toml(p, "config")
     extra = sorted(set(data) - {"filter"})
     if extra:
         raise ConfigError(f"{p}: unknown table(s) or key(s) {', '.join(extra)}; settings go under [filter]")

@@ -383,7 +383,7 @@ def test_load_mapping_toml(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="gyro"):
         load_mapping(p)
     p.write_text("t = \n")
-    with pytest.raises(ConfigError, match="invalid TOML"):
+    with pytest.raises(ConfigError, match="not valid TOML"):
         load_mapping(p)
     with pytest.raises(ConfigError, match="no such"):
         load_mapping(tmp_path / "none.toml")

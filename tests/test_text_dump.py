@@ -292,7 +292,7 @@ def test_layout_file_errors(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"needs a \[text\] or a \[binary\]"):
         layout_from_dict({"name": "x"})
     (tmp_path / "bad.toml").write_text("[text\ncolumns = 1")
-    with pytest.raises(ConfigError, match="bad.toml: invalid TOML"):
+    with pytest.raises(ConfigError, match="bad.toml: not valid TOML"):
         load_layout(tmp_path / "bad.toml")
     with pytest.raises(ConfigError, match="no such layout file"):
         read_text_dump(b"0,1,2,3,4,5,6\n", tmp_path / "none.toml")

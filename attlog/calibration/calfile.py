@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import math
 import re
-import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -32,11 +31,8 @@ import numpy as np
 from ..errors import CalibrationError, ConfigError
 from ..types import ImuLog, ImuSamples, MagSamples, RawImuLog
 from .models import DeviceModel, LinearSensorModel
+from ..toml_file import read_toml
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = ["FORMAT", "VERSION", "Calibration", "SensorEntry", "apply_calibration", "calibration_to_toml",
            "load_calibration", "merge_calibrations", "write_calibration"]
@@ -262,22 +258,7 @@ def calibration_from_dict(data: dict[str, Any], source: str = "calibration") -> 
 def load_calibration(path: str | Path) -> Calibration:
     """Read a calibration file; ConfigError (one line, naming the file) when it is unreadable
     or malformed."""
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such calibration file") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{p}: is a directory, not a calibration file") from None
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read calibration file: {exc.strerror or exc}") from None
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise ConfigError(f"{p}: not a text (UTF-8) TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-    return calibration_from_dict(data, str(p))
+    return calibration_from_dict(read_toml(path, "calibration"), str(path))
 
 
 def merge_calibrations(*calibs: Calibration) -> Calibration:

@@ -15,7 +15,6 @@ the ADC's rounding and saturation, which the simulator uses to make realistic ra
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -26,11 +25,8 @@ import numpy as np
 from ..conventions import STANDARD_GRAVITY
 from ..errors import ConfigError
 from .models import DeviceModel, LinearSensorModel
+from ..toml_file import parse_toml, read_toml
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = [
     "DeviceProfile",
@@ -234,21 +230,12 @@ def load_device_profile_info(path: str | Path | None = None) -> DeviceProfile:
     the file for a missing or malformed file, unknown keys (named) and out-of-range values."""
     if path is None:
         src = f"<attlog>/data/{_PAPER}"
-        text = resources.files("attlog").joinpath("data", _PAPER).read_text(encoding="utf-8")
+        doc = parse_toml(resources.files("attlog").joinpath("data", _PAPER).read_text(encoding="utf-8"), src)
         default_name = "paper-board"
     else:
         src = str(path)
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ConfigError(f"{src}: no such device profile") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"{src}: cannot read device profile: {exc}") from None
+        doc = read_toml(path, "device profile")
         default_name = Path(path).stem
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{src}: not valid TOML: {exc}") from None
     return _parse(doc, src, default_name)
 
 

@@ -21,7 +21,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from attlog.errors import LogFormatError
 from attlog.types import ImuLog, ReadReport
@@ -40,44 +39,14 @@ def output_format(dst: str) -> str:
     return "csv"
 
 
-def _log_columns(log: ImuLog) -> tuple[dict[str, Any], dict[str, str]]:
-    """The default-schema columns of write_log_csv (union of the streams' times, nulls where a
-    stream has no sample) and its metadata."""
-    import pyarrow as pa
-
-    streams = [(log.imu.t, np.column_stack([log.imu.omega_b, log.imu.f_b]), ("gx", "gy", "gz", "ax", "ay", "az"))]
-    if log.mag is not None and len(log.mag):
-        streams.append((log.mag.t, log.mag.m_b, ("mx", "my", "mz")))
-    if log.reference is not None and len(log.reference):
-        streams.append((log.reference.t, log.reference.q_nb, ("qw", "qx", "qy", "qz")))
-    t = np.unique(np.concatenate([s[0] for s in streams]))
-    columns: dict[str, Any] = {"t": pa.array(t)}
-    for ts, vals, names in streams:
-        idx = np.searchsorted(t, ts)
-        absent = np.ones(t.shape[0], bool)
-        absent[idx] = False
-        for j, name in enumerate(names):
-            col = np.zeros(t.shape[0])
-            col[idx] = vals[:, j]
-            columns[name] = pa.array(col, mask=absent)
-    meta = log.meta
-    md: dict[str, str] = {"format": "attlog-imu-csv 1", "body_frame": meta.body_frame}
-    if log.reference is not None and len(log.reference):
-        md["reference_world"] = log.reference.world
-    md["t_first_s"] = repr(float(meta.extra.get("t_first_s", 0.0) or 0.0))
-    if meta.t0_utc_ns is not None:
-        md["t0_utc_ns"] = str(int(meta.t0_utc_ns))
-    if meta.source:
-        md["source"] = meta.source
-    return columns, md
-
-
 def write_log_parquet(path: PathLike, log: ImuLog, *, protect: Sequence[PathLike] = ()) -> Path:
     """Write `log` as Parquet with the columns and metadata of the CSV default schema
     (t, gx gy gz, ax ay az, mx my mz, qw qx qy qz; nulls where a stream has no sample), atomically."""
     from attlog.io.csv_log import write_attitude_parquet
 
-    columns, md = _log_columns(log)
+    from attlog.io.csv_log import log_table
+
+    columns, md = log_table(log)
     return write_attitude_parquet(path, columns, md, protect=protect)
 
 

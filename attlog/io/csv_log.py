@@ -238,21 +238,10 @@ def _rotation_tuple(value: Any) -> tuple[tuple[float, ...], ...] | None:
 
 def load_mapping(path: PathLike) -> ColumnMapping:
     """Read a ColumnMapping from a TOML file (docs/mapping-example.toml lists every key)."""
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover
-        import tomli as tomllib
+    from ..toml_file import read_toml
+
     p = Path(path)
-    try:
-        text = p.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such mapping file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: cannot read mapping file: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    data = read_toml(p, "mapping")
     if isinstance(data.get("mapping"), dict) and len(data) == 1:
         data = data["mapping"]  # allow the keys under a [mapping] table too
     return ColumnMapping.from_dict(data, source=str(p))
@@ -824,16 +813,10 @@ def _column_numpy(col: pa.ChunkedArray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 
-def write_log_csv(path: PathLike, log: ImuLog, *, protect: Sequence[PathLike] = ()) -> Path | None:
-    """Write ``log`` in the default schema, atomically (``.gz`` → gzip; ``"-"`` → stdout).
-
-    Rows are the sorted union of the IMU, magnetometer and reference times, with empty cells
-    where a stream has no sample (NaN values are written as ``nan``, distinct from empty).
-    Leading comments record the body frame, the reference world and ``t_first_s``, so that
-    ``read_csv_log`` returns every array bit for bit on the same time base. Returns the path.
-    """
-    if str(path) != "-":
-        check_not_input(path, protect)
+def log_table(log: ImuLog) -> tuple[dict[str, pa.Array], dict[str, str]]:
+    """The default-schema columns of an ImuLog (the sorted union of the IMU, magnetometer and
+    reference times, nulls where a stream has no sample) and the metadata that lets
+    read_csv_log return every array bit for bit on the same time base."""
     m = ColumnMapping()
     streams: list[tuple[np.ndarray, np.ndarray, tuple[str, ...]]] = [
         (log.imu.t, np.column_stack([log.imu.omega_b, log.imu.f_b]), (*m.gyro, *m.accel))
@@ -853,7 +836,7 @@ def write_log_csv(path: PathLike, log: ImuLog, *, protect: Sequence[PathLike] = 
             col[idx] = vals[:, j]
             columns[name] = pa.array(col, mask=absent)
     meta = log.meta
-    metadata: dict[str, Any] = {"format": "attlog-imu-csv 1", "body_frame": meta.body_frame}
+    metadata: dict[str, str] = {"format": "attlog-imu-csv 1", "body_frame": meta.body_frame}
     if log.reference is not None and len(log.reference):
         metadata["reference_world"] = log.reference.world
     metadata["t_first_s"] = repr(float(meta.extra.get("t_first_s", 0.0) or 0.0))
@@ -861,4 +844,13 @@ def write_log_csv(path: PathLike, log: ImuLog, *, protect: Sequence[PathLike] = 
         metadata["t0_utc_ns"] = str(int(meta.t0_utc_ns))
     if meta.source:
         metadata["source"] = meta.source
+    return columns, metadata
+
+
+def write_log_csv(path: PathLike, log: ImuLog, *, protect: Sequence[PathLike] = ()) -> Path | None:
+    """Write ``log`` in the default schema (log_table), atomically (``.gz`` → gzip; ``"-"`` →
+    stdout). NaN values are written as ``nan``, distinct from empty cells. Returns the path."""
+    if str(path) != "-":
+        check_not_input(path, protect)
+    columns, metadata = log_table(log)
     return _emit_csv(path, pa.table(columns), metadata, protect)

@@ -19,7 +19,6 @@ and a :class:`~attlog.calibration.models.DeviceModel` is the only path to SI.
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -546,22 +545,9 @@ def layout_from_dict(data: Mapping[str, Any], *, source: str = "layout") -> Layo
 
 def load_layout(path: str | Path) -> Layout:
     """Read and validate a layout TOML file (docs/layouts.md lists every key)."""
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover
-        import tomli as tomllib
-    p = Path(path)
-    try:
-        text = p.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such layout file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: cannot read layout file: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: invalid TOML: {exc}") from None
-    return layout_from_dict(data, source=str(p))
+    from ..toml_file import read_toml
+
+    return layout_from_dict(read_toml(path, "layout"), source=str(path))
 
 
 _DEFAULT: Layout | None = None
