@@ -166,6 +166,7 @@ FLAG_TILT_REJECTED = 32  # the tilt innovation exceeded its gate: accelerometer 
 FLAG_HEADING_REJECTED = 64  # the heading innovation exceeded its gate: magnetometer not used
 FLAG_MAG_DISTURBED = 128  # the field norm departed from the reference: magnetometer not used
 FLAG_REACQUIRED = 256  # innovations were rejected for too long: the measurement was trusted again
+FLAG_SATURATED = 512  # a gyro axis read its saturation level: attitude uncertainty widened
 
 
 @dataclass(frozen=True)

@@ -74,6 +74,7 @@ def _params(**kw):
     p[kern.P_GAP_RATE] = 0.1
     p[kern.P_TILT_GATE] = np.inf
     p[kern.P_HEAD_GATE] = np.inf
+    p[kern.P_SAT:kern.P_SAT + 3] = np.inf
     return p
 
 

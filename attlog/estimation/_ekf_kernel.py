@@ -13,6 +13,7 @@ from ..types import (
     FLAG_MAG_DISTURBED,
     FLAG_MAG_USED,
     FLAG_REACQUIRED,
+    FLAG_SATURATED,
     FLAG_SKIPPED,
     FLAG_TILT_REJECTED,
 )
@@ -35,7 +36,8 @@ P_REACQUIRE = 14  # after this long (s) of rejected innovations, trust the measu
 P_CALM_RATE = 15  # body rate (rad/s) below which re-acquiring is allowed
 P_DIP_REF = 16  # dip of the reference field (rad, + down)
 P_DIP_TOL = 17  # the field is disturbed when its dip (seen with the predicted tilt) is off by more (rad)
-N_PARAMS = 18
+P_SAT = 18  # 3 entries: gyro saturation level per axis (rad/s, inf when none)
+N_PARAMS = 21
 
 HEADING_OK = 0
 HEADING_UNDEFINED = 1  # field along the vertical
@@ -81,9 +83,12 @@ def scalar_update(x: np.ndarray, P: np.ndarray, h: np.ndarray, innov: float, r: 
 
 @njit(cache=True)
 def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndarray, omega: np.ndarray,
-                         dt: float, params: np.ndarray, calibrate: bool, T: np.ndarray, B: np.ndarray) -> None:
+                         dt: float, params: np.ndarray, calibrate: bool, T: np.ndarray, B: np.ndarray,
+                         omega_m: np.ndarray) -> None:
     """P⁺ = F P Fᵀ + Q using the structure F = [[A, B_b, B_s], [0, I, 0], [0, 0, I]]; x is the
-    predicted state (its q spans the radial process-noise term)."""
+    predicted state (its q spans the radial process-noise term). A gyro axis at its saturation
+    level (omega_m, the measured rate) read less than the true rate: the attitude variance about
+    that body axis grows by (½·level·Δt)², the rate it may have missed."""
     # B holds [∂q/∂b | ∂q/∂s] (4×6)
     for i in range(4):
         for k in range(3):
@@ -116,6 +121,22 @@ def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndar
         for k in range(3):
             P[4 + k, 4 + k] += params[P_BIAS_RW] * dt
             P[7 + k, 7 + k] += params[P_SCALE_RW] * dt
+    qn2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3]
+    for a in range(3):
+        level = params[P_SAT + a]
+        if abs(omega_m[a]) >= level:
+            var = (0.5 * level * dt) ** 2 / qn2
+            # column a+1 of L(q): the direction of a rotation about body axis a
+            if a == 0:
+                h0, h1, h2, h3 = -x[1], x[0], x[3], -x[2]
+            elif a == 1:
+                h0, h1, h2, h3 = -x[2], -x[3], x[0], x[1]
+            else:
+                h0, h1, h2, h3 = -x[3], x[2], -x[1], x[0]
+            hv = (h0, h1, h2, h3)
+            for i in range(4):
+                for j in range(4):
+                    P[i, j] += 0.25 * var * hv[i] * hv[j]
 
 
 @njit(cache=True)
@@ -303,9 +324,12 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
                 predict_blocks(x, omega_m[k], dt, x_new, A, G, omega, dq, jac)
                 for i in range(N_STATE):
                     x[i] = x_new[i]
-                propagate_covariance(P, A, G, x, omega, dt, params, calibrate, T, B)
+                propagate_covariance(P, A, G, x, omega, dt, params, calibrate, T, B, omega_m[k])
                 dt_used = dt
                 t_prev = t[k]
+                for a in range(3):
+                    if abs(omega_m[k, a]) >= params[P_SAT + a]:
+                        flags |= FLAG_SATURATED
         # norm pseudo-observation at every step (paper eq. 3): z = 1 observed through ‖q‖
         e = norm_observation(x, h)
         scalar_update(x, P, h, e, params[P_NORM_OBS], u, K)

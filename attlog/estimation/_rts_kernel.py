@@ -44,7 +44,7 @@ def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: 
         dt = prop[k + 1, 0]
         if dt > 0.0:
             predict_blocks(xk, omega_m[k + 1], dt, x_pred, A, G, omega, dq, jac)
-            propagate_covariance(P_pred, A, G, x_pred, omega, dt, params, calibrate, T, B)
+            propagate_covariance(P_pred, A, G, x_pred, omega, dt, params, calibrate, T, B, omega_m[k + 1])
             for i in range(4):
                 for j in range(4):
                     F[i, j] = A[i, j]

@@ -37,9 +37,27 @@ def nominal_step(t: np.ndarray) -> float:
     return max(float(np.median(np.diff(t))), float(t[-1] - t[0]) / (t.shape[0] - 1))
 
 
+def saturation_levels(omega_m: np.ndarray, min_repeats: int = 3) -> np.ndarray:
+    """Per gyro axis, the level at which it saturates (rad/s), or inf: an axis saturates when its
+    largest |reading| recurs in at least `min_repeats` samples (a clipped signal sits on its rail;
+    a continuous noisy one reaches its maximum once)."""
+    levels = np.full(3, np.inf)
+    with np.errstate(invalid="ignore"):
+        a = np.abs(omega_m)
+        for k in range(3):
+            col = a[:, k][np.isfinite(a[:, k])]
+            if col.size == 0:
+                continue
+            top = col.max()
+            if top > 0 and np.count_nonzero(col >= top * (1 - 1e-9)) >= min_repeats:
+                levels[k] = top * (1 - 1e-6)
+    return levels
+
+
 def kernel_params(config: EkfConfig, dt_median: float, update_rate_hz: float) -> np.ndarray:
     """Settings in the units of the kernel (docs/ekf.md §Noise): densities² in rad²/s, variances in rad²."""
     p = np.empty(kern.N_PARAMS)
+    p[kern.P_SAT : kern.P_SAT + 3] = np.inf
     p[kern.P_GYRO_PSD : kern.P_GYRO_PSD + 3] = np.radians(np.asarray(config.gyro_noise_dps_rthz)) ** 2
     on = config.online_calibration
     p[kern.P_BIAS_RW] = np.radians(config.bias_rw_dps_rts) ** 2 if on else 0.0
@@ -129,6 +147,7 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
         rate = np.unique(meas.imu_index).size / span if span > 0 else 1.0
     meas_q, g_dir, m_dir, code = measurement_inputs(n, meas)
     params = kernel_params(config, nominal_step(imu.t), max(rate, 1e-9))
+    params[kern.P_SAT : kern.P_SAT + 3] = saturation_levels(imu.omega_b)
     x = init.x0.astype(np.float64).copy()
     P = init.P0.astype(np.float64).copy()
     out_x = np.empty((n, 10))

@@ -129,14 +129,15 @@ class _Prefixed(io.RawIOBase):
 
 def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: Any = None,
              profile: Any = None, imu_topic: str | None = None, mag_topic: str | None = None,
-             time: str = "header", frame: str | None = None) -> ImuLog:
+             time: str = "header", frame: str | None = None, retime: bool = True) -> ImuLog:
     """Read a log in any supported format (FORMATS), in SI units.
 
     fmt overrides detection; mapping (csv_log.ColumnMapping) renames CSV columns; layout (a
     layout TOML path or object, docs/layouts.md) describes a text dump or a custom binary frame;
     profile (a device profile path or DeviceModel) turns raw counts into SI (default: the
     paper's device); imu_topic, mag_topic, time ("header"|"log") and frame ("flu"|"frd") are
-    for MCAP. Raises LogFormatError (one line naming the path) for a missing, unreadable, empty
+    for MCAP; retime gives bursty host-side time stamps back their steady sample rate
+    (attlog.io.timebase). Raises LogFormatError (one line naming the path) for a missing, unreadable, empty
     or unrecognised file, for anything the format's reader refuses, and for a log with fewer
     than two IMU samples whose gyro and accelerometer values are all finite."""
     label = "<stdin>" if path == "-" else str(path)
@@ -178,7 +179,29 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
         raise LogFormatError(f"{label}: options {', '.join(mcap_only)} apply to MCAP input only (this is {fmt})")
     log = _read_as(source, label, fmt, mapping=mapping, layout=layout, profile=profile,
                    imu_topic=imu_topic, mag_topic=mag_topic, time=time, frame=frame)
-    return _check_usable(log, label)
+    return _check_usable(_steady_time(log) if retime else log, label)
+
+
+def _steady_time(log: ImuLog) -> ImuLog:
+    """The log with bursty (host-side) time stamps replaced by steady ones, per stream
+    (attlog.io.timebase); meta.extra["retimed"] names the streams changed."""
+    from dataclasses import replace
+
+    from ..types import ImuSamples, MagSamples
+    from .timebase import is_bursty, regular_time_base
+
+    changed = []
+    imu, mag = log.imu, log.mag
+    if is_bursty(imu.t):
+        imu = ImuSamples(regular_time_base(imu.t), imu.omega_b, imu.f_b)
+        changed.append("imu")
+    if mag is not None and is_bursty(mag.t):
+        mag = MagSamples(regular_time_base(mag.t), mag.m_b)
+        changed.append("mag")
+    if not changed:
+        return log
+    meta = replace(log.meta, extra={**log.meta.extra, "retimed": changed})
+    return replace(log, imu=imu, mag=mag, meta=meta)
 
 
 def _layout_kind(layout: Any) -> str:
