@@ -38,7 +38,7 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("skipped", "0/1", "sample not used (non-finite values, bad time step or gap): state held"),
     ("flags", "bits", "1 mag used, 2 gated, 4 non-finite sample, 8 bad time step/gap, 16 invalid accel+mag, "
                       "32 tilt innovation rejected, 64 heading innovation rejected, 128 field disturbed, "
-                      "256 re-acquired"),
+                      "256 re-acquired, 512 gyro saturated"),
     ("gyro_roll_deg", "°", "gyro-only integration roll"),
     ("gyro_pitch_deg", "°", "gyro-only integration pitch"),
     ("gyro_yaw_deg", "°", "gyro-only integration yaw"),
