@@ -323,7 +323,7 @@ def test_invalid_arguments():
         simulate("paper-flight", duration=30.0)
     with pytest.raises(ValueError):
         simulate("static", duration=10.0, noise=-1.0)
-    assert SCENARIOS == ("static", "paper-flight", "six-position", "mag-sweep")
+    assert SCENARIOS == ("static", "paper-flight", "six-position", "mag-sweep", "wrong-bias", "inertial-accel")
 
 
 def test_meta_and_truth_frame(flight):

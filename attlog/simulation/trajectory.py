@@ -25,6 +25,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from attlog.conventions import STANDARD_GRAVITY
 from attlog.estimation.euler import euler_to_quat
 
 ROLL, PITCH, YAW = 0, 1, 2
@@ -386,12 +387,124 @@ def mag_sweep(duration: float) -> Profile:
     )
 
 
+# ------------------------------------------------------------- paper Fig. 7 and Fig. 8
+
+#: Turn-on gyro bias (°/s, body x, y, z) of `wrong-bias`: what its too-short start-up fails
+#: to measure (sensor override `gyro_bias0_dps`; the scale factors still come from the seed).
+WRONG_BIAS_GYRO_BIAS_DPS = (1.5, -1.0, 2.0)
+_WRONG_BIAS_STARTUP = 0.5  # s at rest after power-on: shorter than EkfConfig.still_min_s (1 s)
+
+
+def wrong_bias(duration: float) -> Profile:
+    """Paper Fig. 7, a badly estimated initial gyro bias, for any duration ≥ 30 s.
+
+    The start-up is too short: the board rests for only `_WRONG_BIAS_STARTUP` s after
+    power-on (segment "startup"), less than the 1 s still start-up the EKF's detector needs
+    (`EkfConfig.still_min_s`), so no start-up bias is measured and both the EKF and the gyro
+    integration start with zero biases — wrong by the gyros' whole turn-on bias,
+    `WRONG_BIAS_GYRO_BIAS_DPS` = (1.5, −1.0, 2.0) °/s (sensor override; plus the usual small
+    random walk). Then the paper-flight manoeuvres (`_PAPER_CYCLE`, repeated, 1 s of level
+    flight between them; segment "manoeuvres") and level flight to the end (2 s at least).
+    Base attitude as in `paper-flight` (roll 1.5°, pitch −2°, heading 35°); no inertial
+    acceleration. Gyro integration drifts by about 2 °/s; the EKF, told by its prior that
+    the biases are unknown (`EkfConfig.no_still_bias_sigma_dps`), estimates them from the
+    accel+mag measurements within seconds and holds the attitude.
+    """
+    d = float(duration)
+    if not d >= 30.0:
+        raise ValueError(f"scenario 'wrong-bias' needs duration >= 30 s, got {duration}")
+    t_s = _WRONG_BIAS_STARTUP
+    events, _, m_a, m_b = _fill(t_s, d - _TAIL, 0)
+    return Profile(
+        name="wrong-bias",
+        euler0=(float(np.radians(1.5)), float(np.radians(-2.0)), float(np.radians(35.0))),
+        angle_events=tuple(events),
+        segments={"startup": (0.0, t_s), "manoeuvres": (m_a, m_b)},
+        sensor_overrides={"gyro_bias0_dps": WRONG_BIAS_GYRO_BIAS_DPS},
+    )
+
+
+#: Coordinated turn of `inertial-accel`: bank angle (°), airspeed (m/s), roll-in/out time (s).
+TURN_BANK_DEG = 30.0
+TURN_AIRSPEED_MS = 25.0
+_TURN_RAMP = 1.0
+_IA_GAP = 3.0  # s level flight between the acceleration and the turn
+
+
+def _constant_rate(axis: int, t0: float, ramp: float, n_steps: int, rate: float) -> list[AngleEvent]:
+    """Steps of 2·ramp s every ramp s from t0: two overlapping steps' rates add to a constant,
+    so the angle turns at `rate` rad/s on [t0 + ramp, t0 + n_steps·ramp], reached and left
+    smoothly over `ramp` s, and stops at t0 + (n_steps + 1)·ramp."""
+    return [AngleEvent(axis, "step", t0 + k * ramp, 2.0 * ramp, rate * ramp) for k in range(n_steps)]
+
+
+def inertial_accel(duration: float) -> Profile:
+    """Paper Fig. 8, sustained inertial acceleration (a_b ≠ 0) while the accelerometer's
+    specific force f_b is taken for gravity, for any duration ≥ 60 s.
+
+    Schedule (d = duration, t_s = clip(0.1·d, 10, 30) s): still and level, heading 35°
+    ("still", [0, t_s]); manoeuvres ("manoeuvres_1"); in the middle of the flight, level, two
+    sustained accelerations separated by `_IA_GAP` s of level flight and with 2 s of level
+    flight before and after:
+
+    * "inertial_accel": a_b = 3 m/s² forward + 2 m/s² up (`_ACCEL_B`) for
+      round(clip(0.15·(d − t_s), 8, 30)) s (0.5 s ramps included), attitude level:
+      ‖f_b‖ ≈ 12.2 m/s², and f_b taken for gravity is tilted by atan(3/11.8) ≈ 14° in pitch;
+    * "turn": a coordinated level turn at `TURN_BANK_DEG` = 30° bank and `TURN_AIRSPEED_MS`
+      = 25 m/s for round(clip(0.2·(d − t_s), 10, 40)) s (roll-in and roll-out of
+      `_TURN_RAMP` s included): heading rate g·tan 30°/25 m/s ≈ 13 °/s, centripetal
+      acceleration a_b = g·tan φ·(0, cos φ, −sin φ) (ramped with the bank), so the specific
+      force stays along body z, ‖f_b‖ = g/cos 30° ≈ 11.3 m/s², and f_b taken for gravity
+      says wings level: 30° of roll error;
+
+    then manoeuvres again ("manoeuvres_2") and level flight to the end (2 s at least). ‖f_b‖
+    exceeds g by more than the paper's 0.5 m/s² gate during both (except in the ramps); pure
+    rotation (‖f_b‖ = g) everywhere else. The turn is coordinated for standard gravity.
+    """
+    gravity = STANDARD_GRAVITY
+    d = float(duration)
+    if not d >= 60.0:
+        raise ValueError(f"scenario 'inertial-accel' needs duration >= 60 s, got {duration}")
+    t_s = float(np.clip(0.1 * d, 10.0, 30.0))
+    accel_len = float(round(np.clip(0.15 * (d - t_s), 8.0, 30.0)))
+    turn_len = _TURN_RAMP * round(np.clip(0.2 * (d - t_s), 10.0, 40.0) / _TURN_RAMP)
+    block = 2.0 * _ACCEL_MARGIN + accel_len + _IA_GAP + turn_len
+    c0 = 0.5 * (t_s + d) - 0.5 * block
+    a0 = c0 + _ACCEL_MARGIN
+    a1 = a0 + accel_len
+    u0 = a1 + _IA_GAP
+    u1 = u0 + turn_len
+    ev1, nxt, m1a, m1b = _fill(t_s, c0, 0)
+    ev2, _, m2a, m2b = _fill(u1 + _ACCEL_MARGIN, d - _TAIL, nxt)
+    phi = float(np.radians(TURN_BANK_DEG))
+    rate = gravity * np.tan(phi) / TURN_AIRSPEED_MS
+    turn = [AngleEvent(ROLL, "step", u0, _TURN_RAMP, phi), AngleEvent(ROLL, "step", u1 - _TURN_RAMP, _TURN_RAMP, -phi)]
+    turn += _constant_rate(YAW, u0, _TURN_RAMP, int(round(turn_len / _TURN_RAMP)) - 1, float(rate))
+    a_turn = (0.0, gravity * np.sin(phi), -gravity * np.sin(phi) ** 2 / np.cos(phi))
+    return Profile(
+        name="inertial-accel",
+        euler0=(0.0, 0.0, float(np.radians(35.0))),
+        angle_events=tuple(ev1 + turn + ev2),
+        accel_events=(AccelEvent(a0, a1, _ACCEL_RAMP, _ACCEL_B),
+                      AccelEvent(u0, u1, _TURN_RAMP, tuple(float(v) for v in a_turn))),
+        segments={
+            "still": (0.0, t_s),
+            "manoeuvres_1": (m1a, m1b),
+            "inertial_accel": (a0, a1),
+            "turn": (u0, u1),
+            "manoeuvres_2": (m2a, m2b),
+        },
+    )
+
+
 #: Scenario name → builder(duration) -> Profile. The one place to register a new scenario.
 SCENARIO_BUILDERS: dict[str, Callable[[float], Profile]] = {
     "static": static,
     "paper-flight": paper_flight,
     "six-position": six_position,
     "mag-sweep": mag_sweep,
+    "wrong-bias": wrong_bias,
+    "inertial-accel": inertial_accel,
 }
 
 
