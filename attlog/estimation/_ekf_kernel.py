@@ -49,6 +49,7 @@ MC_HEADING = 2  # a magnetometer direction that passed the disturbance checks (h
 MC_GATED = 4  # a magnetometer sample arrived but the accelerometer gate rejected the sample
 MC_INVALID = 8  # a magnetometer sample arrived but no valid accel+mag attitude could be formed
 MC_MAG_DISTURBED = 16  # the field norm departed from the reference: heading not measured
+MC_REST = 32  # the body has been at rest for a while: the accelerometer sees gravity alone
 
 
 @njit(cache=True)
@@ -391,7 +392,10 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
                 if ang > tilt_gate + 3.0 * np.sqrt(sig_p[0] * sig_p[0] + sig_p[1] * sig_p[1]):
                     if tilt_rejected_since == np.inf:
                         tilt_rejected_since = t[k]
-                    if t[k] - tilt_rejected_since > reacquire and calm:
+                    at_rest = (code & MC_REST) != 0
+                    if at_rest or (t[k] - tilt_rejected_since > reacquire and calm):
+                        # at rest the accelerometer is right and a large tilt innovation means
+                        # the prediction is lost: widen P about the tilt axes and take it
                         inflate_attitude(P, basis, 0, 2, ang * ang)
                         flags |= FLAG_REACQUIRED
                         tilt_rejected_since = np.inf

@@ -76,9 +76,25 @@ def kernel_params(config: EkfConfig, dt_median: float, update_rate_hz: float) ->
     return p
 
 
-def measurement_inputs(n: int, meas: AccelMagMeasurements | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def rest_mask(imu: ImuSamples, bias: np.ndarray, gravity: float, *, window_s: float = 1.0,
+              max_rate_dps: float = 3.0, max_accel_dev: float = 0.2) -> np.ndarray:
+    """Samples preceded by `window_s` of rest: every gyro reading (less the bias) under
+    max_rate_dps and every specific-force norm within max_accel_dev of g (causal)."""
+    with np.errstate(invalid="ignore"):
+        calm = (np.linalg.norm(imu.omega_b - bias, axis=1) < np.radians(max_rate_dps)) & (
+            np.abs(np.linalg.norm(imu.f_b, axis=1) - gravity) < max_accel_dev)
+    bad = np.concatenate([[0], np.cumsum(~calm)])
+    start = np.searchsorted(imu.t, imu.t - window_s, side="left")
+    stop = np.arange(1, len(imu) + 1)
+    long_enough = imu.t - imu.t[start] >= 0.9 * window_s
+    return (bad[stop] - bad[start] == 0) & long_enough
+
+
+def measurement_inputs(n: int, meas: AccelMagMeasurements | None,
+                       rest: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-IMU-sample kernel inputs (Wahba quaternion, gravity and field directions, MC_* code);
-    the last magnetometer sample wins where several fall in one IMU interval."""
+    the last magnetometer sample wins where several fall in one IMU interval; `rest` marks
+    the IMU samples at rest (MC_REST)."""
     q = np.full((n, 4), np.nan)
     g = np.full((n, 3), np.nan)
     m = np.full((n, 3), np.nan)
@@ -91,6 +107,8 @@ def measurement_inputs(n: int, meas: AccelMagMeasurements | None) -> tuple[np.nd
     c |= np.where(~meas.valid, kern.MC_INVALID, 0)
     c |= np.where(meas.mag_disturbed, kern.MC_MAG_DISTURBED, 0)
     k = meas.imu_index  # fancy assignment keeps the last of repeated indices
+    if rest is not None:
+        c |= np.where(rest[k], kern.MC_REST, 0)
     code[k] = c
     q[k] = meas.q_nb
     g[k] = meas.g_dir_b
@@ -145,7 +163,8 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
         # the rate of updates the filter actually gets: one per IMU interval holding a sample
         span = imu.t[-1] - imu.t[0]
         rate = np.unique(meas.imu_index).size / span if span > 0 else 1.0
-    meas_q, g_dir, m_dir, code = measurement_inputs(n, meas)
+    rest = rest_mask(imu, init.x0[4:7], config.gravity_mps2)
+    meas_q, g_dir, m_dir, code = measurement_inputs(n, meas, rest)
     params = kernel_params(config, nominal_step(imu.t), max(rate, 1e-9))
     params[kern.P_SAT : kern.P_SAT + 3] = saturation_levels(imu.omega_b)
     x = init.x0.astype(np.float64).copy()

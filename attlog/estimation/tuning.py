@@ -195,6 +195,20 @@ def consistency(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig) -> C
     return Consistency.of(evaluate(imu, mag, config)[1])
 
 
+def thin_magnetometer(mag: MagSamples | None, max_rate_hz: float) -> MagSamples | None:
+    """Every N-th magnetometer sample, N the smallest integer that brings the mean rate to at
+    most max_rate_hz (the accel+mag updates happen at magnetometer samples)."""
+    if not max_rate_hz > 0:
+        raise ValueError(f"max_update_hz must be > 0, got {max_rate_hz!r}")
+    if mag is None or len(mag) < 2:
+        return mag
+    rate = (len(mag) - 1) / (mag.t[-1] - mag.t[0])
+    step = max(1, math.ceil(rate / max_rate_hz - 1e-9))
+    if step == 1:
+        return mag
+    return MagSamples(mag.t[::step], mag.m_b[::step])
+
+
 def _scaled(config: EkfConfig, name: str, factor: float) -> Any:
     value = getattr(config, name)
     if isinstance(value, tuple):
@@ -304,7 +318,7 @@ def _line_search(f, x: np.ndarray, i: int, lo: float, hi: float, evals: int,
 
 def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None, *,
          params: Sequence[str] = DEFAULT_PARAMS, max_evals: int = 30, bounds: tuple[float, float] = (0.1, 10.0),
-         objective: str = "likelihood") -> TuneResult:
+         objective: str = "likelihood", max_update_hz: float | None = None) -> TuneResult:
     """Choose noise settings from the log's own innovations (no ground truth; docs/tuning.md).
 
     params: settings of `TUNABLE` to scale, each by one factor within `bounds` × its value in
@@ -334,6 +348,8 @@ def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = Non
     if max_evals < 1 + 2 * p:
         raise ValueError(f"max_evals must be at least {1 + 2 * p} for {p} settings")
     lo, hi = math.log(bounds[0]), math.log(bounds[1])
+    if max_update_hz is not None:
+        mag = thin_magnetometer(mag, max_update_hz)
 
     cache: dict[tuple[float, ...], tuple[float, InnovationStats]] = {}
     order: list[tuple[tuple[float, ...], float]] = []
