@@ -509,6 +509,33 @@ def calibrate(
 
 
 # ------------------------------------------------------------------------------------------
+# attlog figures
+# ------------------------------------------------------------------------------------------
+
+
+@app.command()
+@error_boundary
+def figures(
+    out: Annotated[Path, typer.Option("--out", help="Directory for the figures.")],
+    plot_format: Annotated[str, typer.Option("--plot-format", help="png, svg or pdf.")] = "png",
+    preset: Annotated[str, typer.Option("--preset", help="Filter settings: paper (as published) or default.")] = "paper",
+    samples: Annotated[Optional[Path], typer.Option("--samples", help="Directory of the sample logs (default: the repository's sample_logs/; simulated when absent).")] = None,
+) -> None:
+    """Reproduce the paper's Fig. 5–8 (attitude by source, gyro calibration, wrong bias, inertial acceleration)."""
+    from .estimation.presets import PRESETS
+    from .paper_figures import make_paper_figures
+
+    plot_format = plot_format.lower()
+    if plot_format not in PLOT_FORMATS:
+        raise typer.BadParameter(f"{plot_format!r} is not one of {', '.join(PLOT_FORMATS)}", param_hint="'--plot-format'")
+    if preset not in PRESETS:
+        raise typer.BadParameter(f"{preset!r} is not one of {', '.join(PRESETS)}", param_hint="'--preset'")
+    _check_plot_dir(out)
+    paths = make_paper_figures(out, fmt=plot_format, preset=preset, sample_dir=samples)
+    typer.echo("wrote " + ", ".join(str(p) for p in paths))
+
+
+# ------------------------------------------------------------------------------------------
 # attlog compare
 # ------------------------------------------------------------------------------------------
 
@@ -591,7 +618,7 @@ def compare(
 @error_boundary
 def simulate(
     output: Annotated[Path, typer.Option("-o", "--output", help="Simulated log (.csv or .csv.gz).")],
-    scenario: Annotated[str, typer.Option("--scenario", help="Scenario: paper-flight or static.")] = "paper-flight",
+    scenario: Annotated[str, typer.Option("--scenario", help="Scenario: paper-flight, static, six-position, mag-sweep, wrong-bias or inertial-accel.")] = "paper-flight",
     duration: Annotated[float, typer.Option("--duration", help="Length in seconds.")] = 300.0,
     rate: Annotated[float, typer.Option("--rate", help="IMU rate (Hz).")] = 100.0,
     mag_rate: Annotated[float, typer.Option("--mag-rate", help="Magnetometer rate (Hz).")] = 20.0,

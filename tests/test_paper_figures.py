@@ -238,3 +238,15 @@ def test_make_paper_figures_bad_format(tmp_path):
     with pytest.raises(ValueError, match="png"):
         make_paper_figures(tmp_path, fmt="jpg")
     assert not any(tmp_path.iterdir())
+
+
+def test_cli_figures_writes_the_four_figures(tmp_path):
+    from typer.testing import CliRunner
+
+    from attlog.cli import app
+
+    res = CliRunner().invoke(app, ["figures", "--out", str(tmp_path / "f"), "--plot-format", "svg"])
+    assert res.exit_code == 0, res.output
+    names = sorted(p.name for p in (tmp_path / "f").iterdir())
+    assert names == ["fig5_attitude.svg", "fig6_gyro_calibration.svg", "fig7_wrong_bias.svg", "fig8_inertial_accel.svg"]
+    assert CliRunner().invoke(app, ["figures", "--out", str(tmp_path), "--preset", "best"]).exit_code == 2
