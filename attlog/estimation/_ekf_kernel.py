@@ -37,7 +37,8 @@ P_CALM_RATE = 15  # body rate (rad/s) below which re-acquiring is allowed
 P_DIP_REF = 16  # dip of the reference field (rad, + down)
 P_DIP_TOL = 17  # the field is disturbed when its dip (seen with the predicted tilt) is off by more (rad)
 P_SAT = 18  # 3 entries: gyro saturation level per axis (rad/s, inf when none)
-N_PARAMS = 21
+P_HEAD_REACQUIRE = 21  # after this long (s) of rejected heading from an undisturbed field, trust it again
+N_PARAMS = 22
 
 HEADING_OK = 0
 HEADING_UNDEFINED = 1  # field along the vertical
@@ -410,7 +411,9 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
                 if ang > head_gate + 3.0 * sig_p[2]:
                     if head_rejected_since == np.inf:
                         head_rejected_since = t[k]
-                    if t[k] - head_rejected_since > reacquire and calm:
+                    # the field passed the norm and dip checks: after long rejection the heading
+                    # prediction, not the field, is wrong
+                    if t[k] - head_rejected_since > min(params[P_HEAD_REACQUIRE], reacquire if calm else np.inf):
                         inflate_attitude(P, basis, 2, 3, ang * ang)
                         flags |= FLAG_REACQUIRED
                         head_rejected_since = np.inf

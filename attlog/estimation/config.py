@@ -37,7 +37,8 @@ class EkfConfig:
     model). inf disables each.
     After reacquire_s of rejected innovations the prediction is taken to be lost: the attitude
     variance is widened along the rejected axes and the measurement is used again, but only
-    while the body turns slower than reacquire_max_rate_dps.
+    while the body turns slower than reacquire_max_rate_dps. A heading from a field that passed
+    the norm and dip checks is trusted again after heading_reacquire_s of rejection.
     """
 
     gyro_noise_dps_rthz: tuple[float, float, float] = (0.05, 0.05, 0.05)
@@ -73,6 +74,7 @@ class EkfConfig:
     dip_tol_deg: float = 2.0
     reacquire_s: float = float("inf")
     reacquire_max_rate_dps: float = 10.0
+    heading_reacquire_s: float = float("inf")
 
     def __post_init__(self) -> None:
         g = self.gyro_noise_dps_rthz
@@ -108,7 +110,7 @@ class EkfConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("bias_rw_dps_rts", "scale_rw_rts", "norm_rw_sigma", "gap_rate_dps", "still_min_s",
-                     "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "reacquire_s", "accel_lowpass_s", "dip_tol_deg",
+                     "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "reacquire_s", "accel_lowpass_s", "dip_tol_deg", "heading_reacquire_s",
                      "accel_lowpass_max_turn_deg",
                      "reacquire_max_rate_dps"):
             if not getattr(self, name) >= 0:

@@ -61,7 +61,8 @@ class InnovationStats:
     nis: np.ndarray  # (m,)
     logdet: np.ndarray  # (m,)
     rejected_rows: int
-    censored: float  # Σ over rejected groups of [NIS at the gate + log det S]
+    censored_nis: float  # Σ over gate-rejected groups of the NIS at the gate
+    censored_logdet: float  # Σ over gate-rejected groups of log det S
 
     @property
     def rows(self) -> int:
@@ -69,7 +70,13 @@ class InnovationStats:
 
     def nll(self) -> float:
         """½ Σ [NIS + log det S] over the applied updates and the censored rejected rows."""
-        return 0.5 * (float(np.sum(self.nis) + np.sum(self.logdet)) + self.censored)
+        return 0.5 * float(np.sum(self.nis) + np.sum(self.logdet) + self.censored_nis + self.censored_logdet)
+
+    def censored_nis_per_dof(self) -> float:
+        """Mean NIS per dof with the rejected rows counted at their gate: what the "nis"
+        objective brings to 1 (rejecting innovations cannot make a run look consistent)."""
+        n = self.rows + self.rejected_rows
+        return float((np.sum(self.nis) + self.censored_nis) / n) if n else float("nan")
 
 
 @dataclass(frozen=True)
@@ -166,7 +173,7 @@ def innovation_statistics(run: EkfRun, config: EkfConfig) -> InnovationStats:
     # rows rejected by the innovation gates: censored at the gate (their ν is unknown, but
     # beyond the gate), with S from the covariance at that sample (no update along them)
     fl = run.result.flags.astype(np.int64)
-    censored = 0.0
+    c_nis = c_logdet = 0.0
     rejected = 0
     for bit, r_rows, gate in ((FLAG_TILT_REJECTED, (0, 1), config.tilt_gate_deg),
                               (FLAG_HEADING_REJECTED, (2,), config.heading_gate_deg)):
@@ -179,9 +186,10 @@ def innovation_statistics(run: EkfRun, config: EkfConfig) -> InnovationStats:
         M = np.maximum(M, 0.0)
         S = M + rv[list(r_rows)][None, :]
         ang = math.radians(gate) + 3.0 * 2.0 * np.sqrt(M.sum(axis=1))
-        censored += float(np.sum(ang**2 / 4.0 / S.mean(axis=1) + np.log(S).sum(axis=1)))
+        c_nis += float(np.sum(ang**2 / 4.0 / S.mean(axis=1)))
+        c_logdet += float(np.sum(np.log(S)))
         rejected += k.size * len(r_rows)
-    return InnovationStats(idx, dof.astype(np.int64), nis, logdet, rejected, censored)
+    return InnovationStats(idx, dof.astype(np.int64), nis, logdet, rejected, c_nis, c_logdet)
 
 
 def evaluate(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig) -> tuple[EkfRun, InnovationStats]:
@@ -362,8 +370,8 @@ def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = Non
             if objective == "likelihood":
                 val = st.nll() if st.rows else math.inf
             else:
-                c = Consistency.of(st)
-                val = (math.log(c.nis_per_dof) ** 2 if c.rows and c.nis_per_dof > 0 else math.inf) \
+                m = st.censored_nis_per_dof()
+                val = (math.log(m) ** 2 if m > 0 else math.inf) \
                     + 1e-3 * float(np.sum(np.asarray(key) ** 2))
             cache[key] = (val, st)
             order.append((key, val))
