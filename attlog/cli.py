@@ -220,8 +220,13 @@ def _check_degrees(name: str, value: Optional[float], option: str) -> None:
 @app.command()
 @error_boundary
 def run(
-    log: Annotated[str, typer.Argument(help="Input log (.csv, .csv.gz); '-' reads CSV from stdin.")],
-    output: Annotated[Optional[str], typer.Option("-o", "--output", help="Output .csv, .csv.gz or .parquet; '-' for CSV on stdout. Default: LOG's name + .attlog.csv beside it. Never the input itself.")] = None,
+    logs: Annotated[Optional[list[str]], typer.Argument(help="Input log(s), any format attlog reads; '-' reads stdin. Several logs (or --from-list) run as a batch into the directory -o.")] = None,
+    output: Annotated[Optional[str], typer.Option("-o", "--output", help="Output .csv, .csv.gz, .parquet or .mcap; '-' for CSV on stdout; a directory (ending in /) for a batch. Default: LOG's name + .attlog.csv beside it. Never the input itself.")] = None,
+    jobs: Annotated[int, typer.Option("-j", "--jobs", min=1, help="Batch: files processed at once (one process each).")] = 1,
+    from_list: Annotated[Optional[str], typer.Option("--from-list", help="Batch: read the input paths, one per line, from this file ('-' for stdin).")] = None,
+    out_format: Annotated[str, typer.Option("--out-format", help="Batch: suffix of each output, .csv, .csv.gz, .parquet or .mcap.")] = ".csv",
+    strict: Annotated[bool, typer.Option("--strict", help="Batch: exit 3 when outputs were written but input data was lost (damaged frames, skipped rows).")] = False,
+    quiet: Annotated[bool, typer.Option("-q", "--quiet", help="Print errors only.")] = False,
     plots: Annotated[Optional[Path], typer.Option("--plots", help="Directory for the Fig. 5/6-style plots (default: beside the output).")] = None,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Write no figures.")] = False,
     plot_format: Annotated[str, typer.Option("--plot-format", help="png, svg or pdf.")] = "png",
@@ -248,6 +253,20 @@ def run(
     from .io.atomic import check_not_input
     from .pipeline import default_output_path, run as run_pipeline
 
+    paths = list(logs or [])
+    if from_list is not None:
+        text = sys.stdin.read() if from_list == "-" else Path(from_list).read_text(encoding="utf-8")
+        paths += [line.strip() for line in text.splitlines() if line.strip() and not line.startswith("#")]
+    if not paths:
+        raise typer.BadParameter("give at least one log (or --from-list)", param_hint="'LOGS'")
+    batch = len(paths) > 1 or from_list is not None or (output is not None and output.endswith(("/", os.sep)))
+    if not batch and (jobs != 1 or strict):
+        raise typer.BadParameter("-j and --strict are for batches of logs", param_hint="'-j/--strict'")
+    log = paths[0]
+    if batch and "-" in paths:
+        raise typer.BadParameter("'-' (stdin) cannot be part of a batch", param_hint="'LOGS'")
+    if batch and output is None:
+        raise typer.BadParameter("a batch needs an output directory: -o OUTDIR/", param_hint="'-o'")
     # usage (exit 2) ---------------------------------------------------------------------
     plot_format = plot_format.lower()
     if plot_format not in PLOT_FORMATS:
@@ -261,7 +280,10 @@ def run(
     if not log:
         raise typer.BadParameter("empty path", param_hint="'LOG'")
     out = output if output is not None else (str(default_output_path(log)) if log != "-" else "-")
-    if out != "-":
+    if batch:
+        if out_format not in RUN_OUTPUT_SUFFIXES:
+            raise typer.BadParameter(f"{out_format!r} is not one of {', '.join(RUN_OUTPUT_SUFFIXES)}", param_hint="'--out-format'")
+    elif out != "-":
         _check_suffix(out, RUN_OUTPUT_SUFFIXES, "'-o' / '--output'")
     if out == "-" and as_json:
         raise typer.BadParameter("cannot be combined with '-o -' (stdout carries the table); "
@@ -289,6 +311,14 @@ def run(
                                     ("init", init)) if v is not None}
     if overrides:
         cfg = cfg.updated(**overrides)
+    read_options = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame)
+    if batch:
+        _run_batch(paths, out, jobs=jobs, out_format=out_format, strict=strict, quiet=quiet, as_json=as_json,
+                   plots_dir=None if no_plots or plots is None else str(plots),
+                   run_kwargs=dict(config=cfg, plot_format=plot_format, truth_path=truth, smooth=smooth,
+                                   calibration=calib, read_options=read_options, include_raw=include_raw,
+                                   world=world))
+        return
     plots_dir: Optional[str] = None
     if not no_plots:
         plots_dir = str(plots) if plots is not None else (str(Path(out).parent) if out != "-" else None)
@@ -298,7 +328,6 @@ def run(
     if plots_dir is not None:
         _check_plot_dir(Path(plots_dir))
 
-    read_options = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame)
     if include_raw and not out.endswith(".mcap"):
         raise typer.BadParameter("needs a .mcap output", param_hint="'--include-raw'")
     summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth,
@@ -312,8 +341,41 @@ def run(
         _err(f"attlog: warning: {w}")
     if as_json:
         typer.echo(json.dumps(_json_safe(summary.to_dict()), indent=2))
-    else:
+    elif not quiet:
         _print_summary(summary, to_stderr=(out == "-"))
+
+
+def _run_batch(paths: list[str], out_dir: str, *, jobs: int, out_format: str, strict: bool, quiet: bool,
+               as_json: bool, plots_dir: Optional[str], run_kwargs: dict[str, Any]) -> None:
+    """Run every log, one line (or JSON object) per file, a final summary; exit 0 all ok, 1 some
+    failed, 3 with --strict when outputs were written but input data was lost."""
+    from .batch import colliding_outputs, run_batch
+
+    clash = colliding_outputs(paths, out_dir, out_format)
+    if clash:
+        raise typer.BadParameter("two inputs would write the same output: " + "; ".join(clash), param_hint="'LOGS'")
+    outcomes = []
+    for o in run_batch(paths, out_dir, jobs=jobs, suffix=out_format, plots_dir=plots_dir, **run_kwargs):
+        outcomes.append(o)
+        if as_json:
+            typer.echo(json.dumps(_json_safe({"input": o.input, "ok": o.ok, "outputs": list(o.outputs), "error": o.error,
+                                              "data_lost": o.data_lost, "summary": o.summary})))
+        elif not o.ok:
+            _err(f"attlog: error: {o.input}: {o.error}" if not o.error.startswith(o.input) else f"attlog: error: {o.error}")
+        elif not quiet:
+            s = o.summary or {}
+            lost = " (input data lost: see attlog info)" if o.data_lost else ""
+            typer.echo(f"{o.input}: ok, {s.get('samples', 0)} samples, {s.get('duration_s', 0):.1f} s -> "
+                       f"{', '.join(o.outputs)}{lost}")
+    failed = sum(not o.ok for o in outcomes)
+    lost = sum(o.data_lost for o in outcomes)
+    if not quiet:
+        _err(f"attlog: {len(outcomes) - failed} of {len(outcomes)} files ok, {failed} failed"
+             + (f", {lost} with lost input data" if lost else ""))
+    if failed:
+        raise typer.Exit(1)
+    if strict and lost:
+        raise typer.Exit(3)
 
 
 def _json_safe(obj: Any) -> Any:
