@@ -7,9 +7,6 @@ import numpy as np
 #: Standard gravity (m/s²), used unless the user gives a local value.
 STANDARD_GRAVITY = 9.80665
 
-#: Gravity vector in NED (m/s²): down is +z.
-G_N = np.array([0.0, 0.0, STANDARD_GRAVITY])
-
 #: Rotation matrix taking NED vectors to ENU vectors (x_e = y_n, y_e = x_n, z_e = -z_n).
 C_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 

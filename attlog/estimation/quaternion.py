@@ -62,20 +62,6 @@ def quat_left_matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
-def quat_right_matrix(p: np.ndarray) -> np.ndarray:
-    """4×4 matrix R(p) with q ⊗ p = R(p) q."""
-    w, x, y, z = np.moveaxis(np.asarray(p, dtype=float), -1, 0)
-    return np.stack(
-        [
-            np.stack([w, -x, -y, -z], -1),
-            np.stack([x, w, z, -y], -1),
-            np.stack([y, -z, w, x], -1),
-            np.stack([z, y, -x, w], -1),
-        ],
-        axis=-2,
-    )
-
-
 def quat_to_dcm(q: np.ndarray) -> np.ndarray:
     """Rotation matrix C_nb = R(q_nb) of a unit quaternion (v_n = C_nb v_b)."""
     w, x, y, z = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
