@@ -9,8 +9,12 @@ innovation sequence,
     J = ½ Σ_k [ν_kᵀ S_k⁻¹ ν_k + log det S_k]   (+ censored terms for gate-rejected rows),
 
 or, with objective="nis", to bring the mean NIS per degree of freedom to 1. Each evaluation
-is one `run_ekf` over the whole log. ν_kᵀS_k⁻¹ν_k is the kernel's NIS (`EkfRun.nis`);
-log det S_k is recovered from the stored updated covariance: for the applied rows H
+is one `run_ekf` over the whole log, by default with the magnetometer thinned to ≤ 2 Hz: real
+accel+mag errors are correlated over ≳ 0.5 s, and a white-noise likelihood at the full rate
+drives R far too low (docs/tuning.md has the numbers). The settings are densities, so values
+found at 2 Hz mean the same information per second at the log's own rate.
+
+ν_kᵀS_k⁻¹ν_k is the kernel's NIS (`EkfRun.nis`); log det S_k is recovered from the stored updated covariance: for the applied rows H
 (orthonormal, R = diag r) and Y = H P⁺ Hᵀ, S = (I − Y R⁻¹)⁻¹ R, so
 log det S = Σ log r − log det(I − R^-½ Y R^-½).
 """
@@ -43,6 +47,12 @@ TUNABLE = {
 }
 DEFAULT_PARAMS = ("tilt_noise_deg_rthz", "heading_noise_deg_rthz", "gyro_noise_dps_rthz")
 OBJECTIVES = ("likelihood", "nis")
+#: A candidate whose innovation gates reject more than max(2×, +1 point) of the share of rows
+#: the given config's gates reject is refused (it would explain the data away by gating it).
+REJECTED_GROWTH = 2.0
+REJECTED_SLACK = 0.01
+#: Innovations are evaluated at most this often (s⁻¹) by default (docs/tuning.md, "Why 2 Hz").
+DEFAULT_MAX_UPDATE_HZ = 2.0
 
 #: χ²(dof) 95 % quantiles, dof = 1…4 (scipy.stats.chi2.ppf(0.95, dof)).
 CHI2_95 = (3.841458820694124, 5.991464547107979, 7.814727903251178, 9.487729036781154)
@@ -71,6 +81,11 @@ class InnovationStats:
     def nll(self) -> float:
         """½ Σ [NIS + log det S] over the applied updates and the censored rejected rows."""
         return 0.5 * float(np.sum(self.nis) + np.sum(self.logdet) + self.censored_nis + self.censored_logdet)
+
+    def rejected_fraction(self) -> float:
+        """Share of the attempted rows that the innovation gates rejected."""
+        n = self.rows + self.rejected_rows
+        return self.rejected_rows / n if n else 0.0
 
     def censored_nis_per_dof(self) -> float:
         """Mean NIS per dof with the rejected rows counted at their gate: what the "nis"
@@ -243,6 +258,8 @@ class TuneResult:
     after: Consistency
     evaluations: int
     at_bound: tuple[str, ...]
+    bounds: tuple[float, float] = (0.1, 10.0)
+    update_hz: float = float("nan")  # accel+mag update rate of the stream tuned on (after thinning)
     history: tuple[tuple[tuple[float, ...], float], ...] = field(repr=False, default=())
 
     @property
@@ -259,21 +276,32 @@ class TuneResult:
                            "factor": self.factors[k], "at_bound": k in self.at_bound} for k in self.params},
             "before": self.before.to_dict(),
             "after": self.after.to_dict(),
+            "update_hz": self.update_hz,
+            "bounds": list(self.bounds),
             "evaluations": self.evaluations,
         }
 
     def summary(self) -> str:
         """A few human-readable lines (what `attlog run --tune` prints)."""
-        lines = [f"noise tuning ({self.objective}, {self.evaluations} EKF runs):"]
+        lines = [f"noise tuning ({self.objective} of the innovations at {self.update_hz:.3g} Hz, "
+                 f"{self.evaluations} EKF runs):"]
         for k in self.params:
             v0, v1 = getattr(self.initial, k), getattr(self.config, k)
-            fmt = (lambda v: "(" + ", ".join(f"{x:.4g}" for x in v) + ")") if isinstance(v0, tuple) else (lambda v: f"{v:.4g}")
+            fmt = _fmt_tuple if isinstance(v0, tuple) else _fmt_float
             bound = "  (at the search bound)" if k in self.at_bound else ""
             lines.append(f"  {k} = {fmt(v1)}   (was {fmt(v0)}, ×{self.factors[k]:.3g}){bound}")
         b, a = self.before, self.after
         lines.append(f"  NIS per dof {b.nis_per_dof:.3g} → {a.nis_per_dof:.3g} (1 = consistent); "
                      f"within the 95 % χ² bound {100 * b.within_95:.1f} % → {100 * a.within_95:.1f} %")
         return "\n".join(lines)
+
+
+def _fmt_tuple(v: tuple[float, ...]) -> str:
+    return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
+
+
+def _fmt_float(v: float) -> str:
+    return f"{v:.4g}"
 
 
 def _line_search(f, x: np.ndarray, i: int, lo: float, hi: float, evals: int,
@@ -326,15 +354,19 @@ def _line_search(f, x: np.ndarray, i: int, lo: float, hi: float, evals: int,
 
 def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None, *,
          params: Sequence[str] = DEFAULT_PARAMS, max_evals: int = 30, bounds: tuple[float, float] = (0.1, 10.0),
-         objective: str = "likelihood", max_update_hz: float | None = None) -> TuneResult:
+         objective: str = "likelihood", max_update_hz: float | None = DEFAULT_MAX_UPDATE_HZ) -> TuneResult:
     """Choose noise settings from the log's own innovations (no ground truth; docs/tuning.md).
 
     params: settings of `TUNABLE` to scale, each by one factor within `bounds` × its value in
     `config`. objective: "likelihood" minimises the innovations' negative log-likelihood;
     "nis" minimises (ln NIS per dof)² plus 10⁻³ Σ (ln factor)² (the smallest change that makes
     the NIS consistent). max_evals: EKF runs in all (≥ 1 + 2 per setting), the first one with
-    `config`. Deterministic: a fixed schedule of coordinate-wise golden-section searches in
-    log-space, the first sweep over the whole bounds, later ones over narrower brackets.
+    `config`. max_update_hz: the runs see every N-th magnetometer sample, so that the updates
+    come at most this often (None: all); the returned config is meant for the whole log.
+    A candidate whose gates reject more than max(2×, +1 point) of the share of rows the given
+    config rejects is refused. Deterministic: a fixed schedule of coordinate-wise
+    golden-section searches in log-space, the first sweep over the whole bounds, later ones
+    over narrower brackets. Raises ValueError when the log gives no accel+mag update.
     """
     config = config or EkfConfig()
     params = tuple(params)
@@ -360,14 +392,19 @@ def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = Non
         mag = thin_magnetometer(mag, max_update_hz)
 
     cache: dict[tuple[float, ...], tuple[float, InnovationStats]] = {}
+    max_rejected = 1.0  # set from the first run
     order: list[tuple[tuple[float, ...], float]] = []
+    rates: list[float] = []
 
     def stats_at(x: np.ndarray) -> tuple[float, InnovationStats]:
         key = tuple(round(float(v), 9) for v in x)
         if key not in cache:
             cfg = apply_factors(config, {k: math.exp(v) for k, v in zip(params, key)})
-            st = evaluate(imu, mag, cfg)[1]
-            if objective == "likelihood":
+            run, st = evaluate(imu, mag, cfg)
+            rates.append(run.update_rate_hz)
+            if cache and st.rejected_fraction() > max_rejected:
+                val = math.inf  # explains the data away by gating it: not a candidate
+            elif objective == "likelihood":
                 val = st.nll() if st.rows else math.inf
             else:
                 m = st.censored_nis_per_dof()
@@ -384,24 +421,32 @@ def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = Non
         return stats_at(x)[0]
 
     x = np.zeros(p)
-    before = Consistency.of(stats_at(x)[1])
+    first = stats_at(x)[1]
+    before = Consistency.of(first)
+    if before.rows == 0:
+        raise ValueError("noise tuning needs accel+mag updates, and this log gives none "
+                         "(no magnetometer, or every sample gated or rejected)")
+    # a candidate may not gate away much more of the data than the given config does
+    max_rejected = max(REJECTED_GROWTH * first.rejected_fraction(), first.rejected_fraction() + REJECTED_SLACK)
     # sweep 1 over the whole bounds, then brackets of ±0.5, ±0.2, ±0.08 … (in ln factor) around
     # the best point, until max_evals runs are spent or a sweep finds nothing new
-    first = min(7, max(2, (max_evals - 1) // p - 1))
+    n_first = min(7, max(2, (max_evals - 1) // p - 1))
     width = None
     while len(cache) < max_evals:
         seen = len(cache)
         for i in range(p):
             a, b = (lo, hi) if width is None else (max(lo, x[i] - width), min(hi, x[i] + width))
-            x = _line_search(f, x, i, a, b, first if width is None else 3, a == lo, b == hi)
+            x = _line_search(f, x, i, a, b, n_first if width is None else 3, a == lo, b == hi)
         if len(cache) == seen:
             break
         width = 0.5 if width is None else width * 0.4
     best_key = min(cache, key=lambda k: cache[k][0])
-    factors = {k: math.exp(v) for k, v in zip(params, best_key)}
-    tuned = apply_factors(config, factors)
-    after = Consistency.of(cache[best_key][1])
     edge = 1e-6
     at_bound = tuple(k for k, v in zip(params, best_key) if v <= lo + edge or v >= hi - edge)
+    factors = {k: float(bounds[0]) if v <= lo + edge else float(bounds[1]) if v >= hi - edge else math.exp(v)
+               for k, v in zip(params, best_key)}
+    tuned = apply_factors(config, factors)
+    update_hz = float(rates[0])
+    after = Consistency.of(cache[best_key][1])
     return TuneResult(tuned, config, params, factors, objective, before, after, len(cache), at_bound,
-                      tuple(order))
+                      (float(bounds[0]), float(bounds[1])), update_hz, tuple(order))

@@ -1,0 +1,134 @@
+"""Are the EKF's and the smoother's attitude σ honest? Attitude NEES on simulated truth.
+
+Error vector in the body frame, as the σ outputs are defined (docs/ekf.md, "Outputs"):
+q_true = q_est ⊗ [1, δθ_b/2], i.e. δθ_b = rotvec(q_est* ⊗ q_true). Per body axis the 1σ band
+|δθ_i| < σ_i should hold 68.3 % of the time for a consistent filter. For the forward filter the
+full NEES δθᵀ C⁻¹ δθ (C the 3×3 body-axis covariance from the stored P: C = 4 Lᵀ P_qq L / ‖q‖⁴,
+L the columns 1–3 of L(q)) should average 3; the smoother returns σ only, so its NEES uses
+the per-axis σ (ignores cross-covariances).
+
+Measured on paper-flight, 300 s, seeds 0–2 (docs/tuning.md has the table): with the default
+settings the bands cover 92–100 % (NEES/3 ≈ 0.16–0.21): the filter is ≈ 2.4× under-confident
+in the simulator, because the default R is sized for real sensors (BROAD) whose accel+mag errors
+are far larger than the simulator's. With the settings `tune` picks from each log (no truth),
+coverage is 68–96 % per axis, 81–89 % on average, NEES/3 ≈ 0.42–0.64: still conservative, but
+inside the band asserted below. (On the BROAD dev trials the defaults are the other way round,
+over-confident: 14–50 % mean coverage per axis against motion capture.)
+
+Band: a consistent filter gives 68 %, but the errors are strongly correlated in time (tens of
+seconds), so three 300-s flights hold only some tens of independent samples per axis and the
+sampling spread of the coverage is about ±0.1–0.15; [50 %, 95 %] allows that and still fails a
+filter that is over-confident (< 50 %) or whose σ say nothing (≥ 95 %).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from attlog.estimation.config import EkfConfig
+from attlog.estimation.ekf import run_ekf
+from attlog.estimation.quaternion import quat_conj, quat_left_matrix, quat_multiply, quat_to_rotvec
+from attlog.estimation.smoother import smooth
+from attlog.estimation.tuning import tune
+from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate
+
+SEEDS = (0, 1, 2)
+BAND = (0.50, 0.95)
+
+
+def body_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
+    """δθ_b (rad) with q_true = q_est ⊗ exp(δθ_b/2)."""
+    e = quat_multiply(quat_conj(q_est), q_true)
+    e = np.where(e[:, :1] < 0, -e, e)
+    return quat_to_rotvec(e)
+
+
+def body_covariance(x_post: np.ndarray, P_post: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) covariance of δθ_b from the EKF's P_qq (docs/ekf.md, "Outputs")."""
+    q = x_post[:, :4]
+    n2 = np.sum(q * q, axis=1)
+    L = quat_left_matrix(q)[:, :, 1:]
+    return 4.0 * np.einsum("nia,nij,njb->nab", L, np.asarray(P_post[:, :4, :4]), L) / (n2**2)[:, None, None]
+
+
+def _measure(flight, cfg: EkfConfig) -> dict[str, np.ndarray | float]:
+    run = run_ekf(flight.log.imu, flight.log.mag, cfg, store_covariance=True)
+    sm = smooth(flight.log.imu, run, cfg)
+    out: dict[str, np.ndarray | float] = {}
+    for name, r in (("forward", run.result), ("smoothed", sm)):
+        d = body_error(r.q_nb, flight.truth.q_nb)
+        z = d / r.sigma_att
+        out[name + "_coverage"] = np.mean(np.abs(z) < 1.0, axis=0)
+        out[name + "_nees_diag"] = float(np.mean(np.sum(z * z, axis=1)) / 3.0)
+        out[name + "_rms_deg"] = float(np.degrees(np.sqrt(np.mean(np.sum(d * d, axis=1)))))
+    d = body_error(run.result.q_nb, flight.truth.q_nb)
+    C = body_covariance(run.x_post, run.P_post)
+    out["forward_nees"] = float(np.mean(np.einsum("na,nab,nb->n", d, np.linalg.inv(C), d)) / 3.0)
+    return out
+
+
+@pytest.fixture(scope="module")
+def measured():
+    rows = {"default": [], "tuned": []}
+    for seed in SEEDS:
+        f = simulate("paper-flight", duration=300.0, seed=seed)
+        cfg = EkfConfig(declination_deg=DEFAULT_DECLINATION_DEG)
+        rows["default"].append(_measure(f, cfg))
+        rows["tuned"].append(_measure(f, tune(f.log.imu, f.log.mag, cfg).config))
+    for kind, ms in rows.items():  # shown with pytest -s
+        for seed, m in zip(SEEDS, ms):
+            print(f"\n{kind:8} seed {seed}: 1σ coverage (body x y z) forward "
+                  f"{np.round(100 * m['forward_coverage'], 1)} %, smoothed {np.round(100 * m['smoothed_coverage'], 1)} %; "
+                  f"NEES/3 forward {m['forward_nees']:.3f} (per-axis {m['forward_nees_diag']:.3f}), "
+                  f"smoothed per-axis {m['smoothed_nees_diag']:.3f}; RMS {m['forward_rms_deg']:.3f}° / "
+                  f"{m['smoothed_rms_deg']:.3f}°")
+    return rows
+
+
+def _coverage(ms, which: str) -> np.ndarray:
+    return np.array([m[which + "_coverage"] for m in ms])  # (seeds, 3)
+
+
+@pytest.mark.parametrize("which", ["forward", "smoothed"])
+def test_default_sigma_is_not_over_confident(measured, which):
+    """What holds with the defaults: the σ never claim more than they deliver. (An over-confident
+    filter, coverage < 50 %, would be the dangerous failure.)"""
+    cov = _coverage(measured["default"], which)
+    assert np.all(cov > BAND[0]), cov
+    nees = [m["forward_nees" if which == "forward" else "smoothed_nees_diag"] for m in measured["default"]]
+    assert max(nees) < 1.0, nees
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "default settings are ~2.4x under-confident in the simulator: 1σ bands cover 92-100 % of the "
+    "true error (NEES/3 ≈ 0.16-0.21) instead of 68 %, forward and smoothed; the default R is sized for "
+    "real sensors whose accel+mag errors are far larger than the simulator's (tune() brings coverage to ~85 %)"))
+@pytest.mark.parametrize("which", ["forward", "smoothed"])
+def test_default_sigma_bands_cover_about_68_percent(measured, which):
+    cov = _coverage(measured["default"], which)
+    assert np.all((cov > BAND[0]) & (cov < BAND[1])), cov
+
+
+@pytest.mark.parametrize("which", ["forward", "smoothed"])
+def test_tuned_sigma_bands_are_consistent_within_the_band(measured, which):
+    """With the noise `tune` chose from each log (no truth), the mean coverage over the axes lies in
+    the band for every flight, and the NEES is within a factor 3 of consistent."""
+    cov = _coverage(measured["tuned"], which)
+    assert np.all((cov.mean(axis=1) > BAND[0]) & (cov.mean(axis=1) < BAND[1])), cov
+    assert np.all(cov > 0.4), cov  # no axis over-confident either
+    nees = np.array([m["forward_nees" if which == "forward" else "smoothed_nees_diag"] for m in measured["tuned"]])
+    assert np.all((nees > 1 / 3) & (nees < 3)), nees
+
+
+def test_tuning_brings_coverage_toward_68_percent(measured):
+    for which in ("forward", "smoothed"):
+        d = np.abs(_coverage(measured["default"], which).mean() - 0.683)
+        t = np.abs(_coverage(measured["tuned"], which).mean() - 0.683)
+        assert t < d, (which, d, t)
+
+
+def test_full_and_per_axis_nees_agree(measured):
+    """The per-axis NEES (what the smoother allows) is close to the full one on the forward filter:
+    the cross-covariances of the body-axis errors are small."""
+    for m in measured["default"] + measured["tuned"]:
+        assert m["forward_nees_diag"] == pytest.approx(m["forward_nees"], rel=0.2)
