@@ -246,6 +246,7 @@ def run(
     include_raw: Annotated[bool, typer.Option("--include-raw", help="With MCAP in and .mcap out: copy the input's sensor channels byte for byte.")] = False,
     preset: Annotated[Optional[str], typer.Option("--preset", help="Named settings under --config: default, or paper (the method as published: improved-TRIAD quaternion measurement, norm gate only).")] = None,
     world: Annotated[str, typer.Option("--world", help="World frame of the output quaternion and Euler angles: ned (default) or enu.")] = "ned",
+    tune: Annotated[bool, typer.Option("--tune", help="Choose the measurement and gyro noise from the log itself (innovation likelihood, docs/tuning.md). Opt-in: on the BROAD dev set it does not improve accuracy.")] = False,
     smooth: Annotated[bool, typer.Option("--smooth", help="After the forward EKF, an RTS smoother pass: every sample uses the whole log (800 bytes per sample while it runs).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the run summary as JSON on stdout.")] = False,
 ) -> None:
@@ -317,7 +318,7 @@ def run(
                    plots_dir=None if no_plots or plots is None else str(plots),
                    run_kwargs=dict(config=cfg, plot_format=plot_format, truth_path=truth, smooth=smooth,
                                    calibration=calib, read_options=read_options, include_raw=include_raw,
-                                   world=world))
+                                   world=world, tune=tune))
         return
     plots_dir: Optional[str] = None
     if not no_plots:
@@ -332,7 +333,7 @@ def run(
         raise typer.BadParameter("needs a .mcap output", param_hint="'--include-raw'")
     summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth,
                            smooth=smooth, calibration=calib, read_options=read_options,
-                           include_raw=include_raw, world=world)
+                           include_raw=include_raw, world=world, tune=tune)
 
     warning = _read_warning(summary)
     if warning:
@@ -428,6 +429,12 @@ def _print_summary(s: Any, to_stderr: bool) -> None:
         f"  final gyro scale factor x y z: {_fmt3(s.scale, s.scale_sigma, 4)}",
         "  wrote " + ", ".join(s.outputs),
     ]
+    if s.tuning:
+        def fmt(v: Any) -> str:
+            return "[" + ", ".join(f"{x:.3g}" for x in v) + "]" if isinstance(v, list) else f"{v:.3g}"
+
+        vals = ", ".join(f"{k} = {fmt(p['tuned'])}" for k, p in s.tuning.get("params", {}).items())
+        lines.insert(-1, f"  tuned from the log: {vals}")
     for line in lines:
         typer.echo(line, err=to_stderr)
 

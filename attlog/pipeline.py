@@ -75,6 +75,7 @@ class RunSummary:
     scale: list[float]
     scale_sigma: list[float]
     smoothed: bool = False
+    tuning: dict[str, Any] | None = None
     read_skipped: dict[str, int] = field(default_factory=dict)
     input_rows: int = 0
     outputs: list[str] = field(default_factory=list)
@@ -260,11 +261,12 @@ def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png
 def run(log_path: str, output: str | None = None, plots_dir: str | None = None, *,
         config: EkfConfig | None = None, plot_format: str = "png", truth_path: str | None = None,
         smooth: bool = False, calibration: Any = None, read_options: dict[str, Any] | None = None,
-        include_raw: bool = False, world: str = "ned") -> RunSummary:
+        include_raw: bool = False, world: str = "ned", tune: bool = False) -> RunSummary:
     """Read a log, apply a calibration (attlog.calibration.calfile.Calibration) when given, run
     the EKF (then the RTS smoother with smooth), write the filtered log and (when plots_dir is
     given) the figures; a simulator truth file, when given, is drawn in them. read_options go
-    to attlog.io.readers.read_log (fmt, layout, profile, MCAP topics...)."""
+    to attlog.io.readers.read_log (fmt, layout, profile, MCAP topics...). tune chooses the noise
+    settings from the log itself first (attlog.estimation.tuning, docs/tuning.md)."""
     from .io.readers import read_log
     from .simulation.files import read_truth
 
@@ -276,8 +278,23 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
         from .calibration.calfile import apply_calibration
 
         log = apply_calibration(log, calibration)
+    tuned = None
+    if tune:
+        from .estimation.tuning import tune as tune_noise
+
+        try:
+            tuned = tune_noise(log.imu, log.mag, config or EkfConfig())
+            config = tuned.config
+        except ValueError as exc:  # nothing to tune against (no magnetometer updates)
+            tuned = None
+            tune_warning = f"--tune skipped: {exc}"
     est = estimate(log, config, smooth=smooth)
     summary = summarize(est, log_path)
+    if tune:
+        if tuned is not None:
+            summary.tuning = tuned.to_dict()
+        else:
+            summary.warnings.append(tune_warning)
     out = output if output is not None else str(default_output_path(log_path))
     summary.outputs.append(write_outputs(est, out, log_path, include_raw=include_raw, world=world))
     if plots_dir is not None:

@@ -216,3 +216,22 @@ def test_nis_objective_reaches_nis_one(flight):
     res = tune(flight.log.imu, flight.log.mag, _cfg(), objective="nis", max_evals=16,
                params=("tilt_noise_deg_rthz", "heading_noise_deg_rthz"))
     assert abs(math.log(res.after.nis_per_dof)) < 0.3
+
+
+def test_cli_run_tune_reports_the_tuned_values(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from attlog.cli import app
+    from attlog.simulation.files import write_simulation
+
+    log = tmp_path / "f.csv"
+    write_simulation(log, duration=60.0, seed=5)
+    res = CliRunner().invoke(app, ["run", str(log), "-o", str(tmp_path / "o.csv"), "--no-plots", "--tune", "--json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    p = d["tuning"]["params"]
+    assert set(p) == {"tilt_noise_deg_rthz", "heading_noise_deg_rthz", "gyro_noise_dps_rthz"}
+    # the simulator's accel+mag is much better than the defaults assume: tuning lowers R
+    assert p["tilt_noise_deg_rthz"]["tuned"] < p["tilt_noise_deg_rthz"]["initial"]
