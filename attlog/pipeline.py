@@ -278,23 +278,21 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
         from .calibration.calfile import apply_calibration
 
         log = apply_calibration(log, calibration)
-    tuned = None
+    tune_skipped = None
+    tuning = None
     if tune:
         from .estimation.tuning import tune as tune_noise
 
         try:
             tuned = tune_noise(log.imu, log.mag, config or EkfConfig())
-            config = tuned.config
+            config, tuning = tuned.config, tuned.to_dict()
         except ValueError as exc:  # nothing to tune against (no magnetometer updates)
-            tuned = None
-            tune_warning = f"--tune skipped: {exc}"
+            tune_skipped = f"--tune skipped: {exc}"
     est = estimate(log, config, smooth=smooth)
     summary = summarize(est, log_path)
-    if tune:
-        if tuned is not None:
-            summary.tuning = tuned.to_dict()
-        else:
-            summary.warnings.append(tune_warning)
+    summary.tuning = tuning
+    if tune_skipped:
+        summary.warnings.append(tune_skipped)
     out = output if output is not None else str(default_output_path(log_path))
     summary.outputs.append(write_outputs(est, out, log_path, include_raw=include_raw, world=world))
     if plots_dir is not None:
