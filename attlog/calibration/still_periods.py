@@ -99,6 +99,19 @@ def _floor(std: np.ndarray) -> np.ndarray:
         return np.nanpercentile(std, 10.0, axis=0)
 
 
+def quantisation_step(a: np.ndarray, max_samples: int = 200_000) -> np.ndarray:
+    """Per axis, the smallest step between the distinct values a sensor reports (0 for a
+    continuous signal): a quantised sensor at rest reads one or two values, so its spread in a
+    still window can be zero or one step, whatever its noise."""
+    out = np.zeros(a.shape[1])
+    for k in range(a.shape[1]):
+        v = np.unique(a[:max_samples, k][np.isfinite(a[:max_samples, k])])
+        if v.size > 1:
+            d = np.diff(v)
+            out[k] = float(np.percentile(d, 5.0))
+    return out
+
+
 def detect_still_periods(
     t: np.ndarray,
     omega_b: np.ndarray,
@@ -134,8 +147,12 @@ def detect_still_periods(
     valid = np.all(np.isfinite(g_std), axis=1) & np.all(np.isfinite(a_std), axis=1) & (count >= 4)
     if not np.any(valid):
         return []
-    g_thr = np.minimum(4.0 * _floor(g_std[valid]), gyro_std_cap) if gyro_std_max is None else np.full(3, gyro_std_max)
-    a_thr = np.minimum(4.0 * _floor(a_std[valid]), accel_std_cap) if accel_std_max is None else np.full(3, accel_std_max)
+    # spread thresholds from the noise floor, never below one quantisation step
+    g_q, a_q = quantisation_step(omega_b), quantisation_step(f_b)
+    g_thr = (np.minimum(np.maximum(4.0 * _floor(g_std[valid]), g_q), gyro_std_cap)
+             if gyro_std_max is None else np.full(3, gyro_std_max))
+    a_thr = (np.minimum(np.maximum(4.0 * _floor(a_std[valid]), a_q), accel_std_cap)
+             if accel_std_max is None else np.full(3, accel_std_max))
     with np.errstate(invalid="ignore"):
         quiet = valid & np.all(g_std < g_thr, axis=1) & np.all(a_std < a_thr, axis=1)
     if not np.any(quiet):
