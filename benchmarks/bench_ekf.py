@@ -73,7 +73,7 @@ def main() -> None:
         best_total = min(best_total, time.perf_counter() - t0)
         x, P = init.x0.copy(), init.P0.copy()
         t0 = time.perf_counter()
-        kern.ekf_loop(imu.t, imu.omega_b, mq, g_dir, m_dir, code, x, P, -np.inf, params, True,
+        kern.ekf_loop(imu.t, imu.omega_b, mq, g_dir, m_dir, code, x, P, np.array([-np.inf, np.inf, np.inf]), params, True,
                       cfg.measurement_model == "decoupled", init.world_axes, m_ref_h, *outs,
                       np.empty((0, 10, 10)), np.empty((0, 2)))
         best_kernel = min(best_kernel, time.perf_counter() - t0)

@@ -155,7 +155,7 @@ def attlog_kernel_runner(imu, mag, rate: float, duration: float):
 
     def run():
         x, P = init.x0.copy(), init.P0.copy()
-        kern.ekf_loop(imu.t, imu.omega_b, mq, g_dir, m_dir, code, x, P, -np.inf, params, True,
+        kern.ekf_loop(imu.t, imu.omega_b, mq, g_dir, m_dir, code, x, P, np.array([-np.inf, np.inf, np.inf]), params, True,
                       cfg.measurement_model == "decoupled", init.world_axes, m_ref_h, *outs,
                       np.empty((0, 10, 10)), np.empty((0, 2)))
 

@@ -104,7 +104,7 @@ def test_kernel_step_matches_reference(with_meas):
         xk, Pk = x.copy(), P.copy()
         outs = (np.empty((1, 10)), np.empty((1, 9)), np.empty(1, np.uint16), np.empty(1))
         nan3 = np.full((1, 3), np.nan)
-        t_prev = kern.ekf_loop(t[1:], om[1:], mq[1:], nan3, nan3, code[1:], xk, Pk, 0.0, params, True,
+        t_prev = kern.ekf_loop(t[1:], om[1:], mq[1:], nan3, nan3, code[1:], xk, Pk, np.array([0.0, np.inf, np.inf]), params, True,
                                False, np.eye(3), np.array([1.0, 0, 0]), *outs,
                                np.empty((0, 10, 10)), np.empty((0, 2)))
         assert t_prev == dt
@@ -112,3 +112,18 @@ def test_kernel_step_matches_reference(with_meas):
         np.testing.assert_allclose(Pk, P_ref, atol=1e-10, rtol=0)
         assert np.all(np.linalg.eigvalsh(Pk) > 0)
         np.testing.assert_array_equal(Pk, Pk.T)
+
+
+def test_chunked_run_equals_one_pass():
+    from attlog.estimation.config import EkfConfig
+    from attlog.estimation.ekf import run_ekf
+    from attlog.simulation import simulate
+
+    f = simulate("paper-flight", duration=90.0, seed=6)
+    one = run_ekf(f.log.imu, f.log.mag, EkfConfig())
+    for chunk in (1, 777, 5000):
+        ch = run_ekf(f.log.imu, f.log.mag, EkfConfig(), chunk_size=chunk)
+        np.testing.assert_array_equal(ch.result.q_nb, one.result.q_nb)
+        np.testing.assert_array_equal(ch.result.sigma_att, one.result.sigma_att)
+        np.testing.assert_array_equal(ch.result.flags, one.result.flags)
+        np.testing.assert_array_equal(ch.result.P_final, one.result.P_final)

@@ -249,13 +249,16 @@ def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_
 
 @njit(cache=True)
 def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.ndarray, m_dir: np.ndarray,
-             meas_code: np.ndarray, x: np.ndarray, P: np.ndarray, t_prev: float, params: np.ndarray,
+             meas_code: np.ndarray, x: np.ndarray, P: np.ndarray, clock: np.ndarray, params: np.ndarray,
              calibrate: bool, decoupled: bool, E: np.ndarray, m_ref_h: np.ndarray,
              out_x: np.ndarray, out_sigma: np.ndarray, out_flags: np.ndarray, out_nis: np.ndarray,
              out_P: np.ndarray, out_prop: np.ndarray) -> float:
-    """Run the EKF over every IMU sample; x and P are updated in place (state carried across calls).
+    """Run the EKF over every IMU sample; x, P and clock are updated in place, so that a log can
+    be run in chunks with the same result as in one pass.
 
-    t_prev is the time of the last propagated sample (−inf before the first); returns the new one.
+    clock (3,): [time of the last propagated sample (−inf before the first), start of the
+    current run of rejected tilt innovations, of heading innovations (inf: none)]; returns
+    clock[0].
     Measurement inputs per IMU sample: meas_code bits (MC_*), meas_q the Wahba quaternion (paper
     model), g_dir / m_dir the body gravity and field directions (decoupled model); E (3×3) the world
     axes (rows, e₃ vertical) and m_ref_h the unit horizontal reference field.
@@ -293,8 +296,9 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
     head_gate = params[P_HEAD_GATE]
     reacquire = params[P_REACQUIRE]
     calm_rate2 = params[P_CALM_RATE] ** 2
-    tilt_rejected_since = np.inf
-    head_rejected_since = np.inf
+    t_prev = clock[0]
+    tilt_rejected_since = clock[1]
+    head_rejected_since = clock[2]
     store = out_P.shape[0] == n
     for k in range(n):
         flags = 0
@@ -449,4 +453,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
                     out_P[k, i, j] = P[i, j]
             out_prop[k, 0] = dt_used
             out_prop[k, 1] = gap_var
+    clock[0] = t_prev
+    clock[1] = tilt_rejected_since
+    clock[2] = head_rejected_since
     return t_prev

@@ -131,7 +131,8 @@ def covariance_storage(n: int, directory: str | None = None, max_ram_bytes: int 
 
 
 def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None,
-            init: EkfInit | None = None, *, store_covariance: bool = False) -> EkfRun:
+            init: EkfInit | None = None, *, store_covariance: bool = False,
+            chunk_size: int | None = None) -> EkfRun:
     """Run the paper's 10-state EKF over a whole log (docs/ekf.md).
 
     imu: gyro (rad/s) and specific force (m/s²); mag: magnetometer on its own time base (any
@@ -139,7 +140,8 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     "ned" mode, body→start-frame in "relative" mode), gyro biases and scale factors with 1σ,
     and flags. Never raises on bad samples: non-finite samples and bad time steps hold the
     state and are flagged. store_covariance keeps what the RTS smoother needs (800 bytes per
-    sample for the covariances, on disk beyond 2 GiB).
+    sample for the covariances, on disk beyond 2 GiB). chunk_size runs the compiled loop over
+    that many samples at a time, its state carried across (the same result as one pass).
     """
     config = config or EkfConfig()
     if init is None:
@@ -184,9 +186,14 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
         h = init.m_ref - np.dot(init.m_ref, E[2]) * E[2]
         m_ref_h = h / np.linalg.norm(h)
         params[kern.P_DIP_REF] = float(np.arcsin(np.clip(np.dot(init.m_ref, E[2]) / np.linalg.norm(init.m_ref), -1, 1)))
-    kern.ekf_loop(imu.t, imu.omega_b, meas_q, g_dir, m_dir, code, x, P, -np.inf, params,
-                  config.online_calibration, config.measurement_model == "decoupled", E, m_ref_h,
-                  out_x, out_sigma, out_flags, out_nis, out_P, out_prop)
+    clock = np.array([-np.inf, np.inf, np.inf])
+    step = n if not chunk_size else int(chunk_size)
+    for a in range(0, n, step):  # the kernel carries x, P and clock from one chunk to the next
+        b = min(n, a + step)
+        kern.ekf_loop(imu.t[a:b], imu.omega_b[a:b], meas_q[a:b], g_dir[a:b], m_dir[a:b], code[a:b], x, P,
+                      clock, params, config.online_calibration, config.measurement_model == "decoupled", E,
+                      m_ref_h, out_x[a:b], out_sigma[a:b], out_flags[a:b], out_nis[a:b],
+                      out_P[a:b] if store_covariance else out_P, out_prop[a:b] if store_covariance else out_prop)
     q = out_x[:, :4] / np.linalg.norm(out_x[:, :4], axis=1, keepdims=True)
     result = EkfResult(
         t=imu.t,
