@@ -106,14 +106,17 @@ def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndar
                 v += B[i, k] * P[4 + k, j]
             T[i, j] = v
     # P_qq = T F_qᵀ + Q_qq ; P_q,bs = T[:, 4:]
+    c0 = params[P_GYRO_PSD] / (dt * x[7] * x[7])
+    c1 = params[P_GYRO_PSD + 1] / (dt * x[8] * x[8])
+    c2 = params[P_GYRO_PSD + 2] / (dt * x[9] * x[9])
+    rw = params[P_NORM_RW]
     for i in range(4):
         for j in range(i, 4):
             v = T[i, 0] * A[j, 0] + T[i, 1] * A[j, 1] + T[i, 2] * A[j, 2] + T[i, 3] * A[j, 3]
             for k in range(nb):
                 v += T[i, 4 + k] * B[j, k]
-            for k in range(3):
-                v += G[i, k] * G[j, k] * params[P_GYRO_PSD + k] / (dt * x[7 + k] * x[7 + k])
-            v += params[P_NORM_RW] * x[i] * x[j]
+            v += G[i, 0] * G[j, 0] * c0 + G[i, 1] * G[j, 1] * c1 + G[i, 2] * G[j, 2] * c2
+            v += rw * x[i] * x[j]
             P[i, j] = v
             P[j, i] = v
         for j in range(4, N_STATE):
