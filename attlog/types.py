@@ -164,8 +164,8 @@ FLAG_BAD_DT = 8  # the time step was zero, negative or a gap: no propagation
 FLAG_INVALID_MEAS = 16  # a magnetometer sample arrived but no valid accel+mag quaternion
 FLAG_TILT_REJECTED = 32  # the tilt innovation exceeded its gate: accelerometer not used
 FLAG_HEADING_REJECTED = 64  # the heading innovation exceeded its gate: magnetometer not used
-FLAG_MAG_DISTURBED = 128  # the field norm departed from the reference: magnetometer not used
-FLAG_REACQUIRED = 256  # innovations were rejected for too long: the measurement was trusted again
+FLAG_MAG_DISTURBED = 128  # the field norm or dip departed from the reference: magnetometer not used
+FLAG_REACQUIRED = 256  # a rejected measurement was trusted again (at rest, or after rejection for too long)
 FLAG_SATURATED = 512  # a gyro axis read its saturation level: attitude uncertainty widened
 
 

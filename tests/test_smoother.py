@@ -42,3 +42,23 @@ def test_smoother_needs_stored_covariances(flight):
     run = run_ekf(flight.log.imu, flight.log.mag, cfg)
     with pytest.raises(ValueError):
         smooth(flight.log.imu, run, cfg)
+
+
+def test_smoother_over_skipped_samples_in_relative_mode(flight):
+    from dataclasses import replace
+
+    from attlog.types import ImuSamples
+
+    imu = flight.log.imu
+    w = imu.omega_b.copy()
+    w[0] = np.nan  # the first step is never propagated
+    w[500:505] = np.nan
+    log = replace(flight.log, imu=ImuSamples(imu.t, w, imu.f_b))
+    cfg = EkfConfig(init="relative")
+    run = run_ekf(log.imu, log.mag, cfg, store_covariance=True)
+    sm = smooth(log.imu, run, cfg)
+    assert np.all(np.isfinite(sm.q_nb)) and np.all(np.isfinite(sm.sigma_att))
+    # where the forward pass held still, the smoothed state is carried back unchanged
+    # (samples 500–504 are skipped, so the steps into 500…504 did not move: rows 499–504 agree)
+    np.testing.assert_array_equal(sm.q_nb[499:505], np.broadcast_to(sm.q_nb[504], (6, 4)))
+    np.testing.assert_allclose(sm.x_final, run.x_post[-1])

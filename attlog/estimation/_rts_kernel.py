@@ -57,18 +57,23 @@ def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: 
             if prop[k + 1, 1] > 0.0:
                 measurement_basis(xk[0:4], E, basis)
                 inflate_attitude(P_pred, basis, 0, 3, prop[k + 1, 1])
-        # Cᵀ = P⁻⁻¹ (F P)   on the active block
-        FP = np.ascontiguousarray(F[:nact, :nact]) @ np.ascontiguousarray(Pk[:nact, :nact])
-        Ct = np.linalg.solve(P_pred[:nact, :nact], FP)
-        dx = x_s[:nact] - x_pred[:nact]
-        dP = P_s[:nact, :nact] - P_pred[:nact, :nact]
-        new_x = xk.copy()
-        new_x[:nact] += Ct.T @ dx
-        new_P = Pk.copy()
-        corr = Ct.T @ dP @ Ct
-        for i in range(nact):
-            for j in range(nact):
-                new_P[i, j] += 0.5 * (corr[i, j] + corr[j, i])
+        if dt == 0.0 and prop[k + 1, 1] == 0.0:
+            # the forward pass did not move from k to k+1 (skipped sample, bad step): the same state
+            new_x = x_s.copy()
+            new_P = P_s.copy()
+        else:
+            # Cᵀ = P⁻⁻¹ (F P)   on the active block
+            FP = np.ascontiguousarray(F[:nact, :nact]) @ np.ascontiguousarray(Pk[:nact, :nact])
+            Ct = np.linalg.solve(P_pred[:nact, :nact], FP)
+            dx = x_s[:nact] - x_pred[:nact]
+            dP = P_s[:nact, :nact] - P_pred[:nact, :nact]
+            new_x = xk.copy()
+            new_x[:nact] += Ct.T @ dx
+            new_P = Pk.copy()
+            corr = Ct.T @ dP @ Ct
+            for i in range(nact):
+                for j in range(nact):
+                    new_P[i, j] += 0.5 * (corr[i, j] + corr[j, i])
         x_s = new_x
         P_s = new_P
         for i in range(N_STATE):

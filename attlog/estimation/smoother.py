@@ -25,5 +25,5 @@ def smooth(imu: ImuSamples, run: EkfRun, config: EkfConfig) -> EkfResult:
     return EkfResult(
         t=fwd.t, q_nb=quat_positive(q), bias_b=out_x[:, 4:7], scale_b=out_x[:, 7:10],
         sigma_att=out_sigma[:, 0:3], sigma_bias=out_sigma[:, 3:6], sigma_scale=out_sigma[:, 6:9],
-        flags=fwd.flags, x_final=out_x[0].copy(), P_final=fwd.P_final,
+        flags=fwd.flags, x_final=out_x[-1].copy(), P_final=fwd.P_final,
     )
