@@ -127,3 +127,16 @@ def test_chunked_run_equals_one_pass():
         np.testing.assert_array_equal(ch.result.sigma_att, one.result.sigma_att)
         np.testing.assert_array_equal(ch.result.flags, one.result.flags)
         np.testing.assert_array_equal(ch.result.P_final, one.result.P_final)
+
+
+def test_saturation_detected_on_a_clipped_rail_not_on_a_quantised_peak():
+    from attlog.estimation.ekf import saturation_levels
+
+    t = np.arange(0, 20, 0.01)
+    w = np.column_stack([8 * np.sin(t), 0.2 * np.sin(2 * t), np.zeros_like(t)])
+    clipped = w.copy()
+    clipped[:, 0] = np.clip(clipped[:, 0], -4.0, 4.0)  # a ±4 rad/s gyro turned at 8 rad/s
+    quantised = np.round(w / 0.03) * 0.03  # a coarse ADC, never clipped
+    assert saturation_levels(clipped)[0] == pytest.approx(4.0, rel=1e-5)
+    assert np.all(np.isinf(saturation_levels(clipped)[1:]))
+    assert np.all(np.isinf(saturation_levels(quantised)))

@@ -38,9 +38,10 @@ def nominal_step(t: np.ndarray) -> float:
 
 
 def saturation_levels(omega_m: np.ndarray, min_repeats: int = 3) -> np.ndarray:
-    """Per gyro axis, the level at which it saturates (rad/s), or inf: an axis saturates when its
-    largest |reading| recurs in at least `min_repeats` samples (a clipped signal sits on its rail;
-    a continuous noisy one reaches its maximum once)."""
+    """Per gyro axis, the level at which it saturates (rad/s), or inf. A clipped signal piles up
+    on its rail: its largest |reading| recurs in at least `min_repeats` samples, more often than
+    all readings just below it (within 2 % of the top, or 5 quantisation steps) — a smooth peak
+    of a continuous or quantised signal does not."""
     levels = np.full(3, np.inf)
     with np.errstate(invalid="ignore"):
         a = np.abs(omega_m)
@@ -49,7 +50,12 @@ def saturation_levels(omega_m: np.ndarray, min_repeats: int = 3) -> np.ndarray:
             if col.size == 0:
                 continue
             top = col.max()
-            if top > 0 and np.count_nonzero(col >= top * (1 - 1e-9)) >= min_repeats:
+            at_top = np.count_nonzero(col >= top * (1 - 1e-9))
+            below = col[col < top * (1 - 1e-9)]
+            step = top - below.max() if below.size else 0.0
+            band = max(0.02 * top, 5.0 * step)
+            near = np.count_nonzero(below >= top - band)
+            if top > 0 and at_top >= min_repeats and at_top > near:
                 levels[k] = top * (1 - 1e-6)
     return levels
 
