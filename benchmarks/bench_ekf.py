@@ -28,6 +28,30 @@ def cold_start_seconds(env: dict[str, str] | None = None) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
+def kernel_runner(imu, mag):
+    """A call of the compiled EKF loop alone over the log, its inputs prepared beforehand
+    exactly as run_ekf prepares them (default settings)."""
+    from attlog.estimation import _ekf_kernel as kern
+    from attlog.estimation.config import EkfConfig
+    from attlog.estimation.ekf import kernel_inputs
+    from attlog.estimation.initialisation import initialise
+
+    n = len(imu)
+    cfg = EkfConfig()
+    init = initialise(imu, mag, cfg)
+    k = kernel_inputs(imu, mag, cfg, init)
+    outs = (np.empty((n, 10)), np.empty((n, 9)), np.empty(n, np.uint16), np.empty(n),
+            np.empty((0, 10, 10)), np.empty((0, 2)))
+
+    def run() -> None:
+        x, P = init.x0.copy(), init.P0.copy()
+        kern.ekf_loop(imu.t, imu.omega_b, k.meas_q, k.g_dir, k.m_dir, k.code, x, P,
+                      np.array([-np.inf, np.inf, np.inf]), k.params, cfg.online_calibration, k.decoupled,
+                      k.world_axes, k.m_ref_h, *outs)
+
+    return run
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--duration", type=float, default=3600.0)
@@ -51,31 +75,13 @@ def main() -> None:
     n = len(imu)
     best_total = np.inf
     best_kernel = np.inf
-    from attlog.estimation import _ekf_kernel as kern
-    from attlog.estimation.ekf import kernel_params, measurement_inputs
-    from attlog.estimation.initialisation import initialise
-    from attlog.estimation.config import EkfConfig
-    from attlog.estimation.measurements import accel_mag_measurements
-
-    cfg = EkfConfig()
-    init = initialise(imu, mag, cfg)
-    meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=cfg.gravity_mps2,
-                                  gate=cfg.accel_gate_mps2, method=cfg.wahba_method,
-                                  field_norm=init.field_norm, field_norm_tol=cfg.field_norm_tol)
-    mq, g_dir, m_dir, code = measurement_inputs(n, meas)
-    m_ref_h = init.m_ref - np.dot(init.m_ref, init.world_axes[2]) * init.world_axes[2]
-    m_ref_h /= np.linalg.norm(m_ref_h)
-    params = kernel_params(cfg, 1.0 / args.rate, float(len(mag)) / args.duration)
-    outs = (np.empty((n, 10)), np.empty((n, 9)), np.empty(n, np.uint16), np.empty(n))
+    run_kernel = kernel_runner(imu, mag)
     for _ in range(args.repeat):
         t0 = time.perf_counter()
         run_ekf(imu, mag)
         best_total = min(best_total, time.perf_counter() - t0)
-        x, P = init.x0.copy(), init.P0.copy()
         t0 = time.perf_counter()
-        kern.ekf_loop(imu.t, imu.omega_b, mq, g_dir, m_dir, code, x, P, np.array([-np.inf, np.inf, np.inf]), params, True,
-                      cfg.measurement_model == "decoupled", init.world_axes, m_ref_h, *outs,
-                      np.empty((0, 10, 10)), np.empty((0, 2)))
+        run_kernel()
         best_kernel = min(best_kernel, time.perf_counter() - t0)
     print(f"log: {n} IMU samples ({args.duration:.0f} s at {args.rate:.0f} Hz), {len(mag)} magnetometer samples")
     print(f"EKF kernel (warm, best of {args.repeat}): {n / best_kernel:,.0f} steps/s")

@@ -50,6 +50,8 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from bench_ekf import kernel_runner  # noqa: E402
+
 from attlog.conventions import Q_ENU_NED  # noqa: E402
 from attlog.estimation.quaternion import quat_multiply  # noqa: E402
 
@@ -133,35 +135,6 @@ def synchronous_mag(imu_t: np.ndarray, mag_t: np.ndarray, mag_m: np.ndarray) -> 
 # 1. throughput
 
 
-def attlog_kernel_runner(imu, mag, rate: float, duration: float):
-    """The compiled EKF loop alone, set up exactly as benchmarks/bench_ekf.py times it."""
-    from attlog.estimation import _ekf_kernel as kern
-    from attlog.estimation.config import EkfConfig
-    from attlog.estimation.ekf import kernel_params, measurement_inputs
-    from attlog.estimation.initialisation import initialise
-    from attlog.estimation.measurements import accel_mag_measurements
-
-    n = len(imu)
-    cfg = EkfConfig()
-    init = initialise(imu, mag, cfg)
-    meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=cfg.gravity_mps2,
-                                  gate=cfg.accel_gate_mps2, method=cfg.wahba_method,
-                                  field_norm=init.field_norm, field_norm_tol=cfg.field_norm_tol)
-    mq, g_dir, m_dir, code = measurement_inputs(n, meas)
-    m_ref_h = init.m_ref - np.dot(init.m_ref, init.world_axes[2]) * init.world_axes[2]
-    m_ref_h /= np.linalg.norm(m_ref_h)
-    params = kernel_params(cfg, 1.0 / rate, float(len(mag)) / duration)
-    outs = (np.empty((n, 10)), np.empty((n, 9)), np.empty(n, np.uint16), np.empty(n))
-
-    def run():
-        x, P = init.x0.copy(), init.P0.copy()
-        kern.ekf_loop(imu.t, imu.omega_b, mq, g_dir, m_dir, code, x, P, np.array([-np.inf, np.inf, np.inf]), params, True,
-                      cfg.measurement_model == "decoupled", init.world_axes, m_ref_h, *outs,
-                      np.empty((0, 10, 10)), np.empty((0, 2)))
-
-    return run
-
-
 def throughput(args) -> None:
     from attlog.estimation.ekf import run_ekf
     from attlog.simulation import simulate
@@ -179,7 +152,7 @@ def throughput(args) -> None:
     print(f"log: {n:,} IMU samples, {len(mag):,} magnetometer samples (peers: nearest mag sample "
           f"to each IMU sample, |dt| <= {1e3 * dt_pair.max():.1f} ms)")
 
-    kernel = attlog_kernel_runner(imu, mag, args.rate, args.duration)
+    kernel = kernel_runner(imu, mag)
     rows = []  # (label, samples/s, note)
 
     kernel()  # warm (numba JIT or cache load)

@@ -136,6 +136,61 @@ def covariance_storage(n: int, directory: str | None = None, max_ram_bytes: int 
     return np.memmap(fh, dtype=np.float64, mode="w+", shape=(n, 10, 10))
 
 
+@dataclass(frozen=True)
+class KernelInputs:
+    """Everything the compiled loop needs besides the IMU arrays, state and outputs."""
+
+    measurements: AccelMagMeasurements | None
+    meas_q: np.ndarray  # (n, 4) Wahba quaternion per IMU sample (NaN where none)
+    g_dir: np.ndarray  # (n, 3) body gravity direction
+    m_dir: np.ndarray  # (n, 3) body field direction
+    code: np.ndarray  # (n,) MC_* bits
+    params: np.ndarray  # (N_PARAMS,) settings in kernel units
+    world_axes: np.ndarray  # (3, 3) rows e1, e2, e3
+    m_ref_h: np.ndarray  # (3,) unit horizontal reference field
+    update_rate_hz: float  # accel+mag update rate the measurement noise is scaled with
+    decoupled: bool
+
+
+def kernel_inputs(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig, init: EkfInit) -> KernelInputs:
+    """Prepare the compiled loop's inputs: accelerometer averaging, the accel+mag measurements
+    and their checks, rest and saturation detection, and the settings in kernel units."""
+    n = len(imu)
+    meas = None
+    rate = 0.0
+    if mag is not None and len(mag) >= 1 and init.m_ref is not None:
+        f_b = None
+        if config.accel_lowpass_s > 0:
+            x0 = init.x0
+            q_gyro = integrate_gyro(imu, x0[:4], x0[4:7], x0[7:10]).q_nb
+            # shorter windows while turning fast: the gyro frame must stay good over the window
+            turn_rate = np.linalg.norm((imu.omega_b - x0[4:7]) / x0[7:10], axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                window = np.minimum(config.accel_lowpass_s, np.radians(config.accel_lowpass_max_turn_deg) / turn_rate)
+            f_b = lowpass_in_world(imu.t, imu.f_b, q_gyro, np.where(np.isfinite(window), window, 0.0))
+        meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=config.gravity_mps2,
+                                      gate=config.accel_gate_mps2, method=config.wahba_method,
+                                      field_norm=init.field_norm, field_norm_tol=config.field_norm_tol,
+                                      f_b=f_b)
+        # the rate of updates the filter actually gets: one per IMU interval holding a sample
+        span = imu.t[-1] - imu.t[0]
+        rate = np.unique(meas.imu_index).size / span if span > 0 else 1.0
+    rest = rest_mask(imu, init.x0[4:7], config.gravity_mps2)
+    meas_q, g_dir, m_dir, code = measurement_inputs(n, meas, rest)
+    params = kernel_params(config, nominal_step(imu.t), max(rate, 1e-9))
+    params[kern.P_SAT : kern.P_SAT + 3] = saturation_levels(imu.omega_b)
+    E = init.world_axes
+    m_ref_h = np.zeros(3)
+    params[kern.P_DIP_REF] = 0.0
+    params[kern.P_DIP_TOL] = np.radians(config.dip_tol_deg)
+    if init.m_ref is not None:
+        h = init.m_ref - np.dot(init.m_ref, E[2]) * E[2]
+        m_ref_h = h / np.linalg.norm(h)
+        params[kern.P_DIP_REF] = float(np.arcsin(np.clip(np.dot(init.m_ref, E[2]) / np.linalg.norm(init.m_ref), -1, 1)))
+    return KernelInputs(meas, meas_q, g_dir, m_dir, code, params, E, m_ref_h, rate,
+                        config.measurement_model == "decoupled")
+
+
 def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None,
             init: EkfInit | None = None, *, store_covariance: bool = False,
             chunk_size: int | None = None) -> EkfRun:
@@ -153,29 +208,7 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     if init is None:
         init = initialise(imu, mag, config)
     n = len(imu)
-    meas = None
-    rate = 0.0
-    if mag is not None and len(mag) >= 1 and init.m_ref is not None:
-        f_b = None
-        if config.accel_lowpass_s > 0:
-            x0 = init.x0
-            q_gyro = integrate_gyro(imu, x0[:4], x0[4:7], x0[7:10]).q_nb
-            # shorter windows while turning fast: the gyro frame must stay good over the window
-            rate = np.linalg.norm((imu.omega_b - x0[4:7]) / x0[7:10], axis=1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                window = np.minimum(config.accel_lowpass_s, np.radians(config.accel_lowpass_max_turn_deg) / rate)
-            f_b = lowpass_in_world(imu.t, imu.f_b, q_gyro, np.where(np.isfinite(window), window, 0.0))
-        meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=config.gravity_mps2,
-                                      gate=config.accel_gate_mps2, method=config.wahba_method,
-                                      field_norm=init.field_norm, field_norm_tol=config.field_norm_tol,
-                                      f_b=f_b)
-        # the rate of updates the filter actually gets: one per IMU interval holding a sample
-        span = imu.t[-1] - imu.t[0]
-        rate = np.unique(meas.imu_index).size / span if span > 0 else 1.0
-    rest = rest_mask(imu, init.x0[4:7], config.gravity_mps2)
-    meas_q, g_dir, m_dir, code = measurement_inputs(n, meas, rest)
-    params = kernel_params(config, nominal_step(imu.t), max(rate, 1e-9))
-    params[kern.P_SAT : kern.P_SAT + 3] = saturation_levels(imu.omega_b)
+    k_in = kernel_inputs(imu, mag, config, init)
     x = init.x0.astype(np.float64).copy()
     P = init.P0.astype(np.float64).copy()
     out_x = np.empty((n, 10))
@@ -184,21 +217,13 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     out_nis = np.empty(n)
     out_P = covariance_storage(n) if store_covariance else np.empty((0, 10, 10))
     out_prop = np.empty((n if store_covariance else 0, 2))
-    E = init.world_axes
-    m_ref_h = np.zeros(3)
-    params[kern.P_DIP_REF] = 0.0
-    params[kern.P_DIP_TOL] = np.radians(config.dip_tol_deg)
-    if init.m_ref is not None:
-        h = init.m_ref - np.dot(init.m_ref, E[2]) * E[2]
-        m_ref_h = h / np.linalg.norm(h)
-        params[kern.P_DIP_REF] = float(np.arcsin(np.clip(np.dot(init.m_ref, E[2]) / np.linalg.norm(init.m_ref), -1, 1)))
     clock = np.array([-np.inf, np.inf, np.inf])
     step = n if not chunk_size else int(chunk_size)
     for a in range(0, n, step):  # the kernel carries x, P and clock from one chunk to the next
         b = min(n, a + step)
-        kern.ekf_loop(imu.t[a:b], imu.omega_b[a:b], meas_q[a:b], g_dir[a:b], m_dir[a:b], code[a:b], x, P,
-                      clock, params, config.online_calibration, config.measurement_model == "decoupled", E,
-                      m_ref_h, out_x[a:b], out_sigma[a:b], out_flags[a:b], out_nis[a:b],
+        kern.ekf_loop(imu.t[a:b], imu.omega_b[a:b], k_in.meas_q[a:b], k_in.g_dir[a:b], k_in.m_dir[a:b],
+                      k_in.code[a:b], x, P, clock, k_in.params, config.online_calibration, k_in.decoupled,
+                      k_in.world_axes, k_in.m_ref_h, out_x[a:b], out_sigma[a:b], out_flags[a:b], out_nis[a:b],
                       out_P[a:b] if store_covariance else out_P, out_prop[a:b] if store_covariance else out_prop)
     q = out_x[:, :4] / np.linalg.norm(out_x[:, :4], axis=1, keepdims=True)
     result = EkfResult(
@@ -213,6 +238,7 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
         x_final=x,
         P_final=P,
     )
+    meas, rate, params = k_in.measurements, k_in.update_rate_hz, k_in.params
     if not store_covariance:
         return EkfRun(result, init, meas, out_nis, rate, params)
     return EkfRun(result, init, meas, out_nis, rate, params, out_x, out_P, out_prop)
