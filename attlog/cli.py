@@ -249,6 +249,7 @@ def run(
     tune: Annotated[bool, typer.Option("--tune", help="Choose the measurement and gyro noise from the log itself (innovation likelihood, docs/tuning.md). Opt-in: on the BROAD dev set it does not improve accuracy.")] = False,
     smooth: Annotated[bool, typer.Option("--smooth", help="After the forward EKF, an RTS smoother pass: every sample uses the whole log (800 bytes per sample while it runs).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the run summary as JSON on stdout.")] = False,
+    columns: Annotated[Optional[str], typer.Option("--columns", help="Write only these output columns, in this order: a comma list of names from docs/output.md, e.g. t,q_w,q_x,q_y,q_z,roll_deg,pitch_deg,yaw_deg (.csv, .csv.gz, .parquet, stdout).")] = None,
 ) -> None:
     """Estimate attitude from LOG with the EKF; write the filtered log and the figures."""
     from .io.atomic import check_not_input
@@ -289,6 +290,15 @@ def run(
     if out == "-" and as_json:
         raise typer.BadParameter("cannot be combined with '-o -' (stdout carries the table); "
                                  "write the table to a file", param_hint="'--json'")
+    if columns is not None:
+        from .pipeline import check_columns
+
+        try:
+            columns_sel = check_columns(columns, out_format if batch else out)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc), param_hint="'--columns'") from None
+    else:
+        columns_sel = None
 
     # settings and paths (exit 1) ----------------------------------------------------------
     calib = None
@@ -318,7 +328,7 @@ def run(
                    plots_dir=None if no_plots or plots is None else str(plots),
                    run_kwargs=dict(config=cfg, plot_format=plot_format, truth_path=truth, smooth=smooth,
                                    calibration=calib, read_options=read_options, include_raw=include_raw,
-                                   world=world, tune=tune))
+                                   world=world, tune=tune, columns=columns_sel))
         return
     plots_dir: Optional[str] = None
     if not no_plots:
@@ -333,7 +343,7 @@ def run(
         raise typer.BadParameter("needs a .mcap output", param_hint="'--include-raw'")
     summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth,
                            smooth=smooth, calibration=calib, read_options=read_options,
-                           include_raw=include_raw, world=world, tune=tune)
+                           include_raw=include_raw, world=world, tune=tune, columns=columns_sel)
 
     warning = _read_warning(summary)
     if warning:

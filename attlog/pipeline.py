@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -197,12 +198,29 @@ def default_output_path(log_path: str) -> Path:
     return p.with_name(name + ".attlog.csv")
 
 
+def check_columns(columns: str | Sequence[str] | None, output: str | Path | None) -> tuple[str, ...] | None:
+    """The checked column selection (attlog.schema.select_columns) for an output path, or None
+    for all columns. ValueError for unknown names or a selection with an .mcap output."""
+    if columns is None:
+        return None
+    from .schema import select_columns
+
+    chosen = select_columns(columns)
+    if output is not None and str(output).endswith(".mcap"):
+        raise ValueError("a column selection is for .csv, .csv.gz, .parquet and stdout outputs, not .mcap")
+    return chosen
+
+
 def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include_raw: bool = False,
-                  world: str = "ned") -> str:
+                  world: str = "ned", columns: Sequence[str] | None = None) -> str:
     """Write the output table (.csv, .csv.gz, .parquet, or '-' for CSV on stdout) or a
-    Foxglove-viewable .mcap (include_raw: copy an MCAP input's sensor channels), atomically."""
+    Foxglove-viewable .mcap (include_raw: copy an MCAP input's sensor channels), atomically.
+    columns: write only these table columns, in this order (attlog.schema.select_columns;
+    not for .mcap)."""
     from .io.csv_log import write_attitude_csv, write_attitude_parquet
     from .schema import result_columns
+
+    columns = check_columns(columns, output)
 
     if world == "enu" and est.ekf.init.mode != "ned":
         from .errors import ConfigError
@@ -220,6 +238,8 @@ def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include
     meas = est.ekf.measurements
     cols = result_columns(est.result, est.gyro, est.accel_mag,
                           meas.imu_index if meas is not None else None, world)
+    if columns is not None:
+        cols = {name: cols[name] for name in columns}
     if out.endswith(".parquet"):
         write_attitude_parquet(out, cols, meta, protect=protect)
     else:
@@ -258,21 +278,35 @@ def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png
     return paths
 
 
+#: The stages pipeline.run reports to its progress callback, in order ("tuning" only with tune,
+#: "plotting" only with plots_dir).
+STAGES = ("reading", "tuning", "filtering", "writing", "plotting")
+
+
 def run(log_path: str, output: str | None = None, plots_dir: str | None = None, *,
         config: EkfConfig | None = None, plot_format: str = "png", truth_path: str | None = None,
         smooth: bool = False, calibration: Any = None, read_options: dict[str, Any] | None = None,
-        include_raw: bool = False, world: str = "ned", tune: bool = False) -> RunSummary:
+        include_raw: bool = False, world: str = "ned", tune: bool = False,
+        columns: Sequence[str] | None = None, progress: Callable[[str], None] | None = None) -> RunSummary:
     """Read a log, apply a calibration (attlog.calibration.calfile.Calibration) when given, run
     the EKF (then the RTS smoother with smooth), write the filtered log and (when plots_dir is
     given) the figures; a simulator truth file, when given, is drawn in them. read_options go
     to attlog.io.readers.read_log (fmt, layout, profile, MCAP topics...). tune chooses the noise
-    settings from the log itself first (attlog.estimation.tuning, docs/tuning.md)."""
+    settings from the log itself first (attlog.estimation.tuning, docs/tuning.md). columns
+    selects the table's columns (see write_outputs). progress, when given, is called with the
+    name of each stage as it starts (one of STAGES)."""
     from .io.readers import read_log
     from .simulation.files import read_truth
 
+    def stage(name: str) -> None:
+        if progress is not None:
+            progress(name)
+
+    columns = check_columns(columns, output)  # a bad selection fails before the work, not after it
     truth = read_truth(truth_path) if truth_path is not None else None
 
     start = time.perf_counter()
+    stage("reading")
     log = read_log(log_path, **(read_options or {}))
     if calibration is not None:
         from .calibration.calfile import apply_calibration
@@ -283,19 +317,24 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     if tune:
         from .estimation.tuning import tune as tune_noise
 
+        stage("tuning")
         try:
             tuned = tune_noise(log.imu, log.mag, config or EkfConfig())
             config, tuning = tuned.config, tuned.to_dict()
         except ValueError as exc:  # nothing to tune against (no magnetometer updates)
             tune_skipped = f"--tune skipped: {exc}"
+    stage("filtering")
     est = estimate(log, config, smooth=smooth)
     summary = summarize(est, log_path)
     summary.tuning = tuning
     if tune_skipped:
         summary.warnings.append(tune_skipped)
     out = output if output is not None else str(default_output_path(log_path))
-    summary.outputs.append(write_outputs(est, out, log_path, include_raw=include_raw, world=world))
+    stage("writing")
+    summary.outputs.append(write_outputs(est, out, log_path, include_raw=include_raw, world=world,
+                                         columns=columns))
     if plots_dir is not None:
+        stage("plotting")
         stem = Path(out).name.split(".")[0] if out != "-" else "attlog"
         summary.outputs.extend(write_plots(est, plots_dir, stem, plot_format, truth))
     summary.elapsed_s = time.perf_counter() - start

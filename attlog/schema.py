@@ -1,6 +1,8 @@
 """The output table of `attlog run`: stable column names, units and meanings (docs/output.md)."""
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from .conventions import Q_ENU_NED
@@ -103,3 +105,21 @@ def result_columns(result: EkfResult, gyro: AttitudeTrack, accel_mag: AttitudeTr
     cols |= _quat("gyro_", q_gyro)
     cols |= _quat("am_", am)
     return cols
+
+
+def select_columns(names: str | Sequence[str]) -> tuple[str, ...]:
+    """A column selection for `attlog run --columns`: a comma list ("t,q_w,q_x") or a sequence of
+    names from COLUMN_NAMES, in the order given. Raises ValueError (naming the valid columns) for
+    an unknown, repeated or empty selection."""
+    items = names.split(",") if isinstance(names, str) else list(names)
+    chosen = tuple(str(n).strip() for n in items if str(n).strip())
+    if not chosen:
+        raise ValueError("no column named; valid: " + ",".join(COLUMN_NAMES))
+    unknown = [n for n in chosen if n not in COLUMN_NAMES]
+    if unknown:
+        raise ValueError(f"unknown column{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; "
+                         "valid: " + ",".join(COLUMN_NAMES))
+    repeated = sorted({n for n in chosen if chosen.count(n) > 1})
+    if repeated:
+        raise ValueError(f"column{'s' if len(repeated) > 1 else ''} {', '.join(repeated)} named twice")
+    return chosen
