@@ -6,8 +6,9 @@ breaking wrapped angles, spans from flags) is pure, vectorised numpy and usable 
 """
 from __future__ import annotations
 
+import os
 import zlib
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -86,20 +87,10 @@ def bucket_size(n: int, max_points: int) -> int:
     return -(-n // (max_points // 2))
 
 
-def decimate_minmax(x: Any, y: Any, max_points: int = DEFAULT_MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
-    """At most ``max_points`` points of the line (x, y), keeping every bucket's min and max.
-
-    Short lines (n ≤ max_points) come back unchanged (as float copies). Longer ones are cut into
-    buckets of :func:`bucket_size` consecutive samples; each bucket contributes its minimum and
-    its maximum sample (ignoring NaN), in time order, so spikes stay visible. A bucket that is all
-    NaN contributes two NaN points, so long gaps still break the line (gaps shorter than a bucket
-    are below the plot's resolution and are not kept).
-    """
-    x, y = _check_xy(x, y)
-    n = x.shape[0]
-    size = bucket_size(n, max_points)
-    if size == 1:
-        return x.copy(), y.copy()
+def _minmax_index(y: np.ndarray, size: int) -> np.ndarray:
+    """Indices (into y) of each size-bucket's min and max sample, two per bucket in time order;
+    an all-NaN bucket gives its first sample twice."""
+    n = y.shape[0]
     nb = -(-n // size)
     pad = nb * size - n
     finite = np.isfinite(y)
@@ -112,7 +103,34 @@ def decimate_minmax(x: Any, y: Any, max_points: int = DEFAULT_MAX_POINTS) -> tup
     imin = starts + np.argmin(lo_src.reshape(nb, size), axis=1)
     imax = starts + np.argmax(hi_src.reshape(nb, size), axis=1)
     # an all-NaN bucket gives argmin = argmax = its first sample, which is NaN: kept as a gap
-    idx = np.stack([np.minimum(imin, imax), np.maximum(imin, imax)], axis=1).ravel()
+    return np.stack([np.minimum(imin, imax), np.maximum(imin, imax)], axis=1).ravel()
+
+
+def _envelope(lower: np.ndarray, upper: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each size-bucket's smallest lower and largest upper limit (NaN ignored)."""
+    n = lower.shape[0]
+    nb = -(-n // size)
+    pad = nb * size - n
+    lo = np.concatenate([lower, np.full(pad, np.nan)]).reshape(nb, size)
+    hi = np.concatenate([upper, np.full(pad, np.nan)]).reshape(nb, size)
+    with np.errstate(invalid="ignore"):
+        return np.fmin.reduce(lo, axis=1), np.fmax.reduce(hi, axis=1)
+
+
+def decimate_minmax(x: Any, y: Any, max_points: int = DEFAULT_MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """At most ``max_points`` points of the line (x, y), keeping every bucket's min and max.
+
+    Short lines (n ≤ max_points) come back unchanged (as float copies). Longer ones are cut into
+    buckets of :func:`bucket_size` consecutive samples; each bucket contributes its minimum and
+    its maximum sample (ignoring NaN), in time order, so spikes stay visible. A bucket that is all
+    NaN contributes two NaN points, so long gaps still break the line (gaps shorter than a bucket
+    are below the plot's resolution and are not kept).
+    """
+    x, y = _check_xy(x, y)
+    size = bucket_size(x.shape[0], max_points)
+    if size == 1:
+        return x.copy(), y.copy()
+    idx = _minmax_index(y, size)
     return x[idx], y[idx]
 
 
@@ -131,17 +149,105 @@ def bucket_envelope(
     size = bucket_size(n, max_points)
     if size == 1:
         return x.copy(), lower.copy(), upper.copy()
-    nb = -(-n // size)
-    pad = nb * size - n
-    lo = np.concatenate([lower, np.full(pad, np.nan)]).reshape(nb, size)
-    hi = np.concatenate([upper, np.full(pad, np.nan)]).reshape(nb, size)
-    with np.errstate(invalid="ignore"):
-        lo_b = np.fmin.reduce(lo, axis=1)
-        hi_b = np.fmax.reduce(hi, axis=1)
-    starts = np.arange(nb) * size
+    lo_b, hi_b = _envelope(lower, upper, size)
+    return _bucket_edges(x, size), np.repeat(lo_b, 2), np.repeat(hi_b, 2)
+
+
+def _bucket_edges(x: np.ndarray, size: int) -> np.ndarray:
+    """x at each bucket's first and last sample, interleaved (two per bucket)."""
+    n = x.shape[0]
+    starts = np.arange(-(-n // size)) * size
     ends = np.minimum(starts + size - 1, n - 1)
-    xo = np.stack([x[starts], x[ends]], axis=1).ravel()
-    return xo, np.repeat(lo_b, 2), np.repeat(hi_b, 2)
+    return np.stack([x[starts], x[ends]], axis=1).ravel()
+
+
+# --------------------------------------------------------------------------- long series in chunks
+
+#: Samples per chunk when a long series is computed and decimated piece by piece.
+CHUNK_SAMPLES = 1 << 16
+
+
+def _chunk_bounds(n: int, size: int, chunk: int = CHUNK_SAMPLES) -> list[tuple[int, int]]:
+    """(start, stop) of consecutive chunks of about ``chunk`` samples, each a whole number of
+    buckets of ``size`` (only the last may end in a partial bucket)."""
+    step = max(size, chunk // size * size)
+    return [(a, min(n, a + step)) for a in range(0, n, step)]
+
+
+def _map_chunks(fn: Any, bounds: list[tuple[int, int]]) -> list[Any]:
+    """fn(start, stop) over the chunks, in order; on a few threads when there are many chunks
+    (numpy releases the GIL in its loops)."""
+    workers = min(4, os.cpu_count() or 1, len(bounds))
+    if workers <= 1 or len(bounds) < 4:
+        return [fn(a, b) for a, b in bounds]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(lambda ab: fn(*ab), bounds))
+
+
+def decimate_computed(
+    x: Any, compute: Any, max_points: int = DEFAULT_MAX_POINTS
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`decimate_minmax` of every column of ``compute(start, stop)`` — an (stop − start, k)
+    array of values on ``x[start:stop]`` — without ever holding all n rows: the values are
+    computed chunk by chunk (whole buckets per chunk, so the result is exactly that of
+    decimate_minmax on the full columns). Returns one (x, y) pair per column.
+
+    This is how the figures draw long logs: e.g. the Euler angles of 86 M quaternions are
+    computed a few hundred thousand rows at a time and only each bucket's extremes are kept.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 1:
+        raise ValueError(f"x must be 1-D, got shape {x.shape}")
+    n = x.shape[0]
+    size = bucket_size(n, max_points)
+
+    def one(a: int, b: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        v = np.asarray(compute(a, b), dtype=float)
+        if v.ndim != 2 or v.shape[0] != b - a:
+            raise ValueError(f"compute({a}, {b}) must return ({b - a}, k) values, got shape {v.shape}")
+        cols = [np.ascontiguousarray(v[:, k]) for k in range(v.shape[1])]
+        if size == 1:
+            return [(np.arange(a, b), c) for c in cols]
+        return [(i + a, c[i]) for c, i in ((c, _minmax_index(c, size)) for c in cols)]
+
+    parts = _map_chunks(one, _chunk_bounds(n, size))
+    if not parts:
+        return []
+    out = []
+    for k in range(len(parts[0])):
+        idx = np.concatenate([p[k][0] for p in parts])
+        out.append((x[idx], np.concatenate([p[k][1] for p in parts])))
+    return out
+
+
+def envelope_computed(
+    x: Any, compute: Any, max_points: int = DEFAULT_MAX_POINTS
+) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """A band and its centre line from ``compute(start, stop)`` → (lower, centre, upper) rows,
+    chunk by chunk: ((x, lower, upper) as :func:`bucket_envelope`, (x, centre) as
+    :func:`decimate_minmax`), identical to those on the full arrays."""
+    x = np.asarray(x, dtype=float)
+    n = x.shape[0]
+    size = bucket_size(n, max_points)
+
+    def one(a: int, b: int) -> tuple[np.ndarray, ...]:
+        lo, centre, hi = (np.ascontiguousarray(v, dtype=float) for v in compute(a, b))
+        if size == 1:
+            return lo, hi, np.arange(a, b), centre
+        lo_b, hi_b = _envelope(lo, hi, size)
+        i = _minmax_index(centre, size)
+        return lo_b, hi_b, i + a, centre[i]
+
+    parts = _map_chunks(one, _chunk_bounds(n, size))
+    if not parts:
+        empty = np.zeros(0)
+        return (empty, empty, empty), (empty, empty)
+    lo_b, hi_b, idx, cval = (np.concatenate([p[j] for p in parts]) for j in range(4))
+    if size == 1:
+        return (x.copy(), lo_b, hi_b), (x.copy(), cval)
+    return (_bucket_edges(x, size), np.repeat(lo_b, 2), np.repeat(hi_b, 2)), (x[idx], cval)
 
 
 def break_wraps(x: Any, y: Any, threshold: float = 180.0) -> tuple[np.ndarray, np.ndarray]:
@@ -222,17 +328,36 @@ def plot_band(
     label: str | None = None,
     band_label: str | None = None,
     alpha: float = 0.25,
+    convert: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> tuple[Any, Any]:
-    """Draw ``center`` with a ±n_sigma·sigma band (fill_between). Returns (Line2D, PolyCollection)."""
-    x, center = _check_xy(x, center)
-    _, sigma = _check_xy(x, sigma)
-    lo = center - n_sigma * sigma
-    hi = center + n_sigma * sigma
-    xb, lob, hib = bucket_envelope(x, lo, hi, max_points)
+    """Draw ``center`` with a ±n_sigma·sigma band (fill_between). Returns (Line2D, PolyCollection).
+
+    ``convert`` (e.g. np.degrees) is applied to center and sigma first. Long series are
+    converted and decimated chunk by chunk (:func:`envelope_computed`): no full-length
+    temporary arrays."""
+    x = np.asarray(x, dtype=float)
+    center = np.asarray(center)
+    sigma = np.asarray(sigma)
+    if x.ndim != 1 or center.shape != x.shape or sigma.shape != x.shape:
+        raise ValueError(f"x, center and sigma must be 1-D of the same length, got {x.shape}, "
+                         f"{center.shape} and {sigma.shape}")
+
+    def rows(a: int, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c = np.asarray(center[a:b], dtype=float)
+        s = np.asarray(sigma[a:b], dtype=float)
+        if convert is not None:
+            c, s = convert(c), convert(s)
+        return c - n_sigma * s, c, c + n_sigma * s
+
+    (xb, lob, hib), (xc, yc) = envelope_computed(x, rows, max_points)
     ok = np.isfinite(lob) & np.isfinite(hib)
     band = ax.fill_between(xb, lob, hib, where=ok, color=color, alpha=alpha, linewidth=0, label=band_label)
-    line = plot_line(ax, x, center, max_points=max_points, color=color, linewidth=1.3, label=label)
+    line = plot_line(ax, xc, yc, max_points=max_points, color=color, linewidth=1.3, label=label)
     return line, band
+
+
+#: Above this many spans, :func:`shade_spans` draws them as one collection, not one patch each.
+MAX_SPAN_PATCHES = 50
 
 
 def shade_spans(
@@ -243,12 +368,23 @@ def shade_spans(
     color: str = SPAN_COLOR,
     alpha: float = 0.15,
 ) -> list[Any]:
-    """Shade each (start, end) time span on ``ax``; only the first one carries ``label``."""
+    """Shade each (start, end) time span on ``ax`` over the full height; only the first one
+    carries ``label``. Up to MAX_SPAN_PATCHES spans are one ``axvspan`` patch each; more (a
+    long log's gate rejections) become a single PolyCollection of the same look, which draws
+    in milliseconds instead of seconds. Returns the artists."""
+    ordered = [(min(float(a), float(b)), max(float(a), float(b))) for a, b in spans]
+    if len(ordered) > MAX_SPAN_PATCHES:
+        from matplotlib.collections import PolyCollection
+
+        verts = [((a, 0.0), (a, 1.0), (b, 1.0), (b, 0.0)) for a, b in ordered]
+        coll = PolyCollection(verts, transform=ax.get_xaxis_transform(), facecolors=color, alpha=alpha,
+                              linewidths=0, label=label)
+        ax.add_collection(coll, autolim=False)
+        ax.update_datalim([(min(a for a, _ in ordered), 0.0), (max(b for _, b in ordered), 0.0)], updatey=False)
+        ax.autoscale_view(scaley=False)
+        return [coll]
     out = []
-    for i, (a, b) in enumerate(spans):
-        a, b = float(a), float(b)
-        if b < a:
-            a, b = b, a
+    for i, (a, b) in enumerate(ordered):
         out.append(ax.axvspan(a, b, color=color, alpha=alpha, linewidth=0, label=label if i == 0 else None))
     return out
 

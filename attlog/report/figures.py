@@ -26,6 +26,7 @@ from ..types import AttitudeTrack, EkfResult
 from .axes import (
     DEFAULT_MAX_POINTS,
     add_legend,
+    decimate_computed,
     is_reference_source,
     plot_band,
     plot_line,
@@ -54,8 +55,12 @@ def attitude_deg(track: AttitudeTrack) -> np.ndarray:
     is "enu" is turned into NED first (q_nb = q_ned_enu ⊗ q_enu_b) so that its angles are the
     aerospace ones of every other track.
     """
-    q = quat_normalize(track.q_nb)
-    if track.world == "enu":
+    return _euler_deg(track.q_nb, track.world)
+
+
+def _euler_deg(q_nb: np.ndarray, world: str) -> np.ndarray:
+    q = quat_normalize(q_nb)
+    if world == "enu":
         q = quat_multiply(quat_conj(Q_ENU_NED), q)
     return np.degrees(quat_to_euler(q))
 
@@ -86,14 +91,15 @@ def figure_attitude(
     for track in tracks:
         if len(track) == 0:
             continue
-        eul = attitude_deg(track)
+        # Euler angles chunk by chunk, only each bucket's extremes kept (long logs: no (n, 3) array)
+        lines = decimate_computed(track.t, lambda a, b, q=track.q_nb, w=track.world: _euler_deg(q[a:b], w),
+                                  max_points)
         style = source_style(track.source)
         ref = is_reference_source(track.source)
         for k, ax in enumerate(axes):
             plot_line(
                 ax,
-                track.t,
-                eul[:, k],
+                *lines[k],
                 wrap_deg=180.0 if k == 2 else None,
                 max_points=max_points,
                 zorder=3 if ref else 2,
@@ -153,10 +159,10 @@ def figure_gyro_calibration(
     ref_style = source_style("truth")
     ekf_color = source_style("ekf")["color"]
     band_name = "±σ" if n_sigma == 1.0 else f"±{n_sigma:g}σ"
-    rows = (
-        ("bias", np.degrees(np.asarray(result.bias_b, dtype=float)), np.degrees(np.asarray(result.sigma_bias, dtype=float)),
+    rows = (  # converted to °/s chunk by chunk inside plot_band (long logs: no full copies)
+        ("bias", np.asarray(result.bias_b), np.asarray(result.sigma_bias),
          _truth_series(t, truth_t, truth_bias_b, "truth_bias_b"), True, "bias {ax} (°/s)"),
-        ("scale", np.asarray(result.scale_b, dtype=float), np.asarray(result.sigma_scale, dtype=float),
+        ("scale", np.asarray(result.scale_b), np.asarray(result.sigma_scale),
          _truth_series(t, truth_t, truth_scale_b, "truth_scale_b"), False, "scale factor {ax} (–)"),
     )
     for r, (_, est, sig, truth, to_deg, ylabel) in enumerate(rows):
@@ -166,6 +172,7 @@ def figure_gyro_calibration(
                 plot_band(
                     ax, t, est[:, c], sig[:, c], n_sigma=n_sigma, max_points=max_points,
                     color=ekf_color, label="EKF estimate", band_label=band_name,
+                    convert=np.degrees if to_deg else None,
                 )
             if truth is not None:
                 tt, tv = truth
