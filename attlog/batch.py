@@ -1,16 +1,25 @@
-"""`attlog run` over many logs: one process per file up to N, every file on its own (a failing
-file does not stop the others), one outcome per file."""
+"""`attlog run` over many logs: one process per file up to N (or the workers of a Dask cluster),
+every file on its own (a failing file does not stop the others), one outcome per file.
+
+The same job, :func:`run_file`, runs everywhere: in this process (``jobs=1``), in a local
+process pool (``jobs=N``) or on a dask.distributed cluster (``scheduler="tcp://host:8786"``,
+the ``attlog[dask]`` extra; docs/batch.md). Outcomes and output bytes are the same whichever
+executor ran them. Ctrl-C or SIGTERM stops the local workers at once and removes the
+temporary files they left (attlog.interrupt); a Dask run cancels what has not started.
+"""
 from __future__ import annotations
 
 import os
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 #: Read-report reasons that do not mean lost input (values kept, only flagged).
 _NOT_LOST = {"non-finite values", "banner/noise lines", "comment line"}
+
+#: Seconds to wait for a Dask scheduler to answer.
+DASK_CONNECT_TIMEOUT_S = 10
 
 
 @dataclass(frozen=True)
@@ -51,30 +60,155 @@ def colliding_outputs(paths: Sequence[str], out_dir: str | Path, suffix: str) ->
     return clash
 
 
-def _one(log_path: str, out: str, plots_dir: str | None, kwargs: dict[str, Any]) -> FileOutcome:
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def run_file(log_path: str, out: str, plots_dir: str | None, kwargs: dict[str, Any],
+             name: str | None = None) -> FileOutcome:
+    """The per-file job of a batch: attlog.pipeline.run(log_path, out, plots_dir, **kwargs),
+    its errors (bad input, OS errors) as a failed outcome. name: how the input is called in
+    the outcome, the summary and the output's metadata (default log_path)."""
     from .errors import AttlogError
     from .pipeline import run
 
+    label = log_path if name is None else name
     try:
-        summary = run(log_path, out, plots_dir, **kwargs)
+        summary = run(log_path, out, plots_dir, name=name, **kwargs)
     except (AttlogError, OSError, ValueError) as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        return FileOutcome(log_path, False, error=msg)
-    return FileOutcome(log_path, True, tuple(summary.outputs), summary=summary.to_dict())
+        return FileOutcome(label, False, error=_first_line(exc))
+    return FileOutcome(label, True, tuple(summary.outputs), summary=summary.to_dict())
 
 
 def run_batch(paths: Sequence[str], out_dir: str | Path, *, jobs: int = 1, suffix: str = ".csv",
-              plots_dir: str | None = None, **run_kwargs: Any) -> Iterator[FileOutcome]:
+              plots_dir: str | None = None, scheduler: str | None = None, **run_kwargs: Any) -> Iterator[FileOutcome]:
     """Run the pipeline on every path (attlog.pipeline.run with run_kwargs), writing
     OUT_DIR/<name>.attlog<suffix> (and figures per file into plots_dir when given); outcomes
-    are yielded as files finish. jobs > 1 uses that many worker processes."""
+    are yielded as files finish. jobs > 1 uses that many worker processes; scheduler (the
+    address of a dask.distributed scheduler, e.g. "tcp://host:8786") sends every file to that
+    cluster instead (its workers need attlog installed and the same paths)."""
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     tasks = [(p, str(output_path(p, out_dir, suffix))) for p in paths]
+    if scheduler is not None:
+        yield from _run_dask(tasks, scheduler, plots_dir, run_kwargs)
+        return
     if jobs <= 1 or len(tasks) <= 1:
         for p, out in tasks:
-            yield _one(p, out, plots_dir, run_kwargs)
+            yield run_file(p, out, plots_dir, run_kwargs)
         return
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks), os.cpu_count() or 1)) as pool:
-        futures = [pool.submit(_one, p, out, plots_dir, run_kwargs) for p, out in tasks]
+    yield from _run_pool(tasks, min(jobs, len(tasks), os.cpu_count() or 1), plots_dir, run_kwargs)
+
+
+def _failed(log_path: str, exc: BaseException) -> FileOutcome:
+    """A job that raised instead of returning an outcome (a worker died, could not import attlog...)."""
+    return FileOutcome(log_path, False, error=f"worker failed: {type(exc).__name__}: {_first_line(exc)}")
+
+
+def _remove_partial_outputs(tasks: Sequence[tuple[str, str]], plots_dir: str | None, plot_format: str) -> None:
+    """Remove the temporary files of the tasks' outputs and figures left by killed workers."""
+    from .io.atomic import remove_temporaries
+    from .pipeline import output_stem, plot_paths
+
+    for _, out in tasks:
+        remove_temporaries(out)
+        if plots_dir is not None:
+            for p in plot_paths(plots_dir, output_stem(out), plot_format):
+                remove_temporaries(p)
+
+
+def _run_pool(tasks: list[tuple[str, str]], workers: int, plots_dir: str | None,
+              run_kwargs: dict[str, Any]) -> Iterator[FileOutcome]:
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from .interrupt import ignore_in_worker
+
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=ignore_in_worker)
+    try:
+        futures = {pool.submit(run_file, p, out, plots_dir, run_kwargs): p for p, out in tasks}
         for fut in as_completed(futures):
-            yield fut.result()
+            try:
+                yield fut.result()
+            except Exception as exc:  # noqa: BLE001 - one broken file never stops the batch
+                yield _failed(futures[fut], exc)
+    except BaseException:  # Ctrl-C, SIGTERM, or the caller stopped iterating: stop every worker now
+        _kill_workers(pool)
+        pool.shutdown(wait=True, cancel_futures=True)
+        _remove_partial_outputs(tasks, plots_dir, run_kwargs.get("plot_format", "png"))
+        raise
+    pool.shutdown(wait=True)
+
+
+def _kill_workers(pool: Any) -> None:
+    """Kill a ProcessPoolExecutor's workers (Python ≥ 3.14 has kill_workers for this)."""
+    if hasattr(pool, "kill_workers"):
+        pool.kill_workers()
+        return
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in procs:
+        try:
+            proc.kill()
+        except (OSError, AttributeError):
+            pass
+    for proc in procs:
+        proc.join(timeout=5)
+
+
+def _absolute(path: str | None) -> str | None:
+    return None if path is None else os.path.abspath(path)
+
+
+def _run_dask(tasks: list[tuple[str, str]], scheduler: str, plots_dir: str | None,
+              run_kwargs: dict[str, Any]) -> Iterator[FileOutcome]:
+    """Every task on the cluster at `scheduler`. Paths go out absolute (a worker's working
+    directory is not ours) and come back as given, so lines and bytes match a local batch."""
+    from .errors import AttlogError
+
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise AttlogError("--scheduler needs Dask: pip install 'attlog[dask]'") from None
+    kwargs = dict(run_kwargs)
+    if kwargs.get("truth_path") is not None:
+        kwargs["truth_path"] = _absolute(kwargs["truth_path"])
+    if kwargs.get("read_options"):
+        kwargs["read_options"] = {k: (_absolute(v) if k in ("layout", "profile") else v)
+                                  for k, v in kwargs["read_options"].items()}
+    try:
+        client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise AttlogError(f"cannot reach the Dask scheduler {scheduler}: {_first_line(exc)}") from None
+    try:
+        futures = {}
+        for p, out in tasks:
+            fut = client.submit(run_file, _absolute(p), _absolute(out), _absolute(plots_dir), kwargs, p, pure=False)
+            futures[fut] = (p, out)
+        for fut in as_completed(list(futures), loop=client.loop):
+            p, out = futures[fut]
+            try:
+                outcome = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a worker without attlog, a killed worker...
+                yield _failed(p, exc)
+                continue
+            yield _as_given(outcome, p, out, plots_dir)
+    except BaseException:
+        client.cancel(list(futures), force=True)
+        raise
+    finally:
+        client.close()
+
+
+def _as_given(outcome: FileOutcome, log_path: str, out: str, plots_dir: str | None) -> FileOutcome:
+    """A worker's outcome with its absolute paths written the way a local run writes them."""
+    error = outcome.error
+    for absolute, given in ((_absolute(log_path), log_path), (_absolute(out), out)):
+        if absolute != given:
+            error = error.replace(absolute, given)
+    mapping = {_absolute(out): out}
+    if plots_dir is not None:
+        for o in outcome.outputs:
+            if Path(o).parent == Path(_absolute(plots_dir)):
+                mapping[o] = str(Path(plots_dir) / Path(o).name)
+    outputs = tuple(mapping.get(o, o) for o in outcome.outputs)
+    summary = None if outcome.summary is None else outcome.summary | {"outputs": list(outputs)}
+    return replace(outcome, outputs=outputs, summary=summary, error=error)

@@ -1,7 +1,8 @@
 """The `attlog` command line: parse, lazy-import, call one documented function, print, exit code.
 
 Exit codes: 0 ok, 1 no useful output (one `attlog: error: …` line on stderr), 2 usage
-(one `attlog: error: …` line naming the option), 130 interrupted. Results go to stdout,
+(one `attlog: error: …` line naming the option), 130 interrupted (Ctrl-C), 143 terminated
+(SIGTERM); an interrupted run leaves no partial output (attlog.interrupt). Results go to stdout,
 diagnostics (warnings, errors, and the summary when the table itself goes to stdout) to stderr.
 
 Every command body runs inside :func:`error_boundary`; usage errors are turned into one line by
@@ -65,9 +66,12 @@ class AttlogGroup(TyperGroup):
         except click_exc.ClickException as exc:
             _err(f"attlog: error: {_one_line(Exception(exc.format_message()))}")
             sys.exit(exc.exit_code)
-        except Abort:
-            _err("attlog: interrupted")
-            sys.exit(130)
+        except Abort as exc:
+            from .interrupt import exit_code, message
+
+            cause = exc.__cause__ or exc.__context__ or KeyboardInterrupt()
+            _err(message(cause))
+            sys.exit(exit_code(cause))
         sys.exit(rv if isinstance(rv, int) else 0)
 
 
@@ -110,9 +114,11 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
             return fn(*args, **kwargs)
         except (ClickException, Exit, Abort):
             raise
-        except KeyboardInterrupt:
-            _err("attlog: interrupted")
-            raise typer.Exit(130) from None
+        except KeyboardInterrupt as exc:  # Ctrl-C (130) or SIGTERM (143): outputs are atomic, none is left half-written
+            from .interrupt import exit_code, message
+
+            _err(message(exc))
+            raise typer.Exit(exit_code(exc)) from None
         except BrokenPipeError:
             _silence_stdout()  # the reader went away (`attlog run x -o - | head`)
             raise typer.Exit(1) from None
@@ -760,7 +766,10 @@ def _root(
 
 
 def main() -> None:
-    """Console entry point."""
+    """Console entry point (SIGTERM handled like Ctrl-C: no partial outputs, exit 143)."""
+    from .interrupt import handle_termination
+
+    handle_termination()
     app()
 
 

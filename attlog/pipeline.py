@@ -212,11 +212,12 @@ def check_columns(columns: str | Sequence[str] | None, output: str | Path | None
 
 
 def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include_raw: bool = False,
-                  world: str = "ned", columns: Sequence[str] | None = None) -> str:
+                  world: str = "ned", columns: Sequence[str] | None = None, label: str | None = None) -> str:
     """Write the output table (.csv, .csv.gz, .parquet, or '-' for CSV on stdout) or a
     Foxglove-viewable .mcap (include_raw: copy an MCAP input's sensor channels), atomically.
-    columns: write only these table columns, in this order (attlog.schema.select_columns;
-    not for .mcap)."""
+    input_name is the input's path (never overwritten); label, when given, names it in the
+    metadata instead. columns: write only these table columns, in this order
+    (attlog.schema.select_columns; not for .mcap)."""
     from .io.csv_log import write_attitude_csv, write_attitude_parquet
     from .schema import result_columns
 
@@ -226,7 +227,7 @@ def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include
         from .errors import ConfigError
 
         raise ConfigError("--world enu needs an absolute attitude (init ned), not one relative to the start")
-    meta = output_metadata(est, input_name, world)
+    meta = output_metadata(est, input_name if label is None else label, world)
     out = str(output)
     protect = [input_name] if input_name and input_name != "-" else []
     if out.endswith(".mcap"):
@@ -264,18 +265,29 @@ def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png
         tracks.append(est.log.reference)
     if truth is not None:
         tracks.append(AttitudeTrack(truth.t, truth.q_nb, "truth"))
-    d = Path(plots_dir)
+    path5, path6 = plot_paths(plots_dir, stem, fmt)
     paths = []
     meas = est.ekf.measurements
     gated = flag_spans(meas.t, meas.gated.astype(np.uint8), 1) if meas is not None else []
     fig5 = figure_attitude(tracks, title=f"{stem}: attitude by source (paper Fig. 5)", gated_spans=gated)
-    paths.append(str(save_figure(fig5, d / f"{stem}_attitude.{fmt}")))
+    paths.append(str(save_figure(fig5, path5)))
     kw = {}
     if truth is not None:
         kw = dict(truth_t=truth.t, truth_bias_b=truth.bias_b, truth_scale_b=truth.scale_b)
     fig6 = figure_gyro_calibration(r, title=f"{stem}: gyro bias and scale factor (paper Fig. 6)", **kw)
-    paths.append(str(save_figure(fig6, d / f"{stem}_gyro_calibration.{fmt}")))
+    paths.append(str(save_figure(fig6, path6)))
     return paths
+
+
+def plot_paths(plots_dir: str | Path, stem: str, fmt: str = "png") -> tuple[Path, Path]:
+    """The two figures write_plots writes: PLOTS_DIR/STEM_attitude.FMT, STEM_gyro_calibration.FMT."""
+    d = Path(plots_dir)
+    return d / f"{stem}_attitude.{fmt}", d / f"{stem}_gyro_calibration.{fmt}"
+
+
+def output_stem(output: str | Path) -> str:
+    """The figures' name stem of an output: `out/f.attlog.csv` → `f` ('-' → `attlog`)."""
+    return Path(output).name.split(".")[0] if str(output) != "-" else "attlog"
 
 
 #: The stages pipeline.run reports to its progress callback, in order ("tuning" only with tune,
@@ -287,14 +299,17 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
         config: EkfConfig | None = None, plot_format: str = "png", truth_path: str | None = None,
         smooth: bool = False, calibration: Any = None, read_options: dict[str, Any] | None = None,
         include_raw: bool = False, world: str = "ned", tune: bool = False,
-        columns: Sequence[str] | None = None, progress: Callable[[str], None] | None = None) -> RunSummary:
+        columns: Sequence[str] | None = None, progress: Callable[[str], None] | None = None,
+        name: str | None = None) -> RunSummary:
     """Read a log, apply a calibration (attlog.calibration.calfile.Calibration) when given, run
     the EKF (then the RTS smoother with smooth), write the filtered log and (when plots_dir is
     given) the figures; a simulator truth file, when given, is drawn in them. read_options go
     to attlog.io.readers.read_log (fmt, layout, profile, MCAP topics...). tune chooses the noise
     settings from the log itself first (attlog.estimation.tuning, docs/tuning.md). columns
     selects the table's columns (see write_outputs). progress, when given, is called with the
-    name of each stage as it starts (one of STAGES)."""
+    name of each stage as it starts (one of STAGES). name, when given, is how the input is
+    called in the summary and the output's metadata instead of log_path (a batch worker that
+    reads an absolute path reports the path as the user gave it)."""
     from .io.readers import read_log
     from .simulation.files import read_truth
 
@@ -325,17 +340,16 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
             tune_skipped = f"--tune skipped: {exc}"
     stage("filtering")
     est = estimate(log, config, smooth=smooth)
-    summary = summarize(est, log_path)
+    summary = summarize(est, log_path if name is None else name)
     summary.tuning = tuning
     if tune_skipped:
         summary.warnings.append(tune_skipped)
     out = output if output is not None else str(default_output_path(log_path))
     stage("writing")
     summary.outputs.append(write_outputs(est, out, log_path, include_raw=include_raw, world=world,
-                                         columns=columns))
+                                         columns=columns, label=name))
     if plots_dir is not None:
         stage("plotting")
-        stem = Path(out).name.split(".")[0] if out != "-" else "attlog"
-        summary.outputs.extend(write_plots(est, plots_dir, stem, plot_format, truth))
+        summary.outputs.extend(write_plots(est, plots_dir, output_stem(out), plot_format, truth))
     summary.elapsed_s = time.perf_counter() - start
     return summary

@@ -20,7 +20,7 @@ from typing import IO, Any
 
 from attlog.errors import AttlogError
 
-__all__ = ["atomic_output", "atomic_write", "check_not_input"]
+__all__ = ["atomic_output", "atomic_write", "check_not_input", "remove_temporaries", "temporary_prefix"]
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -40,6 +40,32 @@ def check_not_input(path: str | os.PathLike[str], protect: Sequence[str | os.Pat
             continue
         if _same_file(target, Path(p)):
             raise AttlogError(f"refusing to overwrite the input {p} (choose another output path)")
+
+
+def temporary_prefix(path: str | os.PathLike[str]) -> str:
+    """Name prefix of the temporary files written beside ``path`` (``.NAME.``; suffix ``.tmp``)."""
+    return f".{Path(path).name}."
+
+
+def remove_temporaries(path: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporary files an atomic write of ``path`` left behind when its process was
+    killed before its own cleanup could run (a batch worker stopped by the parent). Only for
+    writers known to be dead: a live writer's temporary file would vanish under it. Returns
+    the files removed; ``path`` itself is never touched."""
+    target = Path(path)
+    removed = []
+    prefix = temporary_prefix(target)
+    try:
+        names = os.listdir(target.parent)
+    except OSError:
+        return removed
+    for name in names:
+        if name.startswith(prefix) and name.endswith(".tmp") and "." not in name[len(prefix):-4]:
+            p = target.parent / name
+            with contextlib.suppress(OSError):
+                p.unlink()
+                removed.append(p)
+    return removed
 
 
 def _umask() -> int:
@@ -62,7 +88,7 @@ def atomic_output(
     check_not_input(target, protect)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        fd, tmp_name = tempfile.mkstemp(prefix=temporary_prefix(target), suffix=".tmp", dir=target.parent)
         os.close(fd)
     except OSError as exc:
         raise AttlogError(f"cannot write {target}: {exc.strerror or exc}") from exc
