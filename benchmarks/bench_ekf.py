@@ -40,13 +40,13 @@ def kernel_runner(imu, mag):
     cfg = EkfConfig()
     init = initialise(imu, mag, cfg)
     k = kernel_inputs(imu, mag, cfg, init)
-    outs = (np.empty((n, 10)), np.empty((n, 9)), np.empty(n, np.uint16), np.empty(n),
+    outs = (np.empty((n, 10)), np.empty((n, 9)), np.empty(n, np.uint16), np.empty(n), np.empty(n),
             np.empty((0, 10, 10)), np.empty((0, 2)))
 
     def run() -> None:
         x, P = init.x0.copy(), init.P0.copy()
-        kern.ekf_loop(imu.t, imu.omega_b, k.meas_q, k.g_dir, k.m_dir, k.code, x, P,
-                      np.array([-np.inf, np.inf, np.inf]), k.params, cfg.online_calibration, k.decoupled,
+        kern.ekf_loop(imu.t, imu.omega_b, imu.f_b, k.meas_q, k.m_dir, k.code, x, P,
+                      np.array([-np.inf, np.inf, np.inf]), np.r_[np.full(10, np.nan), init.x0[4:10]], k.params, cfg.online_calibration, k.decoupled,
                       k.world_axes, k.m_ref_h, *outs)
 
     return run

@@ -71,7 +71,8 @@ def test_gate_covers_the_inertial_acceleration_segment(flight, est):
     a, b = flight.truth.segments["inertial_accel"]
     rows = np.zeros(len(r), bool)
     rows[est.ekf.measurements.imu_index] = True
-    plateau = rows & (r.t > a + 1.0) & (r.t < b - 1.0)
+    # the long low-pass (5 s) sees a sustained acceleration within a few seconds
+    plateau = rows & (r.t > a + 3.0) & (r.t < b - 1.0)
     outside = rows & ((r.t < a - 1.0) | (r.t > b + 1.0))
     gated = (r.flags & FLAG_GATED) > 0
     assert gated[plateau].mean() > 0.95

@@ -75,6 +75,8 @@ def _params(**kw):
     p[kern.P_TILT_GATE] = np.inf
     p[kern.P_HEAD_GATE] = np.inf
     p[kern.P_SAT:kern.P_SAT + 3] = np.inf
+    p[kern.P_GATE] = np.inf  # P_LP_TAU = 0: the raw specific force; P_TILT_DYN = 0
+    p[kern.P_GRAVITY] = 9.8
     return p
 
 
@@ -102,9 +104,11 @@ def test_kernel_step_matches_reference(with_meas):
             code[1] = kern.MC_TILT | kern.MC_HEADING
         # run sample 0 (time origin, norm update only) separately so that sample 1 is one clean step
         xk, Pk = x.copy(), P.copy()
-        outs = (np.empty((1, 10)), np.empty((1, 9)), np.empty(1, np.uint16), np.empty(1))
+        outs = (np.empty((1, 10)), np.empty((1, 9)), np.empty(1, np.uint16), np.empty(1), np.empty(1))
         nan3 = np.full((1, 3), np.nan)
-        t_prev = kern.ekf_loop(t[1:], om[1:], mq[1:], nan3, nan3, code[1:], xk, Pk, np.array([0.0, np.inf, np.inf]), params, True,
+        f = np.array([[0.0, 0.0, -9.8]])
+        t_prev = kern.ekf_loop(t[1:], om[1:], f, mq[1:], nan3, code[1:], xk, Pk, np.array([0.0, np.inf, np.inf]),
+                               np.r_[np.full(10, np.nan), np.zeros(3), np.ones(3)], params, True,
                                False, np.eye(3), np.array([1.0, 0, 0]), *outs,
                                np.empty((0, 10, 10)), np.empty((0, 2)))
         assert t_prev == dt

@@ -108,6 +108,10 @@ def test_inertial_accel_scenario(duration):
 # ----------------------------------------------------------------------------- Fig. 7 physics
 
 
+def _is_paper(run) -> bool:
+    return run.estimate.config.measurement_model == "quaternion"
+
+
 @pytest.fixture(scope="module", params=PRESETS)
 def wrong_bias(request):
     return wrong_bias_run(preset=request.param)
@@ -123,9 +127,13 @@ def test_fig7_gyro_only_drifts_ekf_holds(wrong_bias):
     assert np.median(gyro[t > 60.0]) > 90.0
     assert gyro[t <= 5.0].max() < 20.0  # it starts right and drifts away
     # the EKF holds: ≤ 2.9° while the bias converges in the first seconds, ≤ 0.8° after 30 s
-    assert ekf.max() < 4.0
-    assert ekf[t > 30.0].max() < 1.5
-    assert np.sqrt(np.mean(ekf**2)) < 1.2
+    # (paper). The default weighs the magnetometer 2× less (heading noise 4 °/√Hz, for real
+    # fields that are not uniform), so its heading takes longer to pull back: 7.9°, 4.3° after
+    # 30 s, 3.0° RMS measured
+    limits = (4.0, 1.5, 1.2) if _is_paper(run) else (10.0, 5.5, 3.5)
+    assert ekf.max() < limits[0]
+    assert ekf[t > 30.0].max() < limits[1]
+    assert np.sqrt(np.mean(ekf**2)) < limits[2]
 
 
 def test_fig7_ekf_bias_converges_from_wrong_start(wrong_bias):
@@ -134,7 +142,7 @@ def test_fig7_ekf_bias_converges_from_wrong_start(wrong_bias):
     err = np.degrees(np.linalg.norm(r.bias_b - run.truth.bias_b, axis=1))
     np.testing.assert_allclose(err[0], np.linalg.norm(WRONG_BIAS_GYRO_BIAS_DPS), rtol=0.01)  # 2.69 °/s
     assert err[r.t > 20.0].max() < 0.4  # measured 0.17
-    assert err[r.t > 60.0].max() < 0.1  # measured 0.03
+    assert err[r.t > 60.0].max() < (0.1 if _is_paper(run) else 0.15)  # measured 0.03 / 0.12
     assert err[-1] < 0.05 * err[0]
     # shrinking over the run: each quarter's mean error below the previous one's
     q = [err[(r.t >= a) & (r.t < a + 30.0)].mean() for a in (0.0, 30.0, 60.0, 90.0)]
@@ -165,11 +173,13 @@ def test_fig8_accel_mag_corrupted_ekf_not(inertial, segment, ramp, am_min, am_me
     ekf_tilt = run.errors(ekf)[2]
     during = (ekf.t > a) & (ekf.t < b + 10.0)
     assert ekf_tilt[during].max() < 1.0  # measured 0.30°
-    # the gate flags cover the segment
+    # the gate flags cover the segment (default: once the 5 s low-pass has seen the sustained
+    # acceleration, 2 s in; before that its tilt noise has grown with |‖f̄‖ − g|)
     meas = est.ekf.measurements
     gated = (est.ekf.result.flags[meas.imu_index] & FLAG_GATED) > 0
-    assert np.all(gated[(meas.t > a + ramp) & (meas.t < b - ramp)])
-    assert gated[(meas.t > a) & (meas.t < b)].mean() > 0.95
+    onset = ramp if _is_paper(run) else max(ramp, 2.0)
+    assert np.all(gated[(meas.t > a + onset) & (meas.t < b - ramp)])
+    assert gated[(meas.t > a) & (meas.t < b)].mean() > (0.95 if _is_paper(run) else 0.85)  # 0.90 measured
 
 
 def test_fig8_gate_only_where_accelerating(inertial):

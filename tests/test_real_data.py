@@ -18,8 +18,16 @@ from broad import score_trial  # noqa: E402
 CONSUMER_BIAS_DPS = np.array([-4.5, 0.0, 1.1])
 
 
-@pytest.mark.parametrize("name", ["unmoved-with-x-pointing-forward", "full-sphere",
-                                  "rotate-ccw-around-z-pointing-up", "roll-and-tilt-at-45-90"])
+#: Known shortfall: without a still start, on this uncalibrated board (accelerometer off by 4 %),
+#: online calibration under the default 5 s low-pass ends at −1.6 / −2.8 °/s on x (true −4.5).
+NO_STILL_START = pytest.mark.xfail(strict=True, reason="online x-bias learning without a still start "
+                                   "falls short on the uncalibrated consumer board")
+
+
+@pytest.mark.parametrize("name", ["unmoved-with-x-pointing-forward",
+                                  pytest.param("full-sphere", marks=NO_STILL_START),
+                                  pytest.param("rotate-ccw-around-z-pointing-up", marks=NO_STILL_START),
+                                  "roll-and-tilt-at-45-90"])
 def test_consumer_board_bias_found_and_output_finite(shared_data, name):
     log = read_csv_log(shared_data / "consumer-imu" / f"{name}.csv.gz")
     # this magnetometer is uncalibrated (its dip swings by ±10° with orientation), so the

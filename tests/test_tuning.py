@@ -38,7 +38,10 @@ def short_flight():
 
 
 def _cfg(**kw) -> EkfConfig:
-    return EkfConfig(declination_deg=DEFAULT_DECLINATION_DEG, **kw)
+    """The tuned model with a constant measurement noise (no low-pass, no dynamic tilt noise), so
+    that the tuned densities alone set R and have a known best value."""
+    base = dict(declination_deg=DEFAULT_DECLINATION_DEG, accel_lowpass_s=0.0, tilt_dynamic_factor=0.0)
+    return EkfConfig(**{**base, **kw})
 
 
 #: an accel+mag error about 3× smaller than the simulated flight's (tuning finds ≈ 0.1 and 0.2)
@@ -208,8 +211,9 @@ def test_tune_argument_errors(short_flight):
         tune(imu, mag, _cfg(), objective="magic")
     with pytest.raises(ValueError, match="is 0"):
         tune(imu, mag, _cfg(bias_rw_dps_rts=0.0), params=("bias_rw_dps_rts",))
+    # without a magnetometer only the decoupled model has (tilt) updates
     with pytest.raises(ValueError, match="accel\\+mag updates"):
-        tune(imu, None, _cfg())
+        tune(imu, None, _cfg(measurement_model="quaternion"))
 
 
 def test_nis_objective_reaches_nis_one(flight):

@@ -38,16 +38,33 @@ P_DIP_REF = 16  # dip of the reference field (rad, + down)
 P_DIP_TOL = 17  # the field is disturbed when its dip (seen with the predicted tilt) is off by more (rad)
 P_SAT = 18  # 3 entries: gyro saturation level per axis (rad/s, inf when none)
 P_HEAD_REACQUIRE = 21  # after this long (s) of rejected heading from an undisturbed field, trust it again
-N_PARAMS = 22
+P_LP_TAU = 22  # time constant (s) of the specific-force low-pass in the non-turning frame; 0 = raw
+P_GATE = 23  # accelerometer gate ε (m/s²): tilt not measured when (‖f̄‖ − g)² > ε²
+P_GRAVITY = 24  # g (m/s²)
+P_TILT_DYN = 25  # tilt variance per update added per (m/s²)² of low-passed ‖f̄‖ − g
+P_LP_CAL_TAU = 26  # time constant (s) with which the frame's calibration follows the estimate
+P_LP_QUIET = 27  # time constant (s) of the quiet low-pass, used when it passes the gate
+N_PARAMS = 28
+
+# Layout of the low-pass state `lp` carried across calls: the non-turning frame q_s (body → s,
+# never corrected by measurements) [0:4], the long and the quiet low-passed specific force in
+# that frame [4:7], [7:10] (NaN before the first sample), and the gyro bias and scale factors
+# [10:16] the frame is propagated with: the estimate's bias, and its scale factors followed
+# slowly (P_LP_CAL_TAU), so that the tilt measured while turning fast does not feed back at once
+# on the scale factors it corrects.
+N_LP = 16
+
+#: The innovation gates apply once every gyro bias is known to 0.2 °/s (1σ): before that a large
+#: innovation more likely means the prediction drifted than that the measurement is wrong.
+GATE_BIAS_VAR = (0.2 * np.pi / 180.0) ** 2
 
 HEADING_OK = 0
 HEADING_UNDEFINED = 1  # field along the vertical
 HEADING_DIP_OFF = 2  # field dip differs from the reference's
 
 # Bits of the per-IMU-sample measurement code handed to the kernel.
-MC_TILT = 1  # an accelerometer direction that passed the gate (tilt measurable)
+MC_TILT = 1  # a measurement instant for the tilt (the kernel gates the accelerometer itself)
 MC_HEADING = 2  # a magnetometer direction that passed the disturbance checks (heading measurable)
-MC_GATED = 4  # a magnetometer sample arrived but the accelerometer gate rejected the sample
 MC_INVALID = 8  # a magnetometer sample arrived but no valid accel+mag attitude could be formed
 MC_MAG_DISTURBED = 16  # the field norm departed from the reference: heading not measured
 MC_REST = 32  # the body has been at rest for a while: the accelerometer sees gravity alone
@@ -185,6 +202,54 @@ def rotate_into(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def lowpass_step(lp: np.ndarray, f: np.ndarray, dq: np.ndarray, a_long: float, a_quiet: float,
+                 v: np.ndarray) -> None:
+    """One step of the specific-force low-passes in the non-turning frame (docs/ekf.md): q_s ← q_s ⊗ Δq
+    (Δq unnormalised is fine; NaN: not turned), then f̄ ← f̄ + α(C(q_s)·f − f̄) for the long and
+    the quiet low-pass; α = 1 (and a NaN state) restarts them at this sample."""
+    if lp[0] != lp[0]:
+        lp[0] = 1.0
+        lp[1] = 0.0
+        lp[2] = 0.0
+        lp[3] = 0.0
+    elif dq[0] == dq[0]:
+        a0 = lp[0] * dq[0] - lp[1] * dq[1] - lp[2] * dq[2] - lp[3] * dq[3]
+        a1 = lp[0] * dq[1] + lp[1] * dq[0] + lp[2] * dq[3] - lp[3] * dq[2]
+        a2 = lp[0] * dq[2] - lp[1] * dq[3] + lp[2] * dq[0] + lp[3] * dq[1]
+        a3 = lp[0] * dq[3] + lp[1] * dq[2] - lp[2] * dq[1] + lp[3] * dq[0]
+        nq = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3)
+        lp[0] = a0 / nq
+        lp[1] = a1 / nq
+        lp[2] = a2 / nq
+        lp[3] = a3 / nq
+    if not (np.isfinite(f[0]) and np.isfinite(f[1]) and np.isfinite(f[2])):
+        return
+    rotate_into(lp[0:4], f, v)
+    if lp[4] != lp[4]:
+        a_long = 1.0
+        a_quiet = 1.0
+    for i in range(3):
+        lp[4 + i] = v[i] if a_long >= 1.0 else lp[4 + i] + a_long * (v[i] - lp[4 + i])
+        lp[7 + i] = v[i] if a_quiet >= 1.0 else lp[7 + i] + a_quiet * (v[i] - lp[7 + i])
+
+
+@njit(cache=True)
+def lowpassed_gravity(lp: np.ndarray, off: int, g_b: np.ndarray) -> float:
+    """The body gravity direction g_b = −C(q_s)ᵀ f̄/‖f̄‖ from the low-pass at lp[off:off+3]
+    (4: long, 7: quiet); returns ‖f̄‖ (0 when undefined)."""
+    fx, fy, fz = lp[off], lp[off + 1], lp[off + 2]
+    nf = np.sqrt(fx * fx + fy * fy + fz * fz)
+    if not nf > 0.0:
+        return 0.0
+    w, x, y, z = lp[0], lp[1], lp[2], lp[3]
+    # Cᵀ(q_s)·f̄
+    g_b[0] = -((1 - 2 * (y * y + z * z)) * fx + 2 * (x * y + w * z) * fy + 2 * (x * z - w * y) * fz) / nf
+    g_b[1] = -(2 * (x * y - w * z) * fx + (1 - 2 * (x * x + z * z)) * fy + 2 * (y * z + w * x) * fz) / nf
+    g_b[2] = -(2 * (x * z + w * y) * fx + 2 * (y * z - w * x) * fy + (1 - 2 * (x * x + y * y)) * fz) / nf
+    return nf
+
+
+@njit(cache=True)
 def apply_world_rotation(rx: float, ry: float, rz: float, q: np.ndarray, out: np.ndarray) -> None:
     """out = exp([0, r]/2) ⊗ q: q turned by the world-frame rotation vector r (rad)."""
     a = np.sqrt(rx * rx + ry * ry + rz * rz)
@@ -251,22 +316,25 @@ def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_
 
 
 @njit(cache=True)
-def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.ndarray, m_dir: np.ndarray,
-             meas_code: np.ndarray, x: np.ndarray, P: np.ndarray, clock: np.ndarray, params: np.ndarray,
-             calibrate: bool, decoupled: bool, E: np.ndarray, m_ref_h: np.ndarray,
+def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.ndarray, m_dir: np.ndarray,
+             meas_code: np.ndarray, x: np.ndarray, P: np.ndarray, clock: np.ndarray, lp: np.ndarray,
+             params: np.ndarray, calibrate: bool, decoupled: bool, E: np.ndarray, m_ref_h: np.ndarray,
              out_x: np.ndarray, out_sigma: np.ndarray, out_flags: np.ndarray, out_nis: np.ndarray,
-             out_P: np.ndarray, out_prop: np.ndarray) -> float:
+             out_rtilt: np.ndarray, out_P: np.ndarray, out_prop: np.ndarray) -> float:
     """Run the EKF over every IMU sample; x, P and clock are updated in place, so that a log can
     be run in chunks with the same result as in one pass.
 
     clock (3,): [time of the last propagated sample (−inf before the first), start of the
     current run of rejected tilt innovations, of heading innovations (inf: none)]; returns
     clock[0].
-    Measurement inputs per IMU sample: meas_code bits (MC_*), meas_q the Wahba quaternion (paper
-    model), g_dir / m_dir the body gravity and field directions (decoupled model); E (3×3) the world
-    axes (rows, e₃ vertical) and m_ref_h the unit horizontal reference field.
+    lp (N_LP,): the specific-force low-pass state (lowpass_step), carried like clock.
+    Measurement inputs per IMU sample: f_m the specific force, meas_code bits (MC_*), meas_q the
+    Wahba quaternion (paper model), m_dir the body field direction (decoupled model); E (3×3) the
+    world axes (rows, e₃ vertical) and m_ref_h the unit horizontal reference field. The tilt is
+    measured from the low-passed specific force, gated on its norm (paper §3).
     Outputs: out_x (n,10) state, out_sigma (n,9) 1σ of [attitude about body x,y,z (rad), b, s],
-    out_flags (n,) FLAG_* bits, out_nis (n,) NIS of the applied accel+mag rows (NaN where none);
+    out_flags (n,) FLAG_* bits, out_nis (n,) NIS of the applied accel+mag rows (NaN where none),
+    out_rtilt (n,) the variance of each applied tilt row (NaN where none);
     for the smoother (pass empty arrays otherwise): out_P (n,10,10) the updated covariance and
     out_prop (n,2) how the step was propagated: [Δt used (0: not propagated), gap variance]."""
     n = t.shape[0]
@@ -288,6 +356,8 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
     basis = np.empty((4, 4))
     innov = np.empty(4)
     sig_p = np.empty(3)
+    g_b = np.empty(3)
+    no_turn = np.full(4, np.nan)
     use_row = np.empty(4, dtype=np.bool_)
     rvar = np.empty(4)
     rvar[0] = params[P_TILT] / 4.0
@@ -295,6 +365,10 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
     rvar[2] = params[P_HEADING] / 4.0
     rvar[3] = params[P_MEAS_NORM]
     max_dt = params[P_MAX_DT]
+    tau = params[P_LP_TAU]
+    tau_quiet = params[P_LP_QUIET]
+    gate2 = params[P_GATE] ** 2
+    grav = params[P_GRAVITY]
     tilt_gate = params[P_TILT_GATE]
     head_gate = params[P_HEAD_GATE]
     reacquire = params[P_REACQUIRE]
@@ -339,26 +413,54 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
                 for a in range(3):
                     if abs(omega_m[k, a]) >= params[P_SAT + a]:
                         flags |= FLAG_SATURATED
+        if finite:
+            if dt_used > 0.0:
+                # first-order step of the rate with the initial calibration (normalised in lowpass_step)
+                dq[0] = 1.0
+                for a in range(3):
+                    dq[1 + a] = 0.5 * dt_used * (omega_m[k, a] - lp[10 + a]) / lp[13 + a]
+                lowpass_step(lp, f_m[k], dq, dt_used / (tau + dt_used), dt_used / (tau_quiet + dt_used), v3)
+                beta = dt_used / (params[P_LP_CAL_TAU] + dt_used)
+                for a in range(3):
+                    lp[10 + a] = x[4 + a]
+                    lp[13 + a] += beta * (x[7 + a] - lp[13 + a])
+            elif gap_var > 0.0:
+                lowpass_step(lp, f_m[k], no_turn, 1.0, 1.0, v3)
+            else:
+                a0 = 1.0 if lp[4] != lp[4] else 0.0
+                lowpass_step(lp, f_m[k], no_turn, a0, a0, v3)
         # norm pseudo-observation at every step (paper eq. 3): z = 1 observed through ‖q‖
         e = norm_observation(x, h)
         scalar_update(x, P, h, e, params[P_NORM_OBS], u, K)
         code = meas_code[k]
         out_nis[k] = np.nan
-        if code & MC_GATED:
-            flags |= FLAG_GATED
+        out_rtilt[k] = np.nan
         if code & MC_INVALID:
             flags |= FLAG_INVALID_MEAS
         if code & MC_MAG_DISTURBED:
             flags |= FLAG_MAG_DISTURBED
         tilt_ok = (code & MC_TILT) != 0
         head_ok = (code & MC_HEADING) != 0
+        r_tilt = rvar[0]
+        if tilt_ok:
+            # the quiet low-pass while it passes the gate (more bandwidth), else the long one
+            nf = lowpassed_gravity(lp, 7, g_b)
+            if not (nf - grav) ** 2 <= gate2:
+                nf = lowpassed_gravity(lp, 4, g_b)
+            if not nf > 0.0:
+                tilt_ok = False
+            elif (nf - grav) ** 2 > gate2:
+                tilt_ok = False
+                flags |= FLAG_GATED
+            else:
+                r_tilt = rvar[0] + params[P_TILT_DYN] * (nf - grav) ** 2 / 4.0
         have = False
         if finite and (tilt_ok or head_ok):
             qnorm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
             for i in range(4):
                 qn[i] = x[i] / qnorm
             if decoupled:
-                status = decoupled_measurement(qn, g_dir[k], m_dir[k], tilt_ok, head_ok, E, m_ref_h,
+                status = decoupled_measurement(qn, g_b, m_dir[k], tilt_ok, head_ok, E, m_ref_h,
                                                params[P_DIP_REF], params[P_DIP_TOL], v3, tmp, z)
                 if head_ok and status == HEADING_DIP_OFF:
                     flags |= FLAG_MAG_DISTURBED
@@ -395,9 +497,11 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
                 sig_p[r] = 2.0 * np.sqrt(max(v, 0.0))
             # a measurement rejected for longer than `reacquire` means the prediction, not the
             # measurement, is lost: widen P along the rejected directions and take it
+            # a prediction is only worth gating against once the gyro biases are known
+            known = max(P[4, 4], max(P[5, 5], P[6, 6])) < GATE_BIAS_VAR
             if use_row[0]:
                 ang = 2.0 * np.sqrt(innov[0] * innov[0] + innov[1] * innov[1])
-                if ang > tilt_gate + 3.0 * np.sqrt(sig_p[0] * sig_p[0] + sig_p[1] * sig_p[1]):
+                if known and ang > tilt_gate + 3.0 * np.sqrt(sig_p[0] * sig_p[0] + sig_p[1] * sig_p[1]):
                     if tilt_rejected_since == np.inf:
                         tilt_rejected_since = t[k]
                     at_rest = (code & MC_REST) != 0
@@ -415,7 +519,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
                     tilt_rejected_since = np.inf
             if use_row[2]:
                 ang = abs(2.0 * innov[2])
-                if ang > head_gate + 3.0 * sig_p[2]:
+                if known and ang > head_gate + 3.0 * sig_p[2]:
                     if head_rejected_since == np.inf:
                         head_rejected_since = t[k]
                     # the field passed the norm and dip checks: after long rejection the heading
@@ -440,10 +544,12 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, meas_q: np.ndarray, g_dir: np.n
                 for i in range(4):
                     h[i] = basis[r, i]
                 iv = h[0] * (z[0] - x[0]) + h[1] * (z[1] - x[1]) + h[2] * (z[2] - x[2]) + h[3] * (z[3] - x[3])
-                nis += scalar_update(x, P, h, iv, rvar[r], u, K)
+                nis += scalar_update(x, P, h, iv, r_tilt if r < 2 else rvar[r], u, K)
                 applied = True
             if applied:
                 out_nis[k] = nis
+                if use_row[0]:
+                    out_rtilt[k] = r_tilt
                 flags |= FLAG_MAG_USED
         # outputs
         for i in range(N_STATE):

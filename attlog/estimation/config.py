@@ -25,9 +25,13 @@ class EkfConfig:
       tilt_noise_deg_rthz — attitude error about the world N and E axes, °/√Hz
       heading_noise_deg_rthz — attitude error about the world D axis, °/√Hz
     Gate (paper): the accelerometer is ignored when (‖f‖ − g)² > accel_gate_mps2².
-    accel_lowpass_s: the tilt is measured from the specific force averaged over this past
-    window in a frame that does not turn with the body (vibration averages out); 0 = raw. The
-    window shortens so that the body turns at most accel_lowpass_max_turn_deg within it.
+    accel_lowpass_s: the tilt is measured from the specific force low-passed with this time
+    constant in a frame that does not turn with the body (vibration and the accelerations of
+    bounded motion average out, gravity stays); 0 = the raw sample (paper). A second, quiet
+    low-pass (accel_lowpass_quiet_s) is used instead whenever it passes the gate: more
+    bandwidth when the body is not accelerating. The gate tests the low-passed norm.
+    tilt_dynamic_factor: the tilt measurement's σ grows by this times |‖f̄‖ − g|/g (rad), the
+    part of the inertial acceleration the low-pass did not remove.
     Measurement model: "quaternion" (paper: the Wahba quaternion as a whole) or "decoupled"
     (tilt from the accelerometer, heading from the magnetometer about the vertical only).
     Innovation gates: a tilt / heading correction larger than tilt_gate_deg / heading_gate_deg
@@ -44,8 +48,8 @@ class EkfConfig:
     gyro_noise_dps_rthz: tuple[float, float, float] = (0.05, 0.05, 0.05)
     bias_rw_dps_rts: float = 0.002
     scale_rw_rts: float = 1e-5
-    tilt_noise_deg_rthz: float = 0.5
-    heading_noise_deg_rthz: float = 2.0
+    tilt_noise_deg_rthz: float = 1.0
+    heading_noise_deg_rthz: float = 4.0
     accel_gate_mps2: float = 0.5
     gravity_mps2: float = STANDARD_GRAVITY
     online_calibration: bool = True
@@ -66,8 +70,9 @@ class EkfConfig:
     still_window_s: float = 0.5
     still_min_s: float = 1.0
     measurement_model: str = "decoupled"
-    accel_lowpass_s: float = 0.3
-    accel_lowpass_max_turn_deg: float = 60.0
+    accel_lowpass_s: float = 5.0
+    accel_lowpass_quiet_s: float = 0.1
+    tilt_dynamic_factor: float = 1.0
     tilt_gate_deg: float = 5.0
     heading_gate_deg: float = 10.0
     field_norm_tol: float = 0.1
@@ -100,6 +105,9 @@ class EkfConfig:
         if self.measurement_model not in MEASUREMENT_MODELS:
             raise ValueError(f"measurement_model must be one of {', '.join(MEASUREMENT_MODELS)}, "
                              f"got {self.measurement_model!r}")
+        if self.measurement_model == "quaternion" and self.accel_lowpass_s > 0:
+            raise ValueError("accel_lowpass_s needs measurement_model = 'decoupled' (the paper's "
+                             "quaternion model measures from the raw sample): set it to 0")
         if self.wahba_method not in ACCEL_MAG_METHODS:
             raise ValueError(f"wahba_method must be triad, improved or davenport, got {self.wahba_method!r}")
         positive = ("tilt_noise_deg_rthz", "heading_noise_deg_rthz", "accel_gate_mps2", "gravity_mps2",
@@ -111,7 +119,7 @@ class EkfConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("bias_rw_dps_rts", "scale_rw_rts", "norm_rw_sigma", "gap_rate_dps", "still_min_s",
                      "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "reacquire_s", "accel_lowpass_s", "dip_tol_deg", "heading_reacquire_s",
-                     "accel_lowpass_max_turn_deg",
+                     "tilt_dynamic_factor", "accel_lowpass_quiet_s",
                      "reacquire_max_rate_dps"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")

@@ -9,8 +9,7 @@ from ..types import EkfResult, ImuSamples, MagSamples
 from . import _ekf_kernel as kern
 from .config import EkfConfig
 from .initialisation import EkfInit, initialise
-from .gyro_integration import integrate_gyro
-from .measurements import AccelMagMeasurements, accel_mag_measurements, lowpass_in_world
+from .measurements import AccelMagMeasurements, accel_mag_measurements
 from .quaternion import quat_positive
 
 
@@ -22,11 +21,18 @@ class EkfRun:
     init: EkfInit
     measurements: AccelMagMeasurements | None
     nis: np.ndarray  # (n,) NIS of the accel+mag rows applied (1–4 dof), NaN where none
+    r_tilt: np.ndarray  # (n,) variance of each applied tilt row (kernel units), NaN where none
     update_rate_hz: float  # magnetometer update rate the measurement noise was scaled with
     params: np.ndarray  # the kernel's settings vector (for the smoother)
     x_post: np.ndarray | None = None  # (n, 10) filtered state, unnormalised (store_covariance)
     P_post: np.ndarray | None = None  # (n, 10, 10) filtered covariance (store_covariance)
     prop: np.ndarray | None = None  # (n, 2) [Δt propagated, gap variance] per step (store_covariance)
+
+
+#: The non-turning frame of the accelerometer low-pass is propagated with the filter's gyro bias
+#: and its scale factors followed with this lag (s): fast enough to learn a 2–4 % scale error,
+#: slow enough that the tilt measured while turning does not feed back at once on the scale.
+FRAME_CALIBRATION_LAG_S = 30.0
 
 
 def nominal_step(t: np.ndarray) -> float:
@@ -80,6 +86,15 @@ def kernel_params(config: EkfConfig, dt_median: float, update_rate_hz: float) ->
     p[kern.P_REACQUIRE] = config.reacquire_s
     p[kern.P_HEAD_REACQUIRE] = config.heading_reacquire_s
     p[kern.P_CALM_RATE] = np.radians(config.reacquire_max_rate_dps)
+    p[kern.P_LP_TAU] = config.accel_lowpass_s
+    p[kern.P_GATE] = config.accel_gate_mps2
+    p[kern.P_GRAVITY] = config.gravity_mps2
+    p[kern.P_LP_CAL_TAU] = FRAME_CALIBRATION_LAG_S
+    p[kern.P_LP_QUIET] = min(config.accel_lowpass_quiet_s, config.accel_lowpass_s)
+    # an error of k·|‖f̄‖ − g|/g (the acceleration the low-pass left), correlated over about 2τ:
+    # a white-noise density² of (k/g)²·2τ·(‖f̄‖ − g)², per update × the update rate
+    p[kern.P_TILT_DYN] = (config.tilt_dynamic_factor / config.gravity_mps2) ** 2 * 2.0 * max(
+        config.accel_lowpass_s, dt_median) * update_rate_hz
     return p
 
 
@@ -97,30 +112,35 @@ def rest_mask(imu: ImuSamples, bias: np.ndarray, gravity: float, *, window_s: fl
     return (bad[stop] - bad[start] == 0) & long_enough
 
 
-def measurement_inputs(n: int, meas: AccelMagMeasurements | None,
-                       rest: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per-IMU-sample kernel inputs (Wahba quaternion, gravity and field directions, MC_* code);
-    the last magnetometer sample wins where several fall in one IMU interval; `rest` marks
-    the IMU samples at rest (MC_REST)."""
+def measurement_inputs(n: int, meas: AccelMagMeasurements | None, decoupled: bool,
+                       rest: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-IMU-sample kernel inputs (Wahba quaternion, body field direction, MC_* code); the
+    last magnetometer sample wins where several fall in one IMU interval; `rest` marks the IMU
+    samples at rest (MC_REST). Decoupled model: every magnetometer sample is a tilt instant (the
+    kernel measures the tilt from its low-passed specific force) and, with a usable field, a
+    heading one; without a magnetometer every IMU sample is a tilt instant. Paper model: the
+    Wahba quaternion, where it could be formed."""
     q = np.full((n, 4), np.nan)
-    g = np.full((n, 3), np.nan)
     m = np.full((n, 3), np.nan)
     code = np.zeros(n, dtype=np.int8)
     if meas is None:
-        return q, g, m, code
-    c = np.where(meas.valid & ~meas.gated, kern.MC_TILT, 0)
-    c |= np.where(meas.valid & ~meas.mag_disturbed, kern.MC_HEADING, 0)
-    c |= np.where(meas.gated, kern.MC_GATED, 0)
-    c |= np.where(~meas.valid, kern.MC_INVALID, 0)
+        if decoupled:
+            code[:] = kern.MC_TILT
+        if rest is not None:
+            code |= np.where(rest, kern.MC_REST, 0).astype(np.int8)
+        return q, m, code
+    valid = np.all(np.isfinite(meas.m_dir_b), axis=1) if decoupled else meas.valid
+    c = np.full(valid.shape[0], kern.MC_TILT) if decoupled else np.where(valid, kern.MC_TILT, 0)
+    c |= np.where(valid & ~meas.mag_disturbed, kern.MC_HEADING, 0)
+    c |= np.where(~valid, kern.MC_INVALID, 0)
     c |= np.where(meas.mag_disturbed, kern.MC_MAG_DISTURBED, 0)
     k = meas.imu_index  # fancy assignment keeps the last of repeated indices
     if rest is not None:
         c |= np.where(rest[k], kern.MC_REST, 0)
     code[k] = c
     q[k] = meas.q_nb
-    g[k] = meas.g_dir_b
     m[k] = meas.m_dir_b
-    return q, g, m, code
+    return q, m, code
 
 
 def covariance_storage(n: int, directory: str | None = None, max_ram_bytes: int = 2 << 30) -> np.ndarray:
@@ -142,7 +162,6 @@ class KernelInputs:
 
     measurements: AccelMagMeasurements | None
     meas_q: np.ndarray  # (n, 4) Wahba quaternion per IMU sample (NaN where none)
-    g_dir: np.ndarray  # (n, 3) body gravity direction
     m_dir: np.ndarray  # (n, 3) body field direction
     code: np.ndarray  # (n,) MC_* bits
     params: np.ndarray  # (N_PARAMS,) settings in kernel units
@@ -153,30 +172,21 @@ class KernelInputs:
 
 
 def kernel_inputs(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig, init: EkfInit) -> KernelInputs:
-    """Prepare the compiled loop's inputs: accelerometer averaging, the accel+mag measurements
-    and their checks, rest and saturation detection, and the settings in kernel units."""
+    """Prepare the compiled loop's inputs: the accel+mag measurements and their checks, rest and
+    saturation detection, and the settings in kernel units."""
     n = len(imu)
     meas = None
-    rate = 0.0
+    decoupled = config.measurement_model == "decoupled"
+    rate = 1.0 / nominal_step(imu.t) if decoupled else 0.0  # no magnetometer: tilt at every sample
     if mag is not None and len(mag) >= 1 and init.m_ref is not None:
-        f_b = None
-        if config.accel_lowpass_s > 0:
-            x0 = init.x0
-            q_gyro = integrate_gyro(imu, x0[:4], x0[4:7], x0[7:10]).q_nb
-            # shorter windows while turning fast: the gyro frame must stay good over the window
-            turn_rate = np.linalg.norm((imu.omega_b - x0[4:7]) / x0[7:10], axis=1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                window = np.minimum(config.accel_lowpass_s, np.radians(config.accel_lowpass_max_turn_deg) / turn_rate)
-            f_b = lowpass_in_world(imu.t, imu.f_b, q_gyro, np.where(np.isfinite(window), window, 0.0))
         meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=config.gravity_mps2,
                                       gate=config.accel_gate_mps2, method=config.wahba_method,
-                                      field_norm=init.field_norm, field_norm_tol=config.field_norm_tol,
-                                      f_b=f_b)
+                                      field_norm=init.field_norm, field_norm_tol=config.field_norm_tol)
         # the rate of updates the filter actually gets: one per IMU interval holding a sample
         span = imu.t[-1] - imu.t[0]
         rate = np.unique(meas.imu_index).size / span if span > 0 else 1.0
     rest = rest_mask(imu, init.x0[4:7], config.gravity_mps2)
-    meas_q, g_dir, m_dir, code = measurement_inputs(n, meas, rest)
+    meas_q, m_dir, code = measurement_inputs(n, meas, decoupled, rest)
     params = kernel_params(config, nominal_step(imu.t), max(rate, 1e-9))
     params[kern.P_SAT : kern.P_SAT + 3] = saturation_levels(imu.omega_b)
     E = init.world_axes
@@ -187,8 +197,7 @@ def kernel_inputs(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig, in
         h = init.m_ref - np.dot(init.m_ref, E[2]) * E[2]
         m_ref_h = h / np.linalg.norm(h)
         params[kern.P_DIP_REF] = float(np.arcsin(np.clip(np.dot(init.m_ref, E[2]) / np.linalg.norm(init.m_ref), -1, 1)))
-    return KernelInputs(meas, meas_q, g_dir, m_dir, code, params, E, m_ref_h, rate,
-                        config.measurement_model == "decoupled")
+    return KernelInputs(meas, meas_q, m_dir, code, params, E, m_ref_h, rate, decoupled)
 
 
 def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None,
@@ -215,16 +224,20 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     out_sigma = np.empty((n, 9))
     out_flags = np.empty(n, dtype=np.uint16)
     out_nis = np.empty(n)
+    out_rtilt = np.empty(n)
     out_P = covariance_storage(n) if store_covariance else np.empty((0, 10, 10))
     out_prop = np.empty((n if store_covariance else 0, 2))
     clock = np.array([-np.inf, np.inf, np.inf])
+    lp = np.full(kern.N_LP, np.nan)
+    lp[10:16] = x[4:10]
     step = n if not chunk_size else int(chunk_size)
     for a in range(0, n, step):  # the kernel carries x, P and clock from one chunk to the next
         b = min(n, a + step)
-        kern.ekf_loop(imu.t[a:b], imu.omega_b[a:b], k_in.meas_q[a:b], k_in.g_dir[a:b], k_in.m_dir[a:b],
-                      k_in.code[a:b], x, P, clock, k_in.params, config.online_calibration, k_in.decoupled,
+        kern.ekf_loop(imu.t[a:b], imu.omega_b[a:b], imu.f_b[a:b], k_in.meas_q[a:b], k_in.m_dir[a:b],
+                      k_in.code[a:b], x, P, clock, lp, k_in.params, config.online_calibration, k_in.decoupled,
                       k_in.world_axes, k_in.m_ref_h, out_x[a:b], out_sigma[a:b], out_flags[a:b], out_nis[a:b],
-                      out_P[a:b] if store_covariance else out_P, out_prop[a:b] if store_covariance else out_prop)
+                      out_rtilt[a:b], out_P[a:b] if store_covariance else out_P,
+                      out_prop[a:b] if store_covariance else out_prop)
     q = out_x[:, :4] / np.linalg.norm(out_x[:, :4], axis=1, keepdims=True)
     result = EkfResult(
         t=imu.t,
@@ -240,5 +253,5 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     )
     meas, rate, params = k_in.measurements, k_in.update_rate_hz, k_in.params
     if not store_covariance:
-        return EkfRun(result, init, meas, out_nis, rate, params)
-    return EkfRun(result, init, meas, out_nis, rate, params, out_x, out_P, out_prop)
+        return EkfRun(result, init, meas, out_nis, out_rtilt, rate, params)
+    return EkfRun(result, init, meas, out_nis, out_rtilt, rate, params, out_x, out_P, out_prop)

@@ -8,7 +8,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..types import AttitudeTrack, ImuSamples, MagSamples
-from .quaternion import quat_conj, quat_rotate
 from .wahba import accel_mag_quaternion
 
 
@@ -42,26 +41,6 @@ def _unit_rows(v: np.ndarray) -> np.ndarray:
     return np.where((n > 0) & np.isfinite(n), u, np.nan)
 
 
-def lowpass_in_world(t: np.ndarray, f_b: np.ndarray, q_nb: np.ndarray, window_s: float | np.ndarray) -> np.ndarray:
-    """Specific force averaged over the past `window_s` (a number, or one per sample) in a frame
-    that does not turn with the body (q_nb, e.g. gyro integration over the short window), then
-    rotated back into the body: vibration and short accelerations average out, gravity stays.
-    Causal; NaN samples ignored."""
-    if np.all(np.asarray(window_s) <= 0):
-        return f_b
-    f_n = quat_rotate(q_nb, f_b)
-    ok = np.all(np.isfinite(f_n), axis=1)
-    csum = np.vstack([np.zeros((1, 3)), np.cumsum(np.where(ok[:, None], f_n, 0.0), axis=0)])
-    ccount = np.concatenate([[0], np.cumsum(ok)])
-    start = np.searchsorted(t, t - window_s, side="left")
-    stop = np.arange(1, t.shape[0] + 1)
-    count = ccount[stop] - ccount[start]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean_n = (csum[stop] - csum[start]) / count[:, None]
-    mean_n[count == 0] = np.nan
-    return quat_rotate(quat_conj(q_nb), mean_n)
-
-
 def accel_mag_measurements(
     imu: ImuSamples,
     mag: MagSamples,
@@ -73,21 +52,17 @@ def accel_mag_measurements(
     method: str,
     field_norm: float | None = None,
     field_norm_tol: float = np.inf,
-    f_b: np.ndarray | None = None,
 ) -> AccelMagMeasurements:
     """Accel+mag attitude at every magnetometer sample (paper §2.2), the gate (‖f‖ − g)² > ε²
-    (paper §3), and the field-norm check |‖m‖/field_norm − 1| > field_norm_tol. `f_b` replaces
-    the raw specific force (e.g. by lowpass_in_world)."""
+    (paper §3), and the field-norm check |‖m‖/field_norm − 1| > field_norm_tol."""
     k = attach_to_imu(imu.t, mag.t)
     keep = k >= 0
     k = k[keep]
-    f = (imu.f_b if f_b is None else f_b)[k]
+    f = imu.f_b[k]
     m = mag.m_b[keep]
     q, valid = accel_mag_quaternion(f, m, m_ref, method=method, g_ref_n=g_ref)
     with np.errstate(invalid="ignore"):
         gated = (np.linalg.norm(f, axis=1) - gravity) ** 2 > gate**2
-        if f_b is not None:  # the paper's gate on the raw sample too
-            gated |= (np.linalg.norm(imu.f_b[k], axis=1) - gravity) ** 2 > gate**2
         if field_norm is not None and np.isfinite(field_norm_tol):
             disturbed = np.abs(np.linalg.norm(m, axis=1) / field_norm - 1.0) > field_norm_tol
         else:

@@ -11,8 +11,12 @@ PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "paper": {
         "measurement_model": "quaternion",
+        "tilt_noise_deg_rthz": 0.5,
+        "heading_noise_deg_rthz": 2.0,
         "wahba_method": "improved",
         "accel_lowpass_s": 0.0,
+        "accel_lowpass_quiet_s": 0.0,
+        "tilt_dynamic_factor": 0.0,
         "tilt_gate_deg": float("inf"),
         "heading_gate_deg": float("inf"),
         "field_norm_tol": float("inf"),

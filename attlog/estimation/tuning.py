@@ -27,6 +27,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..types import (
+    FLAG_GATED,
     FLAG_HEADING_REJECTED,
     FLAG_MAG_DISTURBED,
     FLAG_TILT_REJECTED,
@@ -142,9 +143,9 @@ def applied_rows(run: EkfRun, config: EkfConfig) -> np.ndarray:
     all four or none)."""
     fl = run.result.flags.astype(np.int64)
     n = fl.shape[0]
-    _, _, _, code = measurement_inputs(n, run.measurements)
+    code = measurement_inputs(n, run.measurements, config.measurement_model == "decoupled")[2]
     upd = np.isfinite(run.nis)
-    tilt = (code & kern.MC_TILT) != 0
+    tilt = ((code & kern.MC_TILT) != 0) & ((fl & FLAG_GATED) == 0)
     head = (code & kern.MC_HEADING) != 0
     t_rej = (fl & FLAG_TILT_REJECTED) != 0
     h_rej = (fl & FLAG_HEADING_REJECTED) != 0
@@ -175,8 +176,12 @@ def innovation_statistics(run: EkfRun, config: EkfConfig) -> InnovationStats:
         xq = run.x_post[idx, :4]
         B = _basis(xq / np.linalg.norm(xq, axis=1, keepdims=True), E)
         Y = B @ np.asarray(run.P_post[idx, :4, :4]) @ np.swapaxes(B, 1, 2)
-        inv_sqrt_r = 1.0 / np.sqrt(rv)
-        W = Y * inv_sqrt_r[None, :, None] * inv_sqrt_r[None, None, :]
+        # the tilt rows' variance grows while moving: the kernel reports the one it used
+        rvs = np.tile(rv, (idx.size, 1))
+        rt = run.r_tilt[idx]
+        rvs[:, 0:2] = np.where(np.isfinite(rt), rt, rv[0])[:, None]
+        inv_sqrt_r = 1.0 / np.sqrt(rvs)
+        W = Y * inv_sqrt_r[:, :, None] * inv_sqrt_r[:, None, :]
         use = rows[idx]
         both = use[:, :, None] & use[:, None, :]
         A = np.where(both, -W, 0.0) + np.eye(4)[None]
@@ -184,7 +189,7 @@ def innovation_statistics(run: EkfRun, config: EkfConfig) -> InnovationStats:
         # det(I − W) ∈ (0, 1]; it can only leave that range by rounding when P⁻ ≫ R
         ld = np.where((sign > 0) & np.isfinite(ld), np.minimum(ld, 0.0), np.log(1e-12))
         ld = np.maximum(ld, np.log(1e-12))
-        logdet = (use * np.log(rv)[None, :]).sum(axis=1) - ld
+        logdet = (use * np.log(rvs)).sum(axis=1) - ld
     # rows rejected by the innovation gates: censored at the gate (their ν is unknown, but
     # beyond the gate), with S from the covariance at that sample (no update along them)
     fl = run.result.flags.astype(np.int64)
