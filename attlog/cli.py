@@ -347,9 +347,15 @@ def run(
 
     if include_raw and not out.endswith(".mcap"):
         raise typer.BadParameter("needs a .mcap output", param_hint="'--include-raw'")
-    summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth,
-                           smooth=smooth, calibration=calib, read_options=read_options,
-                           include_raw=include_raw, world=world, tune=tune, columns=columns_sel)
+    from .progress import is_terminal, progress_bar
+
+    stages = 3 + int(tune) + int(plots_dir is not None)
+    bar_on = is_terminal() and not quiet and not (out == "-" and is_terminal(sys.stdout))  # not over a table on screen
+    with progress_bar(bar_on, total=stages, name=Path(log).name if log != "-" else "stdin") as bar:
+        summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth,
+                               smooth=smooth, calibration=calib, read_options=read_options,
+                               include_raw=include_raw, world=world, tune=tune, columns=columns_sel,
+                               progress=bar.stage)
 
     warning = _read_warning(summary)
     if warning:
@@ -365,25 +371,31 @@ def run(
 def _run_batch(paths: list[str], out_dir: str, *, jobs: int, out_format: str, strict: bool, quiet: bool,
                as_json: bool, plots_dir: Optional[str], run_kwargs: dict[str, Any]) -> None:
     """Run every log, one line (or JSON object) per file, a final summary; exit 0 all ok, 1 some
-    failed, 3 with --strict when outputs were written but input data was lost."""
+    failed, 3 with --strict when outputs were written but input data was lost. A progress bar
+    on stderr when it is a terminal."""
     from .batch import colliding_outputs, run_batch
 
     clash = colliding_outputs(paths, out_dir, out_format)
     if clash:
         raise typer.BadParameter("two inputs would write the same output: " + "; ".join(clash), param_hint="'LOGS'")
+    from .progress import is_terminal, progress_bar
+
     outcomes = []
-    for o in run_batch(paths, out_dir, jobs=jobs, suffix=out_format, plots_dir=plots_dir, **run_kwargs):
-        outcomes.append(o)
-        if as_json:
-            typer.echo(json.dumps(_json_safe({"input": o.input, "ok": o.ok, "outputs": list(o.outputs), "error": o.error,
-                                              "data_lost": o.data_lost, "summary": o.summary})))
-        elif not o.ok:
-            _err(f"attlog: error: {o.input}: {o.error}" if not o.error.startswith(o.input) else f"attlog: error: {o.error}")
-        elif not quiet:
-            s = o.summary or {}
-            lost = " (input data lost: see attlog info)" if o.data_lost else ""
-            typer.echo(f"{o.input}: ok, {s.get('samples', 0)} samples, {s.get('duration_s', 0):.1f} s -> "
-                       f"{', '.join(o.outputs)}{lost}")
+    with progress_bar(is_terminal() and not quiet, total=len(paths), what="files") as bar:
+        for o in run_batch(paths, out_dir, jobs=jobs, suffix=out_format, plots_dir=plots_dir, **run_kwargs):
+            outcomes.append(o)
+            bar.advance(Path(o.input).name)
+            if as_json:
+                bar.out(json.dumps(_json_safe({"input": o.input, "ok": o.ok, "outputs": list(o.outputs), "error": o.error,
+                                               "data_lost": o.data_lost, "summary": o.summary})))
+            elif not o.ok:
+                bar.err(f"attlog: error: {o.input}: {o.error}" if not o.error.startswith(o.input)
+                        else f"attlog: error: {o.error}")
+            elif not quiet:
+                s = o.summary or {}
+                lost = " (input data lost: see attlog info)" if o.data_lost else ""
+                bar.out(f"{o.input}: ok, {s.get('samples', 0)} samples, {s.get('duration_s', 0):.1f} s -> "
+                        f"{', '.join(o.outputs)}{lost}")
     failed = sum(not o.ok for o in outcomes)
     lost = sum(o.data_lost for o in outcomes)
     if not quiet:
