@@ -18,6 +18,8 @@ from typing import Any
 #: Read-report reasons that do not mean lost input (values kept, only flagged).
 _NOT_LOST = {"non-finite values", "banner/noise lines", "comment line"}
 
+#: The one line when Dask is asked for but not installed.
+DASK_MISSING = "--scheduler needs Dask, which is not installed: pip install 'attlog[dask]'"
 #: Seconds to wait for a Dask scheduler to answer.
 DASK_CONNECT_TIMEOUT_S = 10
 
@@ -167,7 +169,7 @@ def _run_dask(tasks: list[tuple[str, str]], scheduler: str, plots_dir: str | Non
     try:
         from distributed import Client, as_completed
     except ImportError:
-        raise AttlogError("--scheduler needs Dask: pip install 'attlog[dask]'") from None
+        raise AttlogError(DASK_MISSING) from None
     kwargs = dict(run_kwargs)
     if kwargs.get("truth_path") is not None:
         kwargs["truth_path"] = _absolute(kwargs["truth_path"])

@@ -232,6 +232,7 @@ def run(
     from_list: Annotated[Optional[str], typer.Option("--from-list", help="Batch: read the input paths, one per line, from this file ('-' for stdin).")] = None,
     out_format: Annotated[str, typer.Option("--out-format", help="Batch: suffix of each output, .csv, .csv.gz, .parquet or .mcap.")] = ".csv",
     strict: Annotated[bool, typer.Option("--strict", help="Batch: exit 3 when outputs were written but input data was lost (damaged frames, skipped rows).")] = False,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Batch: run the files on the dask.distributed cluster at this address (tcp://host:8786) instead of local processes; needs attlog[dask], and workers with attlog and the same paths (docs/batch.md).")] = None,
     quiet: Annotated[bool, typer.Option("-q", "--quiet", help="Print errors only.")] = False,
     plots: Annotated[Optional[Path], typer.Option("--plots", help="Directory for the Fig. 5/6-style plots (default: beside the output).")] = None,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Write no figures.")] = False,
@@ -268,8 +269,14 @@ def run(
     if not paths:
         raise typer.BadParameter("give at least one log (or --from-list)", param_hint="'LOGS'")
     batch = len(paths) > 1 or from_list is not None or (output is not None and output.endswith(("/", os.sep)))
-    if not batch and (jobs != 1 or strict):
-        raise typer.BadParameter("-j and --strict are for batches of logs", param_hint="'-j/--strict'")
+    if not batch and (jobs != 1 or strict or scheduler is not None):
+        raise typer.BadParameter("-j, --strict and --scheduler are for batches of logs (-o OUTDIR/)",
+                                 param_hint="'-j/--strict/--scheduler'")
+    if scheduler is not None and jobs != 1:
+        raise typer.BadParameter("the cluster decides how many files run at once: give -j or --scheduler",
+                                 param_hint="'-j/--scheduler'")
+    if scheduler is not None and not scheduler.strip():
+        raise typer.BadParameter("empty address", param_hint="'--scheduler'")
     log = paths[0]
     if batch and "-" in paths:
         raise typer.BadParameter("'-' (stdin) cannot be part of a batch", param_hint="'LOGS'")
@@ -334,7 +341,7 @@ def run(
                    plots_dir=None if no_plots or plots is None else str(plots),
                    run_kwargs=dict(config=cfg, plot_format=plot_format, truth_path=truth, smooth=smooth,
                                    calibration=calib, read_options=read_options, include_raw=include_raw,
-                                   world=world, tune=tune, columns=columns_sel))
+                                   world=world, tune=tune, columns=columns_sel), scheduler=scheduler)
         return
     plots_dir: Optional[str] = None
     if not no_plots:
@@ -368,11 +375,28 @@ def run(
         _print_summary(summary, to_stderr=(out == "-"))
 
 
+def _quiet_dask_logging() -> None:
+    """Check that Dask is installed (one line otherwise) and keep its client's INFO and WARNING
+    chatter (connections, cancelled tasks) off stderr."""
+    import logging
+
+    from .batch import DASK_MISSING
+    from .errors import AttlogError
+
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise AttlogError(DASK_MISSING) from None
+    for name in ("distributed", "tornado"):
+        logging.getLogger(name).setLevel(logging.ERROR)
+
+
 def _run_batch(paths: list[str], out_dir: str, *, jobs: int, out_format: str, strict: bool, quiet: bool,
-               as_json: bool, plots_dir: Optional[str], run_kwargs: dict[str, Any]) -> None:
-    """Run every log, one line (or JSON object) per file, a final summary; exit 0 all ok, 1 some
-    failed, 3 with --strict when outputs were written but input data was lost. A progress bar
-    on stderr when it is a terminal."""
+               as_json: bool, plots_dir: Optional[str], run_kwargs: dict[str, Any],
+               scheduler: Optional[str] = None) -> None:
+    """Run every log (local processes, or the Dask cluster at scheduler), one line (or JSON
+    object) per file, a final summary; exit 0 all ok, 1 some failed, 3 with --strict when
+    outputs were written but input data was lost. A progress bar on stderr when it is a terminal."""
     from .batch import colliding_outputs, run_batch
 
     clash = colliding_outputs(paths, out_dir, out_format)
@@ -380,9 +404,12 @@ def _run_batch(paths: list[str], out_dir: str, *, jobs: int, out_format: str, st
         raise typer.BadParameter("two inputs would write the same output: " + "; ".join(clash), param_hint="'LOGS'")
     from .progress import is_terminal, progress_bar
 
+    if scheduler is not None:
+        _quiet_dask_logging()
     outcomes = []
     with progress_bar(is_terminal() and not quiet, total=len(paths), what="files") as bar:
-        for o in run_batch(paths, out_dir, jobs=jobs, suffix=out_format, plots_dir=plots_dir, **run_kwargs):
+        for o in run_batch(paths, out_dir, jobs=jobs, suffix=out_format, plots_dir=plots_dir, scheduler=scheduler,
+                           **run_kwargs):
             outcomes.append(o)
             bar.advance(Path(o.input).name)
             if as_json:
