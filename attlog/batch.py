@@ -156,6 +156,19 @@ def _kill_workers(pool: Any) -> None:
         proc.join(timeout=5)
 
 
+def check_scheduler_address(address: str) -> str:
+    """The normalised address of a Dask scheduler ("host:8786" → "tcp://host:8786"); ValueError
+    for one that cannot be an address (no port, unknown scheme). Needs Dask (ImportError)."""
+    from distributed.comm.addressing import get_address_host_port, normalize_address
+
+    try:
+        normal = normalize_address(address.strip())
+        get_address_host_port(normal)
+    except ValueError as exc:
+        raise ValueError(f"{address!r} is not a Dask scheduler address like tcp://host:8786: {_first_line(exc)}") from None
+    return normal
+
+
 def _absolute(path: str | None) -> str | None:
     return None if path is None else os.path.abspath(path)
 
@@ -170,6 +183,10 @@ def _run_dask(tasks: list[tuple[str, str]], scheduler: str, plots_dir: str | Non
         from distributed import Client, as_completed
     except ImportError:
         raise AttlogError(DASK_MISSING) from None
+    try:
+        scheduler = check_scheduler_address(scheduler)
+    except ValueError as exc:  # before any Client exists (a failed one hangs on exit)
+        raise AttlogError(str(exc)) from None
     kwargs = dict(run_kwargs)
     if kwargs.get("truth_path") is not None:
         kwargs["truth_path"] = _absolute(kwargs["truth_path"])

@@ -406,6 +406,12 @@ def _run_batch(paths: list[str], out_dir: str, *, jobs: int, out_format: str, st
 
     if scheduler is not None:
         _quiet_dask_logging()
+        from .batch import check_scheduler_address
+
+        try:
+            scheduler = check_scheduler_address(scheduler)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc), param_hint="'--scheduler'") from None
     outcomes = []
     with progress_bar(is_terminal() and not quiet, total=len(paths), what="files") as bar:
         for o in run_batch(paths, out_dir, jobs=jobs, suffix=out_format, plots_dir=plots_dir, scheduler=scheduler,

@@ -100,3 +100,11 @@ def test_without_dask_one_line(logs, monkeypatch):
 def test_scheduler_usage_errors(logs, args):
     res = _invoke(*args)
     assert res.exit_code == 2 and res.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("address", ["sched-host", "http://127.0.0.1:8786"])
+def test_malformed_address_is_a_usage_error(logs, address):
+    pytest.importorskip("distributed")
+    res = _invoke("logs/a.csv", "-o", "out/", "--scheduler", address)
+    assert res.exit_code == 2 and res.stderr.count("\n") == 1
+    assert "is not a Dask scheduler address like tcp://host:8786" in res.stderr
