@@ -97,14 +97,21 @@ def run_batch(paths: Sequence[str], out_dir: str | Path, *, jobs: int = 1, suffi
         return
     if jobs <= 1 or len(tasks) <= 1:
         for p, out in tasks:
-            yield run_file(p, out, plots_dir, run_kwargs)
+            try:
+                outcome = run_file(p, out, plots_dir, run_kwargs)
+            except Exception as exc:  # noqa: BLE001 - as in a worker: one broken file never stops the batch
+                if os.environ.get("ATTLOG_DEBUG"):
+                    raise
+                outcome = _failed(p, exc, "internal error")
+            yield outcome
         return
     yield from _run_pool(tasks, min(jobs, len(tasks), os.cpu_count() or 1), plots_dir, run_kwargs)
 
 
-def _failed(log_path: str, exc: BaseException) -> FileOutcome:
-    """A job that raised instead of returning an outcome (a worker died, could not import attlog...)."""
-    return FileOutcome(log_path, False, error=f"worker failed: {type(exc).__name__}: {_first_line(exc)}")
+def _failed(log_path: str, exc: BaseException, what: str = "worker failed") -> FileOutcome:
+    """A job that raised instead of returning an outcome (a worker died or could not import
+    attlog, an internal error): a failed file like any other."""
+    return FileOutcome(log_path, False, error=f"{what}: {type(exc).__name__}: {_first_line(exc)}")
 
 
 def _remove_partial_outputs(tasks: Sequence[tuple[str, str]], plots_dir: str | None, plot_format: str) -> None:

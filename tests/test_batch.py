@@ -61,3 +61,23 @@ def test_from_list_and_usage_errors(logs, tmp_path):
     assert runner.invoke(app, ["run", str(logs / "a.csv"), "-j", "2"]).exit_code == 2
     clash = runner.invoke(app, ["run", str(logs / "a.csv"), str(logs / "a.csv"), "-o", str(tmp_path / "c") + "/"])
     assert clash.exit_code == 2
+
+
+def test_an_unexpected_error_fails_that_file_only(logs, tmp_path, monkeypatch):
+    import attlog.pipeline as pipeline
+
+    real, calls = pipeline.estimate, []
+
+    def estimate(log, *a, **k):  # the second file hits a bug
+        calls.append(log)
+        if len(calls) == 2:
+            raise RuntimeError("boom")
+        return real(log, *a, **k)
+
+    monkeypatch.setattr(pipeline, "estimate", estimate)
+    monkeypatch.delenv("ATTLOG_DEBUG", raising=False)
+    res = CliRunner().invoke(app, ["run", str(logs / "a.csv"), str(logs / "b.csv"), "-o", str(tmp_path) + "/"])
+    assert res.exit_code == 1
+    assert f"attlog: error: {logs / 'b.csv'}: internal error: RuntimeError: boom" in res.stderr
+    assert "1 of 2 files ok, 1 failed" in res.stderr
+    assert [p.name for p in tmp_path.iterdir()] == ["a.attlog.csv"]
