@@ -40,12 +40,15 @@ def test_no_progress_when_stderr_is_not_a_terminal(logs, tmp_path):
         assert "\x1b" not in text and "\r" not in text
 
 
-def test_rich_is_not_imported_without_a_terminal(logs, tmp_path):
+def test_rich_and_dask_are_not_imported_without_need(logs, tmp_path):
     code = ("import sys\nfrom typer.testing import CliRunner\nfrom attlog.cli import app\n"
             f"r = CliRunner().invoke(app, ['run', {str(logs / 'a.csv')!r}, '-o', {str(tmp_path / 'a.csv')!r}, '--no-plots'])\n"
-            "assert r.exit_code == 0, r.output\nprint('rich.progress' in sys.modules)\n")
+            "assert r.exit_code == 0, r.output\n"
+            f"r = CliRunner().invoke(app, ['run', {str(logs / 'a.csv')!r}, {str(logs / 'b.csv')!r}, '-o', {str(tmp_path)!r} + '/'])\n"
+            "assert r.exit_code == 0, r.output\n"
+            "print([m for m in ('rich.progress', 'distributed', 'dask') if m in sys.modules])\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "[]"
 
 
 def _run_on_pty(args, env_extra=None):
