@@ -33,7 +33,7 @@ def kernel_runner(imu, mag):
     exactly as run_ekf prepares them (default settings)."""
     from attlog.estimation import _ekf_kernel as kern
     from attlog.estimation.config import EkfConfig
-    from attlog.estimation.ekf import kernel_inputs
+    from attlog.estimation.ekf import initial_lowpass_state, kernel_inputs
     from attlog.estimation.initialisation import initialise
 
     n = len(imu)
@@ -46,7 +46,7 @@ def kernel_runner(imu, mag):
     def run() -> None:
         x, P = init.x0.copy(), init.P0.copy()
         kern.ekf_loop(imu.t, imu.omega_b, imu.f_b, k.meas_q, k.m_dir, k.code, x, P,
-                      np.array([-np.inf, np.inf, np.inf]), np.r_[np.full(10, np.nan), init.x0[4:10]], k.params, cfg.online_calibration, k.decoupled,
+                      np.array([-np.inf, np.inf, np.inf]), initial_lowpass_state(init.x0), k.params, cfg.online_calibration, k.decoupled,
                       k.world_axes, k.m_ref_h, *outs)
 
     return run

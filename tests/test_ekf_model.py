@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from attlog.estimation import _ekf_kernel as kern
+from attlog.estimation.ekf import initial_lowpass_state
 from attlog.estimation.ekf_model import norm_observation, transition_matrix
 from attlog.estimation.quaternion import quat_normalize
 
@@ -108,7 +109,7 @@ def test_kernel_step_matches_reference(with_meas):
         nan3 = np.full((1, 3), np.nan)
         f = np.array([[0.0, 0.0, -9.8]])
         t_prev = kern.ekf_loop(t[1:], om[1:], f, mq[1:], nan3, code[1:], xk, Pk, np.array([0.0, np.inf, np.inf]),
-                               np.r_[np.full(10, np.nan), np.zeros(3), np.ones(3)], params, True,
+                               initial_lowpass_state(x), params, True,
                                False, np.eye(3), np.array([1.0, 0, 0]), *outs,
                                np.empty((0, 10, 10)), np.empty((0, 2)))
         assert t_prev == dt

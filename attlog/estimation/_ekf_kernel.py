@@ -48,11 +48,12 @@ N_PARAMS = 28
 
 # Layout of the low-pass state `lp` carried across calls: the non-turning frame q_s (body → s,
 # never corrected by measurements) [0:4], the long and the quiet low-passed specific force in
-# that frame [4:7], [7:10] (NaN before the first sample), and the gyro bias and scale factors
-# [10:16] the frame is propagated with: the estimate's bias, and its scale factors followed
-# slowly (P_LP_CAL_TAU), so that the tilt measured while turning fast does not feed back at once
-# on the scale factors it corrects.
-N_LP = 16
+# that frame [4:7], [7:10] (NaN before the first sample), the gyro bias [10:13] and reciprocal
+# scale factors [13:16] the frame is propagated with — the estimate's bias, and its scale factors
+# followed slowly (P_LP_CAL_TAU, every 16 steps), so that the tilt measured while turning fast
+# does not feed back at once on the scale factors it corrects — and [16] the steps since they
+# were last followed.
+N_LP = 17
 
 #: The innovation gates apply once every gyro bias is known to 0.2 °/s (1σ): before that a large
 #: innovation more likely means the prediction drifted than that the measurement is wrong.
@@ -70,70 +71,90 @@ MC_MAG_DISTURBED = 16  # the field norm departed from the reference: heading not
 MC_REST = 32  # the body has been at rest for a while: the accelerometer sees gravity alone
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def scalar_update(x: np.ndarray, P: np.ndarray, h: np.ndarray, innov: float, r: float,
                   u: np.ndarray, K: np.ndarray) -> float:
-    """Scalar measurement on the q block (row h, 4 entries), Joseph form
-    P⁺ = (I − K hᵀ) P (I − K hᵀ)ᵀ + r K Kᵀ expanded for rank one; returns the NIS ν²/S.
-    Corrections of the bias and scale states are limited to 3σ per update."""
+    """Scalar measurement on the q block (row h, 4 entries) with the optimal gain K = P h / S,
+    for which the Joseph form P⁺ = (I − K hᵀ) P (I − K hᵀ)ᵀ + r K Kᵀ reduces to P − u uᵀ/S
+    (u = P h, S = hᵀu + r); returns the NIS ν²/S. Corrections of the bias and scale states are
+    limited to 3σ per update (the covariance keeps the optimal gain's)."""
     for i in range(N_STATE):
         u[i] = P[i, 0] * h[0] + P[i, 1] * h[1] + P[i, 2] * h[2] + P[i, 3] * h[3]
-    s0 = u[0] * h[0] + u[1] * h[1] + u[2] * h[2] + u[3] * h[3]
-    S = s0 + r
+    S = u[0] * h[0] + u[1] * h[1] + u[2] * h[2] + u[3] * h[3] + r
+    inv_s = 1.0 / S
     for i in range(N_STATE):
-        K[i] = u[i] / S
+        K[i] = u[i] * inv_s
         dx = K[i] * innov
-        if i >= 4:
-            # a calibration state never jumps by more than 3σ in one update: an innovation that
-            # large means the linearisation failed (e.g. after a long outage), not new information
+        # a calibration state never jumps by more than 3σ in one update: an innovation that
+        # large means the linearisation failed (e.g. after a long outage), not new information
+        if i >= 4 and dx * dx > 9.0 * P[i, i]:
             lim = 3.0 * np.sqrt(max(P[i, i], 0.0))
-            if dx > lim:
-                dx = lim
-            elif dx < -lim:
-                dx = -lim
+            dx = lim if dx > 0.0 else -lim
         x[i] += dx
     for i in range(N_STATE):
+        ki = K[i]
         for j in range(i, N_STATE):
-            v = P[i, j] - K[i] * u[j] - u[i] * K[j] + S * K[i] * K[j]
+            v = P[i, j] - ki * u[j]
             P[i, j] = v
             P[j, i] = v
-    return innov * innov / S
+    return innov * innov * inv_s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndarray, omega: np.ndarray,
                          dt: float, params: np.ndarray, calibrate: bool, T: np.ndarray, B: np.ndarray,
                          omega_m: np.ndarray) -> None:
-    """P⁺ = F P Fᵀ + Q using the structure F = [[A, B_b, B_s], [0, I, 0], [0, 0, I]]; x is the
-    predicted state (its q spans the radial process-noise term). A gyro axis at its saturation
-    level (omega_m, the measured rate) read less than the true rate: the attitude variance about
-    that body axis grows by (½·level·Δt)², the rate it may have missed."""
-    # B holds [∂q/∂b | ∂q/∂s] (4×6)
+    """P⁺ = F P Fᵀ + Q using the structure F = [[A, B_b, B_s], [0, I, 0], [0, 0, I]] with
+    B_s[:, k] = B_b[:, k]·ω_k, so that [B_b B_s]·M = B_b·(M_b + ω ∘ M_s); x is the predicted state
+    (its q spans the radial process-noise term). Scratch: T (4×10), B (4×6). A gyro axis
+    at its saturation level (omega_m, the measured rate) read less than the true rate: the
+    attitude variance about that body axis grows by (½·level·Δt)², the rate it may have missed."""
+    # B[:, 0:3] = ∂q/∂b (∂q/∂s_k = ∂q/∂b_k · ω_k); zero when the calibration is held
+    i7 = -1.0 / x[7] if calibrate else 0.0
+    i8 = -1.0 / x[8] if calibrate else 0.0
+    i9 = -1.0 / x[9] if calibrate else 0.0
+    for i in range(4):
+        B[i, 0] = G[i, 0] * i7
+        B[i, 1] = G[i, 1] * i8
+        B[i, 2] = G[i, 2] * i9
+    # T = F_q P (4×10), column by column with F_q's entries in registers:
+    # F_q P = A P_q + B_b·(P_b + ω ∘ P_s)
+    a00, a01, a02, a03 = A[0, 0], A[0, 1], A[0, 2], A[0, 3]
+    a10, a11, a12, a13 = A[1, 0], A[1, 1], A[1, 2], A[1, 3]
+    a20, a21, a22, a23 = A[2, 0], A[2, 1], A[2, 2], A[2, 3]
+    a30, a31, a32, a33 = A[3, 0], A[3, 1], A[3, 2], A[3, 3]
+    b00, b01, b02 = B[0, 0], B[0, 1], B[0, 2]
+    b10, b11, b12 = B[1, 0], B[1, 1], B[1, 2]
+    b20, b21, b22 = B[2, 0], B[2, 1], B[2, 2]
+    b30, b31, b32 = B[3, 0], B[3, 1], B[3, 2]
+    w0, w1, w2 = omega[0], omega[1], omega[2]
+    for j in range(N_STATE):
+        p0 = P[0, j]
+        p1 = P[1, j]
+        p2 = P[2, j]
+        p3 = P[3, j]
+        y0 = P[4, j] + w0 * P[7, j]
+        y1 = P[5, j] + w1 * P[8, j]
+        y2 = P[6, j] + w2 * P[9, j]
+        T[0, j] = a00 * p0 + a01 * p1 + a02 * p2 + a03 * p3 + b00 * y0 + b01 * y1 + b02 * y2
+        T[1, j] = a10 * p0 + a11 * p1 + a12 * p2 + a13 * p3 + b10 * y0 + b11 * y1 + b12 * y2
+        T[2, j] = a20 * p0 + a21 * p1 + a22 * p2 + a23 * p3 + b20 * y0 + b21 * y1 + b22 * y2
+        T[3, j] = a30 * p0 + a31 * p1 + a32 * p2 + a33 * p3 + b30 * y0 + b31 * y1 + b32 * y2
+    # Z = T_b + ω ∘ T_s (4×3, in B[:, 3:6]); P_qq = T F_qᵀ + Q_qq ; P_q,bs = T[:, 4:]
     for i in range(4):
         for k in range(3):
-            gb = -G[i, k] / x[7 + k]
-            B[i, k] = gb
-            B[i, 3 + k] = gb * omega[k]
-    nb = 6 if calibrate else 0
-    # T = F_q P  (4×10)
-    for i in range(4):
-        for j in range(N_STATE):
-            v = A[i, 0] * P[0, j] + A[i, 1] * P[1, j] + A[i, 2] * P[2, j] + A[i, 3] * P[3, j]
-            for k in range(nb):
-                v += B[i, k] * P[4 + k, j]
-            T[i, j] = v
-    # P_qq = T F_qᵀ + Q_qq ; P_q,bs = T[:, 4:]
-    c0 = params[P_GYRO_PSD] / (dt * x[7] * x[7])
-    c1 = params[P_GYRO_PSD + 1] / (dt * x[8] * x[8])
-    c2 = params[P_GYRO_PSD + 2] / (dt * x[9] * x[9])
+            B[i, 3 + k] = T[i, 4 + k] + omega[k] * T[i, 7 + k]
+    inv_dt = 1.0 / dt
+    c0 = params[P_GYRO_PSD] * inv_dt / (x[7] * x[7])
+    c1 = params[P_GYRO_PSD + 1] * inv_dt / (x[8] * x[8])
+    c2 = params[P_GYRO_PSD + 2] * inv_dt / (x[9] * x[9])
     rw = params[P_NORM_RW]
     for i in range(4):
         for j in range(i, 4):
-            v = T[i, 0] * A[j, 0] + T[i, 1] * A[j, 1] + T[i, 2] * A[j, 2] + T[i, 3] * A[j, 3]
-            for k in range(nb):
-                v += T[i, 4 + k] * B[j, k]
-            v += G[i, 0] * G[j, 0] * c0 + G[i, 1] * G[j, 1] * c1 + G[i, 2] * G[j, 2] * c2
-            v += rw * x[i] * x[j]
+            v = (T[i, 0] * A[j, 0] + T[i, 1] * A[j, 1] + T[i, 2] * A[j, 2] + T[i, 3] * A[j, 3]
+                 + B[i, 3] * B[j, 0] + B[i, 4] * B[j, 1] + B[i, 5] * B[j, 2]
+                 + G[i, 0] * G[j, 0] * c0 + G[i, 1] * G[j, 1] * c1 + G[i, 2] * G[j, 2] * c2
+                 + rw * x[i] * x[j])
             P[i, j] = v
             P[j, i] = v
         for j in range(4, N_STATE):
@@ -143,10 +164,10 @@ def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndar
         for k in range(3):
             P[4 + k, 4 + k] += params[P_BIAS_RW] * dt
             P[7 + k, 7 + k] += params[P_SCALE_RW] * dt
-    qn2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3]
     for a in range(3):
         level = params[P_SAT + a]
         if abs(omega_m[a]) >= level:
+            qn2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3]
             var = (0.5 * level * dt) ** 2 / qn2
             # column a+1 of L(q): the direction of a rotation about body axis a
             if a == 0:
@@ -161,7 +182,7 @@ def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndar
                     P[i, j] += 0.25 * var * hv[i] * hv[j]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def state_sigmas(x: np.ndarray, P: np.ndarray, h: np.ndarray, out: np.ndarray) -> None:
     """1σ of [attitude about body x, y, z (rad), b (3), s (3)] from P: with q_true = q ⊗ [1, δθ/2],
     δθ_i = 2·(L(q) e_i)ᵀ δq / ‖q‖² (h is a 4-element scratch array)."""
@@ -183,7 +204,7 @@ def state_sigmas(x: np.ndarray, P: np.ndarray, h: np.ndarray, out: np.ndarray) -
         out[3 + a] = np.sqrt(max(P[4 + a, 4 + a], 0.0))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def inflate_attitude(P: np.ndarray, basis: np.ndarray, r0: int, r1: int, angle_var: float) -> None:
     """P_qq += ¼·angle_var·Σ_r u_r u_rᵀ over basis rows r0..r1−1 (attitude variance about those axes)."""
     for r in range(r0, r1):
@@ -192,7 +213,7 @@ def inflate_attitude(P: np.ndarray, basis: np.ndarray, r0: int, r1: int, angle_v
                 P[i, j] += 0.25 * angle_var * basis[r, i] * basis[r, j]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rotate_into(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     """out = C(q)·v for a unit quaternion q (body → world)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -201,12 +222,12 @@ def rotate_into(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     out[2] = 2 * (x * z - w * y) * v[0] + 2 * (y * z + w * x) * v[1] + (1 - 2 * (x * x + y * y)) * v[2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lowpass_step(lp: np.ndarray, f: np.ndarray, dq: np.ndarray, a_long: float, a_quiet: float,
                  v: np.ndarray) -> None:
     """One step of the specific-force low-passes in the non-turning frame (docs/ekf.md): q_s ← q_s ⊗ Δq
     (Δq unnormalised is fine; NaN: not turned), then f̄ ← f̄ + α(C(q_s)·f − f̄) for the long and
-    the quiet low-pass; α = 1 (and a NaN state) restarts them at this sample."""
+    the quiet low-pass; α ≥ 1 (and a NaN state) restarts them at this sample."""
     if lp[0] != lp[0]:
         lp[0] = 1.0
         lp[1] = 0.0
@@ -217,11 +238,12 @@ def lowpass_step(lp: np.ndarray, f: np.ndarray, dq: np.ndarray, a_long: float, a
         a1 = lp[0] * dq[1] + lp[1] * dq[0] + lp[2] * dq[3] - lp[3] * dq[2]
         a2 = lp[0] * dq[2] - lp[1] * dq[3] + lp[2] * dq[0] + lp[3] * dq[1]
         a3 = lp[0] * dq[3] + lp[1] * dq[2] - lp[2] * dq[1] + lp[3] * dq[0]
-        nq = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3)
-        lp[0] = a0 / nq
-        lp[1] = a1 / nq
-        lp[2] = a2 / nq
-        lp[3] = a3 / nq
+        # back to unit norm to first order (the step's norm differs from 1 by (|ω|Δt/2)²)
+        nq = 1.5 - 0.5 * (a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3)
+        lp[0] = a0 * nq
+        lp[1] = a1 * nq
+        lp[2] = a2 * nq
+        lp[3] = a3 * nq
     if not (np.isfinite(f[0]) and np.isfinite(f[1]) and np.isfinite(f[2])):
         return
     rotate_into(lp[0:4], f, v)
@@ -233,7 +255,7 @@ def lowpass_step(lp: np.ndarray, f: np.ndarray, dq: np.ndarray, a_long: float, a
         lp[7 + i] = v[i] if a_quiet >= 1.0 else lp[7 + i] + a_quiet * (v[i] - lp[7 + i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lowpassed_gravity(lp: np.ndarray, off: int, g_b: np.ndarray) -> float:
     """The body gravity direction g_b = −C(q_s)ᵀ f̄/‖f̄‖ from the low-pass at lp[off:off+3]
     (4: long, 7: quiet); returns ‖f̄‖ (0 when undefined)."""
@@ -249,53 +271,48 @@ def lowpassed_gravity(lp: np.ndarray, off: int, g_b: np.ndarray) -> float:
     return nf
 
 
-@njit(cache=True)
-def apply_world_rotation(rx: float, ry: float, rz: float, q: np.ndarray, out: np.ndarray) -> None:
-    """out = exp([0, r]/2) ⊗ q: q turned by the world-frame rotation vector r (rad)."""
-    a = np.sqrt(rx * rx + ry * ry + rz * rz)
-    if a < 1e-12:
-        for i in range(4):
-            out[i] = q[i]
-        return
-    s = np.sin(0.5 * a) / a
-    p0 = np.cos(0.5 * a)
-    p1 = s * rx
-    p2 = s * ry
-    p3 = s * rz
+@njit(cache=True, error_model="numpy")
+def turn_by(p0: float, p1: float, p2: float, p3: float, q: np.ndarray, out: np.ndarray) -> None:
+    """out = p ⊗ q for an unnormalised rotation quaternion p = (p0, p1, p2, p3) (normalised here)."""
+    n = 1.0 / np.sqrt(p0 * p0 + p1 * p1 + p2 * p2 + p3 * p3)
+    p0 *= n
+    p1 *= n
+    p2 *= n
+    p3 *= n
     out[0] = p0 * q[0] - p1 * q[1] - p2 * q[2] - p3 * q[3]
     out[1] = p0 * q[1] + p1 * q[0] + p2 * q[3] - p3 * q[2]
     out[2] = p0 * q[2] - p1 * q[3] + p2 * q[0] + p3 * q[1]
     out[3] = p0 * q[3] + p1 * q[2] - p2 * q[1] + p3 * q[0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_tilt: bool, use_heading: bool,
-                          E: np.ndarray, m_ref_h: np.ndarray, dip_ref: float, dip_tol: float,
+                          E: np.ndarray, m_ref_h: np.ndarray, up_lo: float, up_hi: float,
                           v: np.ndarray, tmp: np.ndarray, z: np.ndarray) -> int:
-    """Tilt/heading-decoupled accel+mag quaternion (docs/ekf.md): z = exp(δθ_h) ⊗ exp(δθ_t) ⊗ q̂, with
-    δθ_t the world rotation taking the measured gravity direction C(q̂)·g_b onto the vertical e₃ and
-    δθ_h the rotation about e₃ taking the horizontal part of the field seen with the predicted
-    attitude, C(q̂)·m_b, onto the reference's. The magnetometer can only turn the estimate about the vertical; the accelerometer
-    only tilts it. Returns False when the heading is undefined (field along the vertical)."""
+    """Tilt/heading-decoupled accel+mag quaternion (docs/ekf.md): z = q_h ⊗ q_t ⊗ q̂, with q_t the
+    shortest world rotation taking the measured gravity direction d = C(q̂)·g_b onto the vertical
+    e₃, [1 + d·e₃, d × e₃] normalised, and q_h the rotation about e₃ taking the horizontal part h
+    of the field seen with the predicted attitude, C(q̂)·m_b, onto the reference's m_h,
+    [‖h‖ + h·m_h, h × m_h] normalised (no trigonometry). The magnetometer can only turn the
+    estimate about the vertical; the accelerometer only tilts it. The field's dip is off when
+    its vertical component sin(dip) = C(q̂)·m_b · e₃ lies outside [up_lo, up_hi]. Returns
+    HEADING_OK, HEADING_DIP_OFF or HEADING_UNDEFINED (field along the vertical)."""
     for i in range(4):
         z[i] = qn[i]
     if use_tilt:
         rotate_into(qn, g_b, v)
-        # axis d × e3, angle atan2(|d × e3|, d·e3)
         ax = v[1] * E[2, 2] - v[2] * E[2, 1]
         ay = v[2] * E[2, 0] - v[0] * E[2, 2]
         az = v[0] * E[2, 1] - v[1] * E[2, 0]
-        sn = np.sqrt(ax * ax + ay * ay + az * az)
         cs = v[0] * E[2, 0] + v[1] * E[2, 1] + v[2] * E[2, 2]
-        if sn > 1e-15:
-            k = np.arctan2(sn, cs) / sn
+        if ax * ax + ay * ay + az * az > 1e-30 and cs > -1.0 + 1e-12:
             for i in range(4):
                 tmp[i] = z[i]
-            apply_world_rotation(ax * k, ay * k, az * k, tmp, z)
+            turn_by(1.0 + cs, ax, ay, az, tmp, z)
     if use_heading:
         rotate_into(qn, m_b, v)  # the predicted tilt, so that accelerometer errors stay out of heading
         up = v[0] * E[2, 0] + v[1] * E[2, 1] + v[2] * E[2, 2]
-        if abs(np.arcsin(min(1.0, max(-1.0, up))) - dip_ref) > dip_tol:
+        if up < up_lo or up > up_hi:
             return HEADING_DIP_OFF
         hx = v[0] - up * E[2, 0]
         hy = v[1] - up * E[2, 1]
@@ -303,19 +320,21 @@ def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_
         hn = np.sqrt(hx * hx + hy * hy + hz * hz)
         if hn < 1e-6:
             return HEADING_UNDEFINED
-        # signed angle about e3 from h to m_ref_h
-        cx = hy * m_ref_h[2] - hz * m_ref_h[1]
-        cy = hz * m_ref_h[0] - hx * m_ref_h[2]
-        cz = hx * m_ref_h[1] - hy * m_ref_h[0]
-        psi = np.arctan2(cx * E[2, 0] + cy * E[2, 1] + cz * E[2, 2],
-                         hx * m_ref_h[0] + hy * m_ref_h[1] + hz * m_ref_h[2])
+        # (h × m_h) is along e₃; its component and h·m_h give the half-angle quaternion
+        cz = (hy * m_ref_h[2] - hz * m_ref_h[1]) * E[2, 0] + (hz * m_ref_h[0] - hx * m_ref_h[2]) * E[2, 1] \
+            + (hx * m_ref_h[1] - hy * m_ref_h[0]) * E[2, 2]
+        dot = hx * m_ref_h[0] + hy * m_ref_h[1] + hz * m_ref_h[2]
+        w = hn + dot
+        if w < 1e-12 * hn:  # h opposite to m_h: half a turn about e₃
+            w = 0.0
+            cz = hn
         for i in range(4):
             tmp[i] = z[i]
-        apply_world_rotation(psi * E[2, 0], psi * E[2, 1], psi * E[2, 2], tmp, z)
+        turn_by(w, cz * E[2, 0], cz * E[2, 1], cz * E[2, 2], tmp, z)
     return HEADING_OK
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.ndarray, m_dir: np.ndarray,
              meas_code: np.ndarray, x: np.ndarray, P: np.ndarray, clock: np.ndarray, lp: np.ndarray,
              params: np.ndarray, calibrate: bool, decoupled: bool, E: np.ndarray, m_ref_h: np.ndarray,
@@ -365,8 +384,12 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
     rvar[2] = params[P_HEADING] / 4.0
     rvar[3] = params[P_MEAS_NORM]
     max_dt = params[P_MAX_DT]
-    tau = params[P_LP_TAU]
-    tau_quiet = params[P_LP_QUIET]
+    inv_tau = 1.0 / params[P_LP_TAU] if params[P_LP_TAU] > 0.0 else np.inf
+    inv_tau_quiet = 1.0 / params[P_LP_QUIET] if params[P_LP_QUIET] > 0.0 else np.inf
+    # the dip check on sin(dip) (monotonic on ±90°): no arcsin per sample
+    up_lo = np.sin(max(params[P_DIP_REF] - params[P_DIP_TOL], -0.5 * np.pi)) if params[P_DIP_TOL] < np.pi else -2.0
+    up_hi = np.sin(min(params[P_DIP_REF] + params[P_DIP_TOL], 0.5 * np.pi)) if params[P_DIP_TOL] < np.pi else 2.0
+    inv_cal = 1.0 / params[P_LP_CAL_TAU] if params[P_LP_CAL_TAU] > 0.0 else np.inf
     gate2 = params[P_GATE] ** 2
     grav = params[P_GRAVITY]
     tilt_gate = params[P_TILT_GATE]
@@ -415,15 +438,20 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                         flags |= FLAG_SATURATED
         if finite:
             if dt_used > 0.0:
-                # first-order step of the rate with the initial calibration (normalised in lowpass_step)
+                # first-order step of the rate with the frame's calibration (normalised in lowpass_step)
                 dq[0] = 1.0
                 for a in range(3):
-                    dq[1 + a] = 0.5 * dt_used * (omega_m[k, a] - lp[10 + a]) / lp[13 + a]
-                lowpass_step(lp, f_m[k], dq, dt_used / (tau + dt_used), dt_used / (tau_quiet + dt_used), v3)
-                beta = dt_used / (params[P_LP_CAL_TAU] + dt_used)
+                    dq[1 + a] = 0.5 * dt_used * (omega_m[k, a] - lp[10 + a]) * lp[13 + a]
+                lowpass_step(lp, f_m[k], dq, dt_used * inv_tau, dt_used * inv_tau_quiet, v3)
                 for a in range(3):
                     lp[10 + a] = x[4 + a]
-                    lp[13 + a] += beta * (x[7 + a] - lp[13 + a])
+                lp[16] += 1.0
+                if lp[16] >= 16.0:
+                    # the lagged scale factors (kept as 1/s), followed every 16 steps
+                    beta = min(1.0, 16.0 * dt_used * inv_cal)
+                    for a in range(3):
+                        lp[13 + a] += beta * (1.0 / x[7 + a] - lp[13 + a])
+                    lp[16] = 0.0
             elif gap_var > 0.0:
                 lowpass_step(lp, f_m[k], no_turn, 1.0, 1.0, v3)
             else:
@@ -461,7 +489,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                 qn[i] = x[i] / qnorm
             if decoupled:
                 status = decoupled_measurement(qn, g_b, m_dir[k], tilt_ok, head_ok, E, m_ref_h,
-                                               params[P_DIP_REF], params[P_DIP_TOL], v3, tmp, z)
+                                               up_lo, up_hi, v3, tmp, z)
                 if head_ok and status == HEADING_DIP_OFF:
                     flags |= FLAG_MAG_DISTURBED
                 use_row[0] = tilt_ok

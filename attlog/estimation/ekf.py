@@ -200,6 +200,16 @@ def kernel_inputs(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig, in
     return KernelInputs(meas, meas_q, m_dir, code, params, E, m_ref_h, rate, decoupled)
 
 
+def initial_lowpass_state(x0: np.ndarray) -> np.ndarray:
+    """The kernel's accelerometer low-pass state before the first sample (_ekf_kernel.N_LP):
+    empty filters, the frame's calibration from the initial state."""
+    lp = np.full(kern.N_LP, np.nan)
+    lp[10:13] = x0[4:7]
+    lp[13:16] = 1.0 / x0[7:10]
+    lp[16] = 0.0
+    return lp
+
+
 def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None,
             init: EkfInit | None = None, *, store_covariance: bool = False,
             chunk_size: int | None = None) -> EkfRun:
@@ -228,8 +238,7 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     out_P = covariance_storage(n) if store_covariance else np.empty((0, 10, 10))
     out_prop = np.empty((n if store_covariance else 0, 2))
     clock = np.array([-np.inf, np.inf, np.inf])
-    lp = np.full(kern.N_LP, np.nan)
-    lp[10:16] = x[4:10]
+    lp = initial_lowpass_state(x)
     step = n if not chunk_size else int(chunk_size)
     for a in range(0, n, step):  # the kernel carries x, P and clock from one chunk to the next
         b = min(n, a + step)

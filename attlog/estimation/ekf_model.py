@@ -16,18 +16,19 @@ from numba import njit
 N_STATE = 10
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def step_quaternion(w0: float, w1: float, w2: float, dt: float, dq: np.ndarray, jac: np.ndarray) -> None:
     """Exact step dq = [cos(|ω|Δt/2), sin(|ω|Δt/2)·ω/|ω|] (paper eq. 2) and J = ∂dq/∂ω (4×3)."""
     a2 = w0 * w0 + w1 * w1 + w2 * w2
-    a = np.sqrt(a2)
-    th = 0.5 * a * dt
-    if th < 1e-4:
-        th2 = th * th
-        k = 0.5 * dt * (1.0 - th2 / 6.0)
-        c = dt * dt * dt * (-1.0 / 24.0 + th2 / 240.0)
-        cos_th = 1.0 - 0.5 * th2
+    th2 = 0.25 * a2 * dt * dt  # (|ω|Δt/2)²
+    if th2 < 2.5e-3:
+        # |ω|Δt/2 < 0.05: Taylor series to the 8th order (truncation < 1e-15), no sqrt or trig
+        cos_th = 1.0 - th2 * (0.5 - th2 * (1.0 / 24.0 - th2 * (1.0 / 720.0 - th2 / 40320.0)))
+        k = 0.5 * dt * (1.0 - th2 * (1.0 / 6.0 - th2 * (1.0 / 120.0 - th2 * (1.0 / 5040.0 - th2 / 362880.0))))
+        c = 0.125 * dt * dt * dt * (-1.0 / 3.0 + th2 * (1.0 / 30.0 - th2 * (1.0 / 840.0 - th2 / 45360.0)))
     else:
+        a = np.sqrt(a2)
+        th = 0.5 * a * dt
         sin_th = np.sin(th)
         cos_th = np.cos(th)
         k = sin_th / a
@@ -51,7 +52,7 @@ def step_quaternion(w0: float, w1: float, w2: float, dt: float, dq: np.ndarray, 
     jac[3, 2] = k + c * w2 * w2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def quat_mul_into(p: np.ndarray, q: np.ndarray, out: np.ndarray) -> None:
     """Hamilton product out = p ⊗ q (out must not alias p or q)."""
     out[0] = p[0] * q[0] - p[1] * q[1] - p[2] * q[2] - p[3] * q[3]
@@ -60,7 +61,7 @@ def quat_mul_into(p: np.ndarray, q: np.ndarray, out: np.ndarray) -> None:
     out[3] = p[0] * q[3] + p[1] * q[2] - p[2] * q[1] + p[3] * q[0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def left_matrix_times(q: np.ndarray, m: np.ndarray, out: np.ndarray) -> None:
     """out (4×3) = L(q)·m for m (4×3), where q ⊗ p = L(q)·p."""
     for j in range(3):
@@ -70,7 +71,7 @@ def left_matrix_times(q: np.ndarray, m: np.ndarray, out: np.ndarray) -> None:
         out[3, j] = q[3] * m[0, j] - q[2] * m[1, j] + q[1] * m[2, j] + q[0] * m[3, j]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def right_matrix(p: np.ndarray, out: np.ndarray) -> None:
     """out (4×4) = R(p) with q ⊗ p = R(p)·q: the Jacobian ∂(q ⊗ dq)/∂q."""
     out[0, 0] = p[0]
@@ -91,7 +92,7 @@ def right_matrix(p: np.ndarray, out: np.ndarray) -> None:
     out[3, 3] = p[0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def predict_blocks(
     x: np.ndarray, omega_m: np.ndarray, dt: float, x_new: np.ndarray,
     A: np.ndarray, G: np.ndarray, omega: np.ndarray, dq: np.ndarray, jac: np.ndarray,
@@ -146,7 +147,7 @@ def process_noise(x: np.ndarray, omega_m: np.ndarray, dt: float, gyro_psd: np.nd
     return Q
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def norm_observation(x: np.ndarray, h: np.ndarray) -> float:
     """Norm pseudo-observation (paper eq. 3): returns e = 1 − ‖q‖ and writes H = ∂‖q‖/∂q = qᵀ/‖q‖ into h (4)."""
     n = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
@@ -155,7 +156,7 @@ def norm_observation(x: np.ndarray, h: np.ndarray) -> float:
     return 1.0 - n
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def measurement_basis(z: np.ndarray, E: np.ndarray, basis: np.ndarray) -> None:
     """Orthonormal basis (rows) of the quaternion measurement z = q (H = [I₄ 0 0]) for the world
     axes e_i = rows of E (e₃ vertical; NED: E = I gives N, E, D): rows 0–2 are [0, e_i] ⊗ z, the
