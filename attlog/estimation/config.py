@@ -32,6 +32,9 @@ class EkfConfig:
     bandwidth when the body is not accelerating. The gate tests the low-passed norm.
     tilt_dynamic_factor: the tilt measurement's σ grows by this times |‖f̄‖ − g|/g (rad), the
     part of the inertial acceleration the low-pass did not remove.
+    max_update_hz: accel+mag updates happen at most this often (the last magnetometer sample of
+    each 1/max_update_hz interval); the measurement noise densities keep the information per
+    second the same; inf = at every magnetometer sample (paper).
     Measurement model: "quaternion" (paper: the Wahba quaternion as a whole) or "decoupled"
     (tilt from the accelerometer, heading from the magnetometer about the vertical only).
     Innovation gates: a tilt / heading correction larger than tilt_gate_deg / heading_gate_deg
@@ -70,6 +73,7 @@ class EkfConfig:
     still_window_s: float = 0.5
     still_min_s: float = 1.0
     measurement_model: str = "decoupled"
+    max_update_hz: float = 50.0
     accel_lowpass_s: float = 5.0
     accel_lowpass_quiet_s: float = 0.1
     tilt_dynamic_factor: float = 1.0
@@ -110,7 +114,7 @@ class EkfConfig:
                              "quaternion model measures from the raw sample): set it to 0")
         if self.wahba_method not in ACCEL_MAG_METHODS:
             raise ValueError(f"wahba_method must be triad, improved or davenport, got {self.wahba_method!r}")
-        positive = ("tilt_noise_deg_rthz", "heading_noise_deg_rthz", "accel_gate_mps2", "gravity_mps2",
+        positive = ("max_update_hz", "tilt_noise_deg_rthz", "heading_noise_deg_rthz", "accel_gate_mps2", "gravity_mps2",
                     "init_tilt_sigma_deg", "init_heading_sigma_deg", "init_bias_sigma_dps",
                     "no_still_bias_sigma_dps", "init_scale_sigma", "norm_obs_sigma", "meas_norm_sigma",
                     "max_dt_factor", "still_window_s")

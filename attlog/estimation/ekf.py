@@ -9,7 +9,7 @@ from ..types import EkfResult, ImuSamples, MagSamples
 from . import _ekf_kernel as kern
 from .config import EkfConfig
 from .initialisation import EkfInit, initialise
-from .measurements import AccelMagMeasurements, accel_mag_measurements
+from .measurements import AccelMagMeasurements, accel_mag_measurements, update_instants
 from .quaternion import quat_positive
 
 
@@ -112,20 +112,23 @@ def rest_mask(imu: ImuSamples, bias: np.ndarray, gravity: float, *, window_s: fl
     return (bad[stop] - bad[start] == 0) & long_enough
 
 
-def measurement_inputs(n: int, meas: AccelMagMeasurements | None, decoupled: bool,
-                       rest: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def measurement_inputs(t_imu: np.ndarray, meas: AccelMagMeasurements | None, decoupled: bool,
+                       rest: np.ndarray | None = None,
+                       max_update_hz: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-IMU-sample kernel inputs (Wahba quaternion, body field direction, MC_* code); the
     last magnetometer sample wins where several fall in one IMU interval; `rest` marks the IMU
     samples at rest (MC_REST). Decoupled model: every magnetometer sample is a tilt instant (the
     kernel measures the tilt from its low-passed specific force) and, with a usable field, a
     heading one; without a magnetometer every IMU sample is a tilt instant. Paper model: the
-    Wahba quaternion, where it could be formed."""
+    Wahba quaternion, where it could be formed. At most max_update_hz instants are kept
+    (measurements.update_instants)."""
+    n = t_imu.shape[0]
     q = np.full((n, 4), np.nan)
     m = np.full((n, 3), np.nan)
     code = np.zeros(n, dtype=np.int8)
     if meas is None:
         if decoupled:
-            code[:] = kern.MC_TILT
+            code[:] = np.where(update_instants(t_imu, max_update_hz), kern.MC_TILT, 0)
         if rest is not None:
             code |= np.where(rest, kern.MC_REST, 0).astype(np.int8)
         return q, m, code
@@ -134,12 +137,14 @@ def measurement_inputs(n: int, meas: AccelMagMeasurements | None, decoupled: boo
     c |= np.where(valid & ~meas.mag_disturbed, kern.MC_HEADING, 0)
     c |= np.where(~valid, kern.MC_INVALID, 0)
     c |= np.where(meas.mag_disturbed, kern.MC_MAG_DISTURBED, 0)
-    k = meas.imu_index  # fancy assignment keeps the last of repeated indices
+    keep = update_instants(meas.t, max_update_hz)
+    k = meas.imu_index[keep]  # fancy assignment keeps the last of repeated indices
+    c = c[keep]
     if rest is not None:
         c |= np.where(rest[k], kern.MC_REST, 0)
     code[k] = c
-    q[k] = meas.q_nb
-    m[k] = meas.m_dir_b
+    q[k] = meas.q_nb[keep]
+    m[k] = meas.m_dir_b[keep]
     return q, m, code
 
 
@@ -177,16 +182,16 @@ def kernel_inputs(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig, in
     n = len(imu)
     meas = None
     decoupled = config.measurement_model == "decoupled"
-    rate = 1.0 / nominal_step(imu.t) if decoupled else 0.0  # no magnetometer: tilt at every sample
     if mag is not None and len(mag) >= 1 and init.m_ref is not None:
         meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=config.gravity_mps2,
                                       gate=config.accel_gate_mps2, method=config.wahba_method,
                                       field_norm=init.field_norm, field_norm_tol=config.field_norm_tol)
-        # the rate of updates the filter actually gets: one per IMU interval holding a sample
-        span = imu.t[-1] - imu.t[0]
-        rate = np.unique(meas.imu_index).size / span if span > 0 else 1.0
     rest = rest_mask(imu, init.x0[4:7], config.gravity_mps2)
-    meas_q, m_dir, code = measurement_inputs(n, meas, decoupled, rest)
+    meas_q, m_dir, code = measurement_inputs(imu.t, meas, decoupled, rest, config.max_update_hz)
+    # the rate of updates the filter actually gets: the IMU samples holding a measurement instant
+    span = imu.t[-1] - imu.t[0]
+    instants = np.count_nonzero(code & (kern.MC_TILT | kern.MC_HEADING | kern.MC_INVALID))
+    rate = instants / span if span > 0 else 1.0
     params = kernel_params(config, nominal_step(imu.t), max(rate, 1e-9))
     params[kern.P_SAT : kern.P_SAT + 3] = saturation_levels(imu.omega_b)
     E = init.world_axes

@@ -11,6 +11,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "paper": {
         "measurement_model": "quaternion",
+        "max_update_hz": float("inf"),
         "tilt_noise_deg_rthz": 0.5,
         "heading_noise_deg_rthz": 2.0,
         "wahba_method": "improved",

@@ -143,7 +143,8 @@ def applied_rows(run: EkfRun, config: EkfConfig) -> np.ndarray:
     all four or none)."""
     fl = run.result.flags.astype(np.int64)
     n = fl.shape[0]
-    code = measurement_inputs(n, run.measurements, config.measurement_model == "decoupled")[2]
+    code = measurement_inputs(run.result.t, run.measurements, config.measurement_model == "decoupled",
+                              max_update_hz=config.max_update_hz)[2]
     upd = np.isfinite(run.nis)
     tilt = ((code & kern.MC_TILT) != 0) & ((fl & FLAG_GATED) == 0)
     head = (code & kern.MC_HEADING) != 0
