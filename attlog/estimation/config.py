@@ -73,7 +73,7 @@ class EkfConfig:
     still_window_s: float = 0.5
     still_min_s: float = 1.0
     measurement_model: str = "decoupled"
-    max_update_hz: float = 50.0
+    max_update_hz: float = 25.0
     accel_lowpass_s: float = 5.0
     accel_lowpass_quiet_s: float = 0.1
     tilt_dynamic_factor: float = 1.0
