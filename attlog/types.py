@@ -8,6 +8,7 @@ them) but non-finite or non-increasing *times* are rejected by the readers befor
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -222,3 +223,36 @@ class RawImuLog:
         _check_time("RawImuLog.mag_t", mt, m.shape[0])
         for name, arr in (("imu_t", t), ("gyro", g), ("accel", a), ("mag_t", mt), ("mag", m)):
             object.__setattr__(self, name, arr)
+
+
+@dataclass(frozen=True)
+class LogChunk:
+    """Consecutive IMU samples of a log with the magnetometer samples that attach to them: those
+    after the previous chunk's last IMU time up to this chunk's last one (the last chunk: all the
+    remaining ones). A log filtered chunk by chunk gives the same result as in one pass
+    (docs/ekf.md §Logs larger than memory); the look-ahead times let measurement thinning
+    (measurements.update_instants) see past the chunk's end."""
+
+    imu: ImuSamples
+    mag: MagSamples | None = None
+    offset: int = 0  # index of the first IMU sample in the log
+    next_t_imu: float | None = None  # time of the log's next IMU sample (None: this is the last chunk)
+    next_t_mag: float | None = None  # time of the next magnetometer sample that attaches to an IMU sample
+
+    def mag_or_empty(self) -> MagSamples:
+        return self.mag if self.mag is not None else MagSamples(np.zeros(0), np.zeros((0, 3)))
+
+
+def log_chunks(imu: ImuSamples, mag: MagSamples | None, size: int) -> Iterator[LogChunk]:
+    """A log in memory as LogChunks of `size` IMU samples (views, no copies)."""
+    n = len(imu)
+    size = max(1, int(size))
+    t, tm = imu.t, (mag.t if mag is not None else np.zeros(0))
+    for a in range(0, n, size):
+        b = min(n, a + size)
+        ma = 0 if a == 0 else int(np.searchsorted(tm, t[a - 1], side="right"))
+        mb = tm.shape[0] if b == n else int(np.searchsorted(tm, t[b - 1], side="right"))
+        part = MagSamples(tm[ma:mb], mag.m_b[ma:mb]) if mag is not None and mb > ma else None
+        next_mag = float(tm[mb]) if mb < tm.shape[0] and tm[mb] <= t[-1] else None
+        yield LogChunk(ImuSamples(t[a:b], imu.omega_b[a:b], imu.f_b[a:b]), part, a,
+                       float(t[b]) if b < n else None, next_mag)

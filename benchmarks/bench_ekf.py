@@ -29,25 +29,20 @@ def cold_start_seconds(env: dict[str, str] | None = None) -> float:
 
 
 def kernel_runner(imu, mag):
-    """A call of the compiled EKF loop alone over the log, its inputs prepared beforehand
-    exactly as run_ekf prepares them (default settings)."""
-    from attlog.estimation import _ekf_kernel as kern
+    """A call of the compiled EKF loop alone over the log (ekf.run_kernel), its inputs prepared
+    beforehand exactly as run_ekf prepares them (default settings)."""
     from attlog.estimation.config import EkfConfig
-    from attlog.estimation.ekf import initial_lowpass_state, kernel_inputs
+    from attlog.estimation.ekf import KernelOutputs, kernel_inputs, kernel_state, run_kernel
     from attlog.estimation.initialisation import initialise
 
-    n = len(imu)
     cfg = EkfConfig()
     init = initialise(imu, mag, cfg)
     k = kernel_inputs(imu, mag, cfg, init)
-    outs = (np.empty((n, 10)), np.empty((n, 9)), np.empty(n, np.uint16), np.empty(n), np.empty(n),
-            np.empty((0, 10, 10)), np.empty((0, 2)))
+    out = KernelOutputs.allocate(len(imu))
 
     def run() -> None:
-        x, P = init.x0.copy(), init.P0.copy()
-        kern.ekf_loop(imu.t, imu.omega_b, imu.f_b, k.meas_q, k.m_dir, k.code, x, P,
-                      np.array([-np.inf, np.inf, np.inf]), initial_lowpass_state(init.x0), k.params, cfg.online_calibration, k.decoupled,
-                      k.world_axes, k.m_ref_h, *outs)
+        run_kernel(kernel_state(init.x0, init.P0), k.settings, imu.t, imu.omega_b, imu.f_b, k.meas_q, k.m_dir,
+                   k.code, out)
 
     return run
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from attlog.estimation import _ekf_kernel as kern
-from attlog.estimation.ekf import initial_lowpass_state
+from attlog.estimation.ekf import KernelOutputs, KernelSettings, kernel_state, run_kernel
 from attlog.estimation.ekf_model import norm_observation, transition_matrix
 from attlog.estimation.quaternion import quat_normalize
 
@@ -104,15 +104,15 @@ def test_kernel_step_matches_reference(with_meas):
             mq[1] = z
             code[1] = kern.MC_TILT | kern.MC_HEADING
         # run sample 0 (time origin, norm update only) separately so that sample 1 is one clean step
-        xk, Pk = x.copy(), P.copy()
-        outs = (np.empty((1, 10)), np.empty((1, 9)), np.empty(1, np.uint16), np.empty(1), np.empty(1))
+        state = kernel_state(x, P)
+        state.clock[0] = 0.0
+        settings_k = KernelSettings(params, np.eye(3), np.array([1.0, 0, 0]), 1.0, decoupled=False, calibrate=True,
+                                    use_mag=True)
         nan3 = np.full((1, 3), np.nan)
         f = np.array([[0.0, 0.0, -9.8]])
-        t_prev = kern.ekf_loop(t[1:], om[1:], f, mq[1:], nan3, code[1:], xk, Pk, np.array([0.0, np.inf, np.inf]),
-                               initial_lowpass_state(x), params, True,
-                               False, np.eye(3), np.array([1.0, 0, 0]), *outs,
-                               np.empty((0, 10, 10)), np.empty((0, 2)))
-        assert t_prev == dt
+        run_kernel(state, settings_k, t[1:], om[1:], f, mq[1:], nan3, code[1:], KernelOutputs.allocate(1))
+        xk, Pk = state.x, state.P
+        assert state.clock[0] == dt
         np.testing.assert_allclose(xk, x_ref, atol=1e-10, rtol=0)
         np.testing.assert_allclose(Pk, P_ref, atol=1e-10, rtol=0)
         assert np.all(np.linalg.eigvalsh(Pk) > 0)

@@ -30,7 +30,7 @@ import numpy as np
 
 from ..errors import CalibrationError, ConfigError
 from ..types import ImuLog, ImuSamples, MagSamples, RawImuLog
-from .models import DeviceModel, LinearSensorModel
+from .models import DeviceModel, LinearSensorModel, rows_times
 from ..toml_file import read_toml
 
 
@@ -302,23 +302,33 @@ def apply_calibration(log: ImuLog | RawImuLog, calib: Calibration, *, device: De
         return _apply_raw(log, calib, device)
     if not isinstance(log, ImuLog):
         raise TypeError(f"apply_calibration needs an ImuLog or RawImuLog, got {type(log).__name__}")
+    check_si_calibration(calib, log.meta.body_frame)
+    imu, mag = calibrate_samples(log.imu, log.mag, calib)
+    return ImuLog(imu, mag, log.reference, log.meta, log.report)
+
+
+def check_si_calibration(calib: Calibration, body_frame: str) -> None:
+    """Raise CalibrationError unless every model of `calib` maps SI readings in `body_frame`."""
     for name, e in calib.sensors.items():
         if e.input != "si":
             raise CalibrationError(f"the {name} calibration maps raw counts to SI (input = \"raw\") but the log is "
                                    "already in SI units")
-        if e.frame and log.meta.body_frame and e.frame != log.meta.body_frame:
+        if e.frame and body_frame and e.frame != body_frame:
             raise CalibrationError(f"the {name} calibration was made in the {e.frame!r} frame but the log is in "
-                                   f"the {log.meta.body_frame!r} frame (read it with the same column mapping)")
-    imu = log.imu
+                                   f"the {body_frame!r} frame (read it with the same column mapping)")
+
+
+def calibrate_samples(imu: ImuSamples, mag: MagSamples | None, calib: Calibration) -> tuple[ImuSamples, MagSamples | None]:
+    """The "si" models of `calib` applied to SI samples (a whole log or a chunk of it, row by
+    row: the same bits either way); checked beforehand with check_si_calibration."""
     g = calib.sensors.get("gyro")
     a = calib.sensors.get("accel")
     m = calib.sensors.get("mag")
     new_imu = ImuSamples(imu.t, g.model.apply(imu.omega_b) if g else imu.omega_b,
                          a.model.apply(imu.f_b) if a else imu.f_b)
-    mag = log.mag
     if m is not None and mag is not None:
         mag = MagSamples(mag.t, m.model.apply(mag.m_b))
-    return ImuLog(new_imu, mag, log.reference, log.meta, log.report)
+    return new_imu, mag
 
 
 def _apply_raw(raw: RawImuLog, calib: Calibration, device: DeviceModel | None) -> ImuLog:
@@ -332,7 +342,7 @@ def _apply_raw(raw: RawImuLog, calib: Calibration, device: DeviceModel | None) -
         if device is None:
             raise CalibrationError(f"the log holds raw counts and the calibration has no raw {name} model: "
                                    "the device profile's counts → SI models are needed")
-        si = getattr(device, name).apply(data) @ rot.T
+        si = rows_times(getattr(device, name).apply(data), rot)
         out[name] = e.model.apply(si) if e is not None else si
     imu = ImuSamples(raw.imu_t, out["gyro"], out["accel"])
     mag = MagSamples(raw.mag_t, out["mag"]) if raw.mag_t.shape[0] else None

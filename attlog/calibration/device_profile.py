@@ -298,10 +298,12 @@ def device_model_from_counts(
     DeviceModel.to_imu_log does, on bare arrays."""
     if isinstance(model, DeviceProfile):
         model = model.model
+    from .models import rows_times
+
     r = np.asarray(model.body_from_sensor, dtype=np.float64)
-    w = model.gyro.apply(gyro) @ r.T
-    f = model.accel.apply(accel) @ r.T
-    m = None if mag is None else model.mag.apply(mag) @ r.T
+    w = rows_times(model.gyro.apply(gyro), r)
+    f = rows_times(model.accel.apply(accel), r)
+    m = None if mag is None else rows_times(model.mag.apply(mag), r)
     return w, f, m
 
 

@@ -15,6 +15,16 @@ import numpy as np
 from ..types import ImuLog, ImuSamples, MagSamples, RawImuLog
 
 
+def rows_times(v: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """v @ m.T for (..., 3) rows v, as out[..., i] = (v0·m[i,0] + v1·m[i,1]) + v2·m[i,2] in every
+    row (BLAS gives a one-row product other bits than a many-row one)."""
+    v = np.asarray(v, dtype=np.float64)
+    out = np.empty(v.shape)
+    for i in range(3):
+        out[..., i] = v[..., 0] * m[i, 0] + v[..., 1] * m[i, 1] + v[..., 2] * m[i, 2]
+    return out
+
+
 @dataclass(frozen=True)
 class LinearSensorModel:
     """si = matrix · (raw − offset); `unit` names the SI unit of the result ("rad/s", "m/s2", "uT")."""
@@ -40,8 +50,11 @@ class LinearSensorModel:
         return cls(np.broadcast_to(np.asarray(zero, dtype=np.float64), (3,)), np.diag(1.0 / sens), unit)
 
     def apply(self, raw: np.ndarray) -> np.ndarray:
-        """Calibrated values (n, 3) of raw readings (n, 3)."""
-        return (np.asarray(raw, dtype=np.float64) - self.offset) @ self.matrix.T
+        """Calibrated values (n, 3) of raw readings (n, 3). Row by row in a fixed order of
+        operations (no BLAS): a row's result does not depend on how many rows are converted at
+        once, so a log converted chunk by chunk gives the same bits as converted whole."""
+        d = np.asarray(raw, dtype=np.float64) - self.offset
+        return rows_times(d, self.matrix)
 
     def then(self, outer: "LinearSensorModel") -> "LinearSensorModel":
         """The model `outer ∘ self` (apply self, then outer): one affine map again."""
@@ -62,9 +75,16 @@ class DeviceModel:
     body_from_sensor: np.ndarray = field(default_factory=lambda: np.eye(3))
     name: str = ""
 
-    def to_imu_log(self, raw: RawImuLog) -> ImuLog:
-        """Apply the models to a raw log: the one path from counts to SI."""
+    def to_si(self, imu_t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, mag_t: np.ndarray,
+              mag: np.ndarray) -> tuple[ImuSamples, MagSamples | None]:
+        """Raw readings (all of a log, or a chunk of it) → SI samples: the one path from counts
+        to SI; row by row, so a chunk converts to the rows of the whole."""
         r = np.asarray(self.body_from_sensor, dtype=np.float64)
-        imu = ImuSamples(raw.imu_t, self.gyro.apply(raw.gyro) @ r.T, self.accel.apply(raw.accel) @ r.T)
-        mag = MagSamples(raw.mag_t, self.mag.apply(raw.mag) @ r.T) if raw.mag_t.shape[0] else None
+        imu = ImuSamples(imu_t, rows_times(self.gyro.apply(gyro), r), rows_times(self.accel.apply(accel), r))
+        m = MagSamples(mag_t, rows_times(self.mag.apply(mag), r)) if np.shape(mag_t)[0] else None
+        return imu, m
+
+    def to_imu_log(self, raw: RawImuLog) -> ImuLog:
+        """Apply the models to a raw log (to_si)."""
+        imu, mag = self.to_si(raw.imu_t, raw.gyro, raw.accel, raw.mag_t, raw.mag)
         return ImuLog(imu, mag, None, raw.meta, raw.report)

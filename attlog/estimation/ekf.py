@@ -5,10 +5,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..types import EkfResult, ImuSamples, MagSamples
+from ..types import EkfResult, ImuSamples, LogChunk, MagSamples, log_chunks
 from . import _ekf_kernel as kern
 from .config import EkfConfig
 from .initialisation import EkfInit, initialise
+from .logstats import LogStats
 from .measurements import AccelMagMeasurements, accel_mag_measurements, update_instants
 from .quaternion import quat_positive
 
@@ -113,22 +114,24 @@ def rest_mask(imu: ImuSamples, bias: np.ndarray, gravity: float, *, window_s: fl
 
 
 def measurement_inputs(t_imu: np.ndarray, meas: AccelMagMeasurements | None, decoupled: bool,
-                       rest: np.ndarray | None = None,
-                       max_update_hz: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                       rest: np.ndarray | None = None, max_update_hz: float = np.inf, *,
+                       next_t_imu: float | None = None,
+                       next_t_meas: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-IMU-sample kernel inputs (Wahba quaternion, body field direction, MC_* code); the
     last magnetometer sample wins where several fall in one IMU interval; `rest` marks the IMU
     samples at rest (MC_REST). Decoupled model: every magnetometer sample is a tilt instant (the
     kernel measures the tilt from its low-passed specific force) and, with a usable field, a
     heading one; without a magnetometer every IMU sample is a tilt instant. Paper model: the
     Wahba quaternion, where it could be formed. At most max_update_hz instants are kept
-    (measurements.update_instants)."""
+    (measurements.update_instants); for a chunk of a log, next_t_imu and next_t_meas are the
+    times of the IMU sample and of the attached magnetometer sample after it (None at the end)."""
     n = t_imu.shape[0]
     q = np.full((n, 4), np.nan)
     m = np.full((n, 3), np.nan)
     code = np.zeros(n, dtype=np.int8)
     if meas is None:
         if decoupled:
-            code[:] = np.where(update_instants(t_imu, max_update_hz), kern.MC_TILT, 0)
+            code[:] = np.where(update_instants(t_imu, max_update_hz, next_t_imu), kern.MC_TILT, 0)
         if rest is not None:
             code |= np.where(rest, kern.MC_REST, 0).astype(np.int8)
         return q, m, code
@@ -137,7 +140,7 @@ def measurement_inputs(t_imu: np.ndarray, meas: AccelMagMeasurements | None, dec
     c |= np.where(valid & ~meas.mag_disturbed, kern.MC_HEADING, 0)
     c |= np.where(~valid, kern.MC_INVALID, 0)
     c |= np.where(meas.mag_disturbed, kern.MC_MAG_DISTURBED, 0)
-    keep = update_instants(meas.t, max_update_hz)
+    keep = update_instants(meas.t, max_update_hz, next_t_meas)
     k = meas.imu_index[keep]  # fancy assignment keeps the last of repeated indices
     c = c[keep]
     if rest is not None:
@@ -162,38 +165,31 @@ def covariance_storage(n: int, directory: str | None = None, max_ram_bytes: int 
 
 
 @dataclass(frozen=True)
-class KernelInputs:
-    """Everything the compiled loop needs besides the IMU arrays, state and outputs."""
+class KernelSettings:
+    """The whole-log part of the compiled loop's inputs, fixed before its first step."""
 
-    measurements: AccelMagMeasurements | None
-    meas_q: np.ndarray  # (n, 4) Wahba quaternion per IMU sample (NaN where none)
-    m_dir: np.ndarray  # (n, 3) body field direction
-    code: np.ndarray  # (n,) MC_* bits
     params: np.ndarray  # (N_PARAMS,) settings in kernel units
     world_axes: np.ndarray  # (3, 3) rows e1, e2, e3
     m_ref_h: np.ndarray  # (3,) unit horizontal reference field
     update_rate_hz: float  # accel+mag update rate the measurement noise is scaled with
     decoupled: bool
+    calibrate: bool  # online calibration of the gyro bias and scale
+    use_mag: bool  # the log has magnetometer samples and a reference field: accel+mag measurements
 
 
-def kernel_inputs(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig, init: EkfInit) -> KernelInputs:
-    """Prepare the compiled loop's inputs: the accel+mag measurements and their checks, rest and
-    saturation detection, and the settings in kernel units."""
-    n = len(imu)
-    meas = None
+def kernel_settings(config: EkfConfig, init: EkfInit, stats: LogStats) -> KernelSettings:
+    """The settings in kernel units from the whole log's statistics (estimation.logstats): the
+    nominal step, the update rate (the IMU samples holding a measurement instant per second),
+    the saturation levels, and the reference field's dip."""
     decoupled = config.measurement_model == "decoupled"
-    if mag is not None and len(mag) >= 1 and init.m_ref is not None:
-        meas = accel_mag_measurements(imu, mag, init.g_ref, init.m_ref, gravity=config.gravity_mps2,
-                                      gate=config.accel_gate_mps2, method=config.wahba_method,
-                                      field_norm=init.field_norm, field_norm_tol=config.field_norm_tol)
-    rest = rest_mask(imu, init.x0[4:7], config.gravity_mps2)
-    meas_q, m_dir, code = measurement_inputs(imu.t, meas, decoupled, rest, config.max_update_hz)
-    # the rate of updates the filter actually gets: the IMU samples holding a measurement instant
-    span = imu.t[-1] - imu.t[0]
-    instants = np.count_nonzero(code & (kern.MC_TILT | kern.MC_HEADING | kern.MC_INVALID))
+    use_mag = stats.n_mag >= 1 and init.m_ref is not None
+    # the IMU samples holding a measurement instant: those a kept magnetometer sample attaches to,
+    # or without one (decoupled) the kept IMU samples themselves
+    instants = stats.mag_update_rows if use_mag else (stats.imu_update_instants if decoupled else 0)
+    span = stats.span
     rate = instants / span if span > 0 else 1.0
-    params = kernel_params(config, nominal_step(imu.t), max(rate, 1e-9))
-    params[kern.P_SAT : kern.P_SAT + 3] = saturation_levels(imu.omega_b)
+    params = kernel_params(config, stats.nominal_step, max(rate, 1e-9))
+    params[kern.P_SAT : kern.P_SAT + 3] = stats.saturation
     E = init.world_axes
     m_ref_h = np.zeros(3)
     params[kern.P_DIP_REF] = 0.0
@@ -202,7 +198,61 @@ def kernel_inputs(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig, in
         h = init.m_ref - np.dot(init.m_ref, E[2]) * E[2]
         m_ref_h = h / np.linalg.norm(h)
         params[kern.P_DIP_REF] = float(np.arcsin(np.clip(np.dot(init.m_ref, E[2]) / np.linalg.norm(init.m_ref), -1, 1)))
-    return KernelInputs(meas, meas_q, m_dir, code, params, E, m_ref_h, rate, decoupled)
+    return KernelSettings(params, E, m_ref_h, rate, decoupled, config.online_calibration, use_mag)
+
+
+@dataclass(frozen=True)
+class ChunkInputs:
+    """The per-sample part of the compiled loop's inputs, for a log or a chunk of it."""
+
+    measurements: AccelMagMeasurements | None  # imu_index into this chunk
+    meas_q: np.ndarray  # (n, 4) Wahba quaternion per IMU sample (NaN where none)
+    m_dir: np.ndarray  # (n, 3) body field direction
+    code: np.ndarray  # (n,) MC_* bits
+
+
+def chunk_inputs(chunk: LogChunk, config: EkfConfig, init: EkfInit, settings: KernelSettings,
+                 rest: np.ndarray) -> ChunkInputs:
+    """The accel+mag measurements of a chunk (pairing, Wahba quaternions, gate, field-norm
+    check) and the per-sample kernel inputs; `rest` marks its samples at rest (rest_mask, with
+    the second before the chunk)."""
+    meas = None
+    if settings.use_mag:
+        meas = accel_mag_measurements(chunk.imu, chunk.mag_or_empty(), init.g_ref, init.m_ref,
+                                      gravity=config.gravity_mps2, gate=config.accel_gate_mps2,
+                                      method=config.wahba_method, field_norm=init.field_norm,
+                                      field_norm_tol=config.field_norm_tol)
+    meas_q, m_dir, code = measurement_inputs(chunk.imu.t, meas, settings.decoupled, rest, config.max_update_hz,
+                                             next_t_imu=chunk.next_t_imu, next_t_meas=chunk.next_t_mag)
+    return ChunkInputs(meas, meas_q, m_dir, code)
+
+
+@dataclass(frozen=True)
+class KernelInputs:
+    """Everything the compiled loop needs besides the IMU arrays, state and outputs (whole log)."""
+
+    measurements: AccelMagMeasurements | None
+    meas_q: np.ndarray  # (n, 4) Wahba quaternion per IMU sample (NaN where none)
+    m_dir: np.ndarray  # (n, 3) body field direction
+    code: np.ndarray  # (n,) MC_* bits
+    settings: KernelSettings
+
+    @property
+    def params(self) -> np.ndarray:
+        return self.settings.params
+
+    @property
+    def update_rate_hz(self) -> float:
+        return self.settings.update_rate_hz
+
+
+def kernel_inputs(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig, init: EkfInit) -> KernelInputs:
+    """The compiled loop's inputs for a whole log (one chunk): kernel_settings from its
+    statistics and chunk_inputs with its rest mask."""
+    stats = LogStats.of(imu, mag, config.max_update_hz)
+    settings = kernel_settings(config, init, stats)
+    c = chunk_inputs(LogChunk(imu, mag), config, init, settings, rest_mask(imu, init.x0[4:7], config.gravity_mps2))
+    return KernelInputs(c.measurements, c.meas_q, c.m_dir, c.code, settings)
 
 
 def initial_lowpass_state(x0: np.ndarray) -> np.ndarray:
@@ -215,6 +265,70 @@ def initial_lowpass_state(x0: np.ndarray) -> np.ndarray:
     return lp
 
 
+@dataclass
+class KernelState:
+    """What the compiled loop carries from one call to the next, updated in place: the state
+    x, its covariance P, the clock (time of the last step, starts of the current runs of
+    rejected innovations) and the accelerometer low-pass."""
+
+    x: np.ndarray
+    P: np.ndarray
+    clock: np.ndarray
+    lp: np.ndarray
+
+
+def kernel_state(x0: np.ndarray, P0: np.ndarray) -> KernelState:
+    """The compiled loop's state before the first sample."""
+    x = np.array(x0, dtype=np.float64)
+    return KernelState(x, np.array(P0, dtype=np.float64), np.array([-np.inf, np.inf, np.inf]),
+                       initial_lowpass_state(x))
+
+
+@dataclass(frozen=True)
+class KernelOutputs:
+    """The compiled loop's per-sample outputs (arrays the kernel fills in place)."""
+
+    x: np.ndarray  # (n, 10) state, unnormalised
+    sigma: np.ndarray  # (n, 9) 1σ of [attitude about body x, y, z (rad), b, s]
+    flags: np.ndarray  # (n,) uint16 FLAG_* bits
+    nis: np.ndarray  # (n,)
+    rtilt: np.ndarray  # (n,)
+    P: np.ndarray  # (n, 10, 10) with store_covariance, else (0, 10, 10)
+    prop: np.ndarray  # (n, 2) with store_covariance, else (0, 2)
+
+    @classmethod
+    def allocate(cls, n: int, P: np.ndarray | None = None) -> "KernelOutputs":
+        """Outputs for n samples; P, when given ((n, 10, 10), e.g. covariance_storage), keeps
+        the covariances for the smoother."""
+        store = P is not None
+        return cls(np.empty((n, 10)), np.empty((n, 9)), np.empty(n, dtype=np.uint16), np.empty(n), np.empty(n),
+                   P if store else np.empty((0, 10, 10)), np.empty((n if store else 0, 2)))
+
+    def rows(self, a: int, b: int) -> "KernelOutputs":
+        """Views of rows a..b−1."""
+        store = self.prop.shape[0] > 0
+        return KernelOutputs(self.x[a:b], self.sigma[a:b], self.flags[a:b], self.nis[a:b], self.rtilt[a:b],
+                             self.P[a:b] if store else self.P, self.prop[a:b] if store else self.prop)
+
+
+def run_kernel(state: KernelState, settings: KernelSettings, t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray,
+               meas_q: np.ndarray, m_dir: np.ndarray, code: np.ndarray, out: KernelOutputs) -> None:
+    """The one call of the compiled loop (_ekf_kernel.ekf_loop) over consecutive samples, the
+    state carried in `state`: every run of the filter (run_ekf, the streaming pipeline, the
+    benchmarks) goes through here."""
+    kern.ekf_loop(t, omega_m, f_m, meas_q, m_dir, code, state.x, state.P, state.clock, state.lp, settings.params,
+                  settings.calibrate, settings.decoupled, settings.world_axes, settings.m_ref_h,
+                  out.x, out.sigma, out.flags, out.nis, out.rtilt, out.P, out.prop)
+
+
+def ekf_result(t: np.ndarray, out: KernelOutputs, state: KernelState) -> EkfResult:
+    """The EkfResult of kernel outputs (unit q with w ≥ 0); x_final, P_final from `state`."""
+    q = out.x[:, :4] / np.linalg.norm(out.x[:, :4], axis=1, keepdims=True)
+    return EkfResult(t=t, q_nb=quat_positive(q), bias_b=out.x[:, 4:7], scale_b=out.x[:, 7:10],
+                     sigma_att=out.sigma[:, 0:3], sigma_bias=out.sigma[:, 3:6], sigma_scale=out.sigma[:, 6:9],
+                     flags=out.flags, x_final=state.x.copy(), P_final=state.P.copy())
+
+
 def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None,
             init: EkfInit | None = None, *, store_covariance: bool = False,
             chunk_size: int | None = None) -> EkfRun:
@@ -225,47 +339,26 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     "ned" mode, body→start-frame in "relative" mode), gyro biases and scale factors with 1σ,
     and flags. Never raises on bad samples: non-finite samples and bad time steps hold the
     state and are flagged. store_covariance keeps what the RTS smoother needs (800 bytes per
-    sample for the covariances, on disk beyond 2 GiB). chunk_size runs the compiled loop over
-    that many samples at a time, its state carried across (the same result as one pass).
+    sample for the covariances, on disk beyond 2 GiB). chunk_size prepares the measurements
+    and runs the compiled loop over that many samples at a time, everything carried across
+    (estimation.stream.EkfStream, the pipeline's streaming path): the same result as one pass.
     """
+    from .stream import EkfStream, concat_measurements
+
     config = config or EkfConfig()
+    stats = LogStats.of(imu, mag, config.max_update_hz)
     if init is None:
         init = initialise(imu, mag, config)
     n = len(imu)
-    k_in = kernel_inputs(imu, mag, config, init)
-    x = init.x0.astype(np.float64).copy()
-    P = init.P0.astype(np.float64).copy()
-    out_x = np.empty((n, 10))
-    out_sigma = np.empty((n, 9))
-    out_flags = np.empty(n, dtype=np.uint16)
-    out_nis = np.empty(n)
-    out_rtilt = np.empty(n)
-    out_P = covariance_storage(n) if store_covariance else np.empty((0, 10, 10))
-    out_prop = np.empty((n if store_covariance else 0, 2))
-    clock = np.array([-np.inf, np.inf, np.inf])
-    lp = initial_lowpass_state(x)
-    step = n if not chunk_size else int(chunk_size)
-    for a in range(0, n, step):  # the kernel carries x, P and clock from one chunk to the next
-        b = min(n, a + step)
-        kern.ekf_loop(imu.t[a:b], imu.omega_b[a:b], imu.f_b[a:b], k_in.meas_q[a:b], k_in.m_dir[a:b],
-                      k_in.code[a:b], x, P, clock, lp, k_in.params, config.online_calibration, k_in.decoupled,
-                      k_in.world_axes, k_in.m_ref_h, out_x[a:b], out_sigma[a:b], out_flags[a:b], out_nis[a:b],
-                      out_rtilt[a:b], out_P[a:b] if store_covariance else out_P,
-                      out_prop[a:b] if store_covariance else out_prop)
-    q = out_x[:, :4] / np.linalg.norm(out_x[:, :4], axis=1, keepdims=True)
-    result = EkfResult(
-        t=imu.t,
-        q_nb=quat_positive(q),
-        bias_b=out_x[:, 4:7],
-        scale_b=out_x[:, 7:10],
-        sigma_att=out_sigma[:, 0:3],
-        sigma_bias=out_sigma[:, 3:6],
-        sigma_scale=out_sigma[:, 6:9],
-        flags=out_flags,
-        x_final=x,
-        P_final=P,
-    )
-    meas, rate, params = k_in.measurements, k_in.update_rate_hz, k_in.params
+    stream = EkfStream(config, init, stats)
+    out = KernelOutputs.allocate(n, covariance_storage(n) if store_covariance else None)
+    parts = []
+    for chunk in log_chunks(imu, mag, chunk_size or n):
+        step = stream.step(chunk, out.rows(chunk.offset, chunk.offset + len(chunk.imu)))
+        parts.append((chunk.offset, step.measurements))
+    result = ekf_result(imu.t, out, stream.state)
+    meas = concat_measurements(parts) if stream.settings.use_mag else None
+    s = stream.settings
     if not store_covariance:
-        return EkfRun(result, init, meas, out_nis, out_rtilt, rate, params)
-    return EkfRun(result, init, meas, out_nis, out_rtilt, rate, params, out_x, out_P, out_prop)
+        return EkfRun(result, init, meas, out.nis, out.rtilt, s.update_rate_hz, s.params)
+    return EkfRun(result, init, meas, out.nis, out.rtilt, s.update_rate_hz, s.params, out.x, out.P, out.prop)

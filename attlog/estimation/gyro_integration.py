@@ -9,14 +9,16 @@ from .ekf_model import quat_mul_into, step_quaternion
 
 
 @njit(cache=True)
-def _integrate(t: np.ndarray, omega_m: np.ndarray, q0: np.ndarray, bias: np.ndarray, scale: np.ndarray,
+def _integrate(t: np.ndarray, omega_m: np.ndarray, state: np.ndarray, bias: np.ndarray, scale: np.ndarray,
                max_dt: float, out: np.ndarray) -> None:
-    """q(k) = q(k−1) ⊗ exp(ω_k Δt_k / 2) with ω = (ω̃ − b)/s; non-finite samples and gaps hold q."""
-    q = q0.copy()
+    """q(k) = q(k−1) ⊗ exp(ω_k Δt_k / 2) with ω = (ω̃ − b)/s; non-finite samples and gaps hold q.
+    state [q (4), time of the last finite sample (−inf before the first)] is carried in place,
+    so that a log integrated chunk by chunk gives the same result as in one pass."""
+    q = state[0:4].copy()
     q_new = np.empty(4)
     dq = np.empty(4)
     jac = np.empty((4, 3))
-    t_prev = -np.inf
+    t_prev = state[4]
     for k in range(t.shape[0]):
         ok = np.isfinite(omega_m[k, 0]) and np.isfinite(omega_m[k, 1]) and np.isfinite(omega_m[k, 2])
         if ok:
@@ -32,6 +34,26 @@ def _integrate(t: np.ndarray, omega_m: np.ndarray, q0: np.ndarray, bias: np.ndar
             t_prev = t[k]
         for i in range(4):
             out[k, i] = q[i]
+    for i in range(4):
+        state[i] = q[i]
+    state[4] = t_prev
+
+
+class GyroIntegrator:
+    """Gyro-only attitude chunk by chunk (the integration's state carried across calls)."""
+
+    def __init__(self, q0: np.ndarray, bias_b: np.ndarray | None = None, scale_b: np.ndarray | None = None,
+                 *, max_dt: float = np.inf) -> None:
+        self.state = np.concatenate([np.asarray(q0, dtype=np.float64), [-np.inf]])
+        self.bias = np.zeros(3) if bias_b is None else np.asarray(bias_b, dtype=np.float64)
+        self.scale = np.ones(3) if scale_b is None else np.asarray(scale_b, dtype=np.float64)
+        self.max_dt = float(max_dt)
+
+    def step(self, imu: ImuSamples) -> AttitudeTrack:
+        """The attitude at each sample of the next chunk."""
+        out = np.empty((len(imu), 4))
+        _integrate(imu.t, imu.omega_b, self.state, self.bias, self.scale, self.max_dt, out)
+        return AttitudeTrack(imu.t, out, "gyro")
 
 
 def integrate_gyro(
@@ -43,8 +65,4 @@ def integrate_gyro(
     max_dt: float = np.inf,
 ) -> AttitudeTrack:
     """Dead-reckoned attitude from q0 with fixed gyro bias (rad/s) and scale corrections."""
-    out = np.empty((len(imu), 4))
-    bias = np.zeros(3) if bias_b is None else np.asarray(bias_b, dtype=np.float64)
-    scale = np.ones(3) if scale_b is None else np.asarray(scale_b, dtype=np.float64)
-    _integrate(imu.t, imu.omega_b, np.asarray(q0, dtype=np.float64), bias, scale, float(max_dt), out)
-    return AttitudeTrack(imu.t, out, "gyro")
+    return GyroIntegrator(q0, bias_b, scale_b, max_dt=max_dt).step(imu)

@@ -2,11 +2,12 @@
 accel+mag attitude at start; gyro biases from the still start-up period."""
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..calibration.still import StillPeriod, detect_still_start, gyro_bias_from_still
+from ..calibration.still import StartScanner, StillPeriod, StillScanner
 from ..conventions import magnetic_reference_ned
 from ..types import ImuSamples, MagSamples
 from .config import EkfConfig
@@ -62,38 +63,57 @@ def attitude_covariance(q: np.ndarray, sigma_world: np.ndarray) -> np.ndarray:
     return 0.25 * (u[:3].T * np.asarray(sigma_world) ** 2) @ u[:3]
 
 
-def _start_vectors(imu: ImuSamples, mag: MagSamples | None, still: StillPeriod | None) -> tuple[np.ndarray, np.ndarray | None]:
-    if still is not None:
-        f0 = np.nanmean(imu.f_b[still.start : still.stop], axis=0)
-        t_end = still.t_end
-    else:
-        good = np.flatnonzero(np.all(np.isfinite(imu.f_b), axis=1))
-        f0 = imu.f_b[good[0]] if good.size else np.array([0.0, 0.0, -1.0])
-        t_end = imu.t[good[0]] if good.size else imu.t[0]
-    m0 = None
-    if mag is not None and len(mag):
-        finite = np.all(np.isfinite(mag.m_b), axis=1)
-        sel = finite & (mag.t <= t_end)
-        if not np.any(sel):
-            sel = finite & (np.arange(len(mag)) == np.argmax(finite))
-        if np.any(sel):
-            m0 = mag.m_b[sel].mean(axis=0)
-    return f0, m0
-
-
 def initialise(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig) -> EkfInit:
     """Initial x, P from the still start-up period (biases) and the configured mode (attitude)."""
-    still = detect_still_start(imu.t, imu.omega_b, imu.f_b, window_s=config.still_window_s,
-                               min_duration_s=config.still_min_s)
+    dt = float(np.median(np.diff(imu.t))) if len(imu) >= 2 else 1.0
+    return initialise_chunks(lambda: iter([(imu, mag)]), config, n_imu=len(imu), dt_median=dt,
+                             n_mag=0 if mag is None else len(mag))
+
+
+def initialise_chunks(chunks: Callable[[], Iterable[tuple[ImuSamples, MagSamples | None]]], config: EkfConfig, *,
+                      n_imu: int, dt_median: float, n_mag: int) -> EkfInit:
+    """initialise over a log given as chunks (`chunks()` iterates them from the start; a chunk
+    is (imu, mag) with the magnetometer samples up to its last IMU time): only the chunks up to
+    the end of the still start-up period are read, and only the current partial window of
+    them is held (calibration.still.StillScanner). n_imu, dt_median (the median IMU step) and
+    n_mag are the whole log's (estimation.logstats.LogStats)."""
+    still_sc = StillScanner(n_imu, dt_median, window_s=config.still_window_s, min_duration_s=config.still_min_s)
+    start_sc = StartScanner(need_mag=n_mag > 0)
+    it = chunks()
+    try:
+        for imu, mag in it:
+            mt, mm = (mag.t, mag.m_b) if mag is not None and len(mag) else (None, None)
+            still_done = still_sc.feed(imu.t, imu.omega_b, imu.f_b, mt, mm)
+            start_sc.feed(imu.t, imu.f_b, mt, mm)
+            if still_done:
+                found = still_sc.still()
+                if found is not None and (n_mag == 0 or still_sc.m_n > 0 or start_sc.m_first is not None):
+                    break
+                if found is None and start_sc.done:
+                    break
+    finally:
+        close = getattr(it, "close", None)
+        if close is not None:
+            close()
+    still = still_sc.still()
     if still is not None:
-        bias0, bias_sd = gyro_bias_from_still(imu.omega_b, still)
+        bias0, bias_sd = still_sc.gyro_bias()
         bias_sigma = np.maximum(bias_sd, np.radians(config.init_bias_sigma_dps))
         if not np.all(np.isfinite(bias_sigma)):
             bias0, bias_sigma = np.zeros(3), np.full(3, np.radians(config.no_still_bias_sigma_dps))
+        f0 = still_sc.mean_specific_force()
+        m0 = still_sc.mean_field()
+        if m0 is None:
+            m0 = start_sc.m_first
     else:
         bias0 = np.zeros(3)
         bias_sigma = np.full(3, np.radians(config.no_still_bias_sigma_dps))
-    f0, m0 = _start_vectors(imu, mag, still)
+        f0, _, m0 = start_sc.vectors()
+    return _initial_state(config, still, bias0, bias_sigma, f0, m0)
+
+
+def _initial_state(config: EkfConfig, still: StillPeriod | None, bias0: np.ndarray, bias_sigma: np.ndarray,
+                   f0: np.ndarray, m0: np.ndarray | None) -> EkfInit:
     g_dir0 = -f0 / np.linalg.norm(f0)
     inclination = None
     m_ref = None

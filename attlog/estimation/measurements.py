@@ -41,15 +41,18 @@ def _unit_rows(v: np.ndarray) -> np.ndarray:
     return np.where((n > 0) & np.isfinite(n), u, np.nan)
 
 
-def update_instants(t: np.ndarray, max_rate_hz: float) -> np.ndarray:
+def update_instants(t: np.ndarray, max_rate_hz: float, next_t: float | None = None) -> np.ndarray:
     """Mask of the samples kept when updates may happen at most max_rate_hz: the last sample of
-    each interval [i, i+1)/max_rate_hz of absolute time (so a log cut into chunks keeps the same
-    ones); all of them when max_rate_hz is inf."""
+    each interval [i, i+1)/max_rate_hz of absolute time; all of them when max_rate_hz is inf.
+    next_t: the time of the sample after the last one (None at the end of the log), so that a
+    log cut into chunks keeps the same ones."""
     if not np.isfinite(max_rate_hz):
         return np.ones(t.shape[0], dtype=bool)
     b = np.floor(t * max_rate_hz)
     keep = np.ones(t.shape[0], dtype=bool)
     keep[:-1] = b[1:] != b[:-1]
+    if next_t is not None and t.shape[0]:
+        keep[-1] = np.floor(next_t * max_rate_hz) != b[-1]
     return keep
 
 
