@@ -17,7 +17,7 @@ from ..types import (
     FLAG_SKIPPED,
     FLAG_TILT_REJECTED,
 )
-from .ekf_model import N_STATE, measurement_basis, norm_observation, predict_blocks
+from .ekf_model import KERNEL_OPTIONS, N_STATE, measurement_basis, norm_observation, predict_blocks
 
 # Layout of the `params` vector handed to the kernel.
 P_GYRO_PSD = 0  # 3 entries: gyro white-noise density² per axis (rad²/s)
@@ -71,7 +71,7 @@ MC_MAG_DISTURBED = 16  # the field norm departed from the reference: heading not
 MC_REST = 32  # the body has been at rest for a while: the accelerometer sees gravity alone
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(inline="always", **KERNEL_OPTIONS)
 def scalar_update(x: np.ndarray, P: np.ndarray, h: np.ndarray, innov: float, r: float,
                   u: np.ndarray, K: np.ndarray) -> float:
     """Scalar measurement on the q block (row h, 4 entries) with the optimal gain K = P h / S,
@@ -100,7 +100,7 @@ def scalar_update(x: np.ndarray, P: np.ndarray, h: np.ndarray, innov: float, r: 
     return innov * innov * inv_s
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(inline="always", **KERNEL_OPTIONS)
 def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndarray, omega: np.ndarray,
                          dt: float, params: np.ndarray, calibrate: bool, T: np.ndarray, B: np.ndarray,
                          omega_m: np.ndarray) -> None:
@@ -182,7 +182,7 @@ def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndar
                     P[i, j] += 0.25 * var * hv[i] * hv[j]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(inline="always", **KERNEL_OPTIONS)
 def state_sigmas(x: np.ndarray, P: np.ndarray, h: np.ndarray, out: np.ndarray) -> None:
     """1σ of [attitude about body x, y, z (rad), b (3), s (3)] from P: with q_true = q ⊗ [1, δθ/2],
     δθ_i = 2·(L(q) e_i)ᵀ δq / ‖q‖² (h is a 4-element scratch array)."""
@@ -204,7 +204,7 @@ def state_sigmas(x: np.ndarray, P: np.ndarray, h: np.ndarray, out: np.ndarray) -
         out[3 + a] = np.sqrt(max(P[4 + a, 4 + a], 0.0))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(inline="always", **KERNEL_OPTIONS)
 def inflate_attitude(P: np.ndarray, basis: np.ndarray, r0: int, r1: int, angle_var: float) -> None:
     """P_qq += ¼·angle_var·Σ_r u_r u_rᵀ over basis rows r0..r1−1 (attitude variance about those axes)."""
     for r in range(r0, r1):
@@ -213,7 +213,7 @@ def inflate_attitude(P: np.ndarray, basis: np.ndarray, r0: int, r1: int, angle_v
                 P[i, j] += 0.25 * angle_var * basis[r, i] * basis[r, j]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(inline="always", **KERNEL_OPTIONS)
 def rotate_into(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     """out = C(q)·v for a unit quaternion q (body → world)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -222,7 +222,7 @@ def rotate_into(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     out[2] = 2 * (x * z - w * y) * v[0] + 2 * (y * z + w * x) * v[1] + (1 - 2 * (x * x + y * y)) * v[2]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(inline="always", **KERNEL_OPTIONS)
 def lowpass_step(lp: np.ndarray, f: np.ndarray, dq: np.ndarray, a_long: float, a_quiet: float,
                  v: np.ndarray) -> None:
     """One step of the specific-force low-passes in the non-turning frame (docs/ekf.md): q_s ← q_s ⊗ Δq
@@ -255,7 +255,7 @@ def lowpass_step(lp: np.ndarray, f: np.ndarray, dq: np.ndarray, a_long: float, a
         lp[7 + i] = v[i] if a_quiet >= 1.0 else lp[7 + i] + a_quiet * (v[i] - lp[7 + i])
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(inline="always", **KERNEL_OPTIONS)
 def lowpassed_gravity(lp: np.ndarray, off: int, g_b: np.ndarray) -> float:
     """The body gravity direction g_b = −C(q_s)ᵀ f̄/‖f̄‖ from the low-pass at lp[off:off+3]
     (4: long, 7: quiet); returns ‖f̄‖ (0 when undefined)."""
@@ -271,7 +271,7 @@ def lowpassed_gravity(lp: np.ndarray, off: int, g_b: np.ndarray) -> float:
     return nf
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(inline="always", **KERNEL_OPTIONS)
 def turn_by(p0: float, p1: float, p2: float, p3: float, q: np.ndarray, out: np.ndarray) -> None:
     """out = p ⊗ q for an unnormalised rotation quaternion p = (p0, p1, p2, p3) (normalised here)."""
     n = 1.0 / np.sqrt(p0 * p0 + p1 * p1 + p2 * p2 + p3 * p3)
@@ -285,7 +285,7 @@ def turn_by(p0: float, p1: float, p2: float, p3: float, q: np.ndarray, out: np.n
     out[3] = p0 * q[3] + p1 * q[2] - p2 * q[1] + p3 * q[0]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(inline="always", **KERNEL_OPTIONS)
 def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_tilt: bool, use_heading: bool,
                           E: np.ndarray, m_ref_h: np.ndarray, up_lo: float, up_hi: float,
                           v: np.ndarray, tmp: np.ndarray, z: np.ndarray) -> int:
@@ -334,7 +334,7 @@ def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_
     return HEADING_OK
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**KERNEL_OPTIONS)
 def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.ndarray, m_dir: np.ndarray,
              meas_code: np.ndarray, x: np.ndarray, P: np.ndarray, clock: np.ndarray, lp: np.ndarray,
              params: np.ndarray, calibrate: bool, decoupled: bool, E: np.ndarray, m_ref_h: np.ndarray,

@@ -5,10 +5,10 @@ import numpy as np
 from numba import njit
 
 from ._ekf_kernel import inflate_attitude, propagate_covariance, state_sigmas
-from .ekf_model import N_STATE, measurement_basis, predict_blocks
+from .ekf_model import KERNEL_OPTIONS, N_STATE, measurement_basis, predict_blocks
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**KERNEL_OPTIONS)
 def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: np.ndarray, params: np.ndarray,
              calibrate: bool, E: np.ndarray, out_x: np.ndarray, out_sigma: np.ndarray) -> None:
     """Smoothed states: x_s(k) = x(k) + C_k (x_s(k+1) − x⁻(k+1)), P_s(k) = P(k) + C_k (P_s(k+1) − P⁻(k+1)) C_kᵀ,
