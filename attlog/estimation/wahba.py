@@ -163,12 +163,13 @@ def triad(
     min_sin: float = MIN_SIN_ANGLE,
 ) -> tuple[np.ndarray, np.ndarray]:
     """TRIAD (Black 1964; Shuster & Oh 1981): v1 is matched exactly, v2 only fixes the rotation about v1."""
-    batch, (b1, b2, r1, r2) = _prepare(v1_b, v2_b, v1_n, v2_n)
-    with np.errstate(all="ignore"):
-        ub1, _, nb, okb = _pair(b1, b2, min_sin)
-        ur1, _, nr, okr = _pair(r1, r2, min_sin)
-        ok = okb & okr
-        q = _safe_dcm_to_quat(_triad_dcm(ub1, nb, ur1, nr), ok)
+    from ._wahba_kernel import triad_rows
+
+    batch, rows = _prepare(v1_b, v2_b, v1_n, v2_n)
+    b1, b2, r1, r2 = (np.array(a, order="C") for a in rows)  # own, writeable copies (no broadcast views)
+    q = np.empty((b1.shape[0], 4))
+    ok = np.empty(b1.shape[0], dtype=bool)
+    triad_rows(b1, b2, r1, r2, float(min_sin), q, ok)  # compiled: the rows of _triad_dcm + dcm_to_quat
     return _finish(batch, q, ok)
 
 
