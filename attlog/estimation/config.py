@@ -35,6 +35,9 @@ class EkfConfig:
     max_update_hz: accel+mag updates happen at most this often (the last magnetometer sample of
     each 1/max_update_hz interval); the measurement noise densities keep the information per
     second the same; inf = at every magnetometer sample (paper).
+    mag_delay_s: how late the magnetometer's readings are behind the gyro's (s); its time stamps
+    are moved back by it. None: estimated from the log (attlog.calibration.timing), 0 where the
+    log cannot tell.
     Measurement model: "quaternion" (paper: the Wahba quaternion as a whole) or "decoupled"
     (tilt from the accelerometer, heading from the magnetometer about the vertical only).
     Innovation gates: a tilt / heading correction larger than tilt_gate_deg / heading_gate_deg
@@ -74,6 +77,7 @@ class EkfConfig:
     still_min_s: float = 1.0
     measurement_model: str = "decoupled"
     max_update_hz: float = 25.0
+    mag_delay_s: float | None = None
     accel_lowpass_s: float = 5.0
     accel_lowpass_quiet_s: float = 0.1
     tilt_dynamic_factor: float = 1.0
@@ -109,6 +113,8 @@ class EkfConfig:
         if self.measurement_model not in MEASUREMENT_MODELS:
             raise ValueError(f"measurement_model must be one of {', '.join(MEASUREMENT_MODELS)}, "
                              f"got {self.measurement_model!r}")
+        if self.mag_delay_s is not None and not abs(self.mag_delay_s) <= 1.0:
+            raise ValueError(f"mag_delay_s must be within ±1 s, got {self.mag_delay_s!r}")
         if self.measurement_model == "quaternion" and self.accel_lowpass_s > 0:
             raise ValueError("accel_lowpass_s needs measurement_model = 'decoupled' (the paper's "
                              "quaternion model measures from the raw sample): set it to 0")

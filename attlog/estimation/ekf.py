@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..calibration.timing import MagDelay, mag_delay
 from ..types import EkfResult, ImuSamples, LogChunk, MagSamples, log_chunks
 from . import _ekf_kernel as kern
 from .config import EkfConfig
@@ -25,6 +26,7 @@ class EkfRun:
     r_tilt: np.ndarray  # (n,) variance of each applied tilt row (kernel units), NaN where none
     update_rate_hz: float  # magnetometer update rate the measurement noise was scaled with
     params: np.ndarray  # the kernel's settings vector (for the smoother)
+    mag_delay: MagDelay  # the magnetometer delay corrected for (its time stamps were moved back by it)
     x_post: np.ndarray | None = None  # (n, 10) filtered state, unnormalised (store_covariance)
     P_post: np.ndarray | None = None  # (n, 10, 10) filtered covariance (store_covariance)
     prop: np.ndarray | None = None  # (n, 2) [Δt propagated, gap variance] per step (store_covariance)
@@ -329,6 +331,15 @@ def ekf_result(t: np.ndarray, out: KernelOutputs, state: KernelState) -> EkfResu
                      flags=out.flags, x_final=state.x.copy(), P_final=state.P.copy())
 
 
+def magnetometer_delay(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig) -> MagDelay:
+    """The magnetometer's delay behind the gyro the filter corrects for: config.mag_delay_s, or
+    estimated from the log when it is None (attlog.calibration.timing.mag_delay)."""
+    if config.mag_delay_s is not None or mag is None:
+        d = float(config.mag_delay_s or 0.0)
+        return MagDelay(d, d, (), "" if mag is not None else "no magnetometer")
+    return mag_delay(imu, mag)
+
+
 def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None,
             init: EkfInit | None = None, *, store_covariance: bool = False,
             chunk_size: int | None = None) -> EkfRun:
@@ -346,6 +357,9 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     from .stream import EkfStream, concat_measurements
 
     config = config or EkfConfig()
+    delay = magnetometer_delay(imu, mag, config)
+    if mag is not None and delay.delay_s != 0.0:
+        mag = MagSamples(mag.t - delay.delay_s, mag.m_b)
     stats = LogStats.of(imu, mag, config.max_update_hz)
     if init is None:
         init = initialise(imu, mag, config)
@@ -360,5 +374,5 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     meas = concat_measurements(parts) if stream.settings.use_mag else None
     s = stream.settings
     if not store_covariance:
-        return EkfRun(result, init, meas, out.nis, out.rtilt, s.update_rate_hz, s.params)
-    return EkfRun(result, init, meas, out.nis, out.rtilt, s.update_rate_hz, s.params, out.x, out.P, out.prop)
+        return EkfRun(result, init, meas, out.nis, out.rtilt, s.update_rate_hz, s.params, delay)
+    return EkfRun(result, init, meas, out.nis, out.rtilt, s.update_rate_hz, s.params, delay, out.x, out.P, out.prop)

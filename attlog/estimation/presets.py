@@ -12,6 +12,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {
         "measurement_model": "quaternion",
         "max_update_hz": float("inf"),
+        "mag_delay_s": 0.0,
         "tilt_noise_deg_rthz": 0.5,
         "heading_noise_deg_rthz": 2.0,
         "wahba_method": "improved",

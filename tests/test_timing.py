@@ -1,0 +1,60 @@
+"""The magnetometer delay estimated from the log (attlog.calibration.timing): simulated truth."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from attlog.calibration.timing import mag_delay
+from attlog.estimation.config import EkfConfig
+from attlog.estimation.quaternion import quat_slerp
+from attlog.metrics import attitude_errors_deg, rmse
+from attlog.pipeline import estimate
+from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate
+from attlog.types import ImuLog, MagSamples
+
+
+@pytest.fixture(scope="module")
+def flight():
+    return simulate("paper-flight", duration=300.0, seed=3)
+
+
+def _late(log: ImuLog, delay: float) -> ImuLog:
+    """The same log with magnetometer readings stamped `delay` late."""
+    from dataclasses import replace
+
+    return replace(log, mag=MagSamples(log.mag.t + delay, log.mag.m_b))
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.02, -0.03])
+def test_delay_is_found_to_the_millisecond(flight, delay):
+    log = _late(flight.log, delay)
+    d = mag_delay(log.imu, log.mag)
+    assert d.trusted, d.reason
+    assert abs(d.delay_s - delay) <= 0.003  # a 20 Hz magnetometer: 50 ms between samples
+
+
+def test_a_still_log_cannot_tell_and_gets_zero():
+    f = simulate("static", duration=30.0, seed=0)
+    d = mag_delay(f.log.imu, f.log.mag)
+    assert not d.trusted and d.delay_s == 0.0 and "rotation" in d.reason
+
+
+def test_correcting_the_delay_brings_the_heading_back(flight):
+    log = _late(flight.log, 0.04)
+    cfg = EkfConfig(declination_deg=DEFAULT_DECLINATION_DEG)
+    truth = flight.truth
+
+    def heading_rmse(config: EkfConfig) -> float:
+        r = estimate(log, config).ekf.result
+        return rmse(attitude_errors_deg(r.q_nb, quat_slerp(r.t, truth.t, truth.q_nb))[1])
+
+    est = estimate(log, cfg).ekf
+    assert abs(est.mag_delay.delay_s - 0.04) <= 0.003
+    assert heading_rmse(cfg) < 0.8 * heading_rmse(cfg.updated(mag_delay_s=0.0))
+
+
+def test_a_set_delay_is_used_as_given(flight):
+    run = estimate(flight.log, EkfConfig(mag_delay_s=0.005)).ekf
+    assert run.mag_delay.delay_s == 0.005 and run.mag_delay.trusted
+    with pytest.raises(ValueError, match="mag_delay_s"):
+        EkfConfig(mag_delay_s=2.0)
