@@ -9,7 +9,8 @@ magnetometer's rotation best:
 
 ṁ by central differences over ±k samples (k chosen so that the difference spans ≥ 10 ms; a
 wider difference averages the noise, the rotation within it stays small), ω interpolated
-linearly (gyro samples at the middle of their intervals) to t_j − d, d on a 5 ms grid within ±max_delay_s refined to 1 ms. Only samples
+linearly (gyro samples at the middle of their intervals) to t_j − d, d on a 5 ms grid within
+±max_delay_s refined to 1 ms. Only samples
 turning at ≥ 0.3 rad/s are used (the others carry no timing information). A hard-iron offset
 h adds ω × h to the residual, which shifts its level, not the minimum. The estimate is trusted
 only where the log says so: at least 500 turning samples, the minimum inside the range, and
@@ -32,7 +33,7 @@ STEP_S = 0.001
 MIN_RATE = 0.3  # rad/s: samples turning slower than this carry no timing information
 MIN_MOVING_SAMPLES = 500
 MAX_QUARTER_STD_S = 0.004  # the estimate's own σ is about half of it
-MAX_SAMPLES = 40_000  # moving samples used (evenly spread): the estimate needs no more
+MAX_SAMPLES = 20_000  # moving samples used (evenly spread): the estimate needs no more
 
 
 @dataclass(frozen=True)
@@ -67,10 +68,10 @@ def _best(t_imu: np.ndarray, omega: np.ndarray, t: np.ndarray, dm: np.ndarray, m
 
 def _search(t_imu: np.ndarray, omega: np.ndarray, t: np.ndarray, dm: np.ndarray, m: np.ndarray,
             max_delay_s: float) -> tuple[float, bool]:
-    """(d̂, inside): a 5 ms grid over ±max_delay_s, then 1 ms around its minimum; inside is False
-    when the coarse minimum is at an end of the range."""
+    """(d̂, inside): a 5 ms grid over ±max_delay_s on every 4th sample, then 1 ms around its
+    minimum on all; inside is False when the coarse minimum is at an end of the range."""
     coarse = np.arange(-max_delay_s, max_delay_s + 1e-9, 5 * STEP_S)
-    i = _best(t_imu, omega, t, dm, m, coarse)
+    i = _best(t_imu, omega, t[::4], dm[::4], m[::4], coarse)
     fine = coarse[i] + np.arange(-5, 6) * STEP_S
     return float(fine[_best(t_imu, omega, t, dm, m, fine)]), 0 < i < coarse.shape[0] - 1
 
@@ -102,8 +103,10 @@ def mag_delay(imu: ImuSamples, mag: MagSamples, *, max_delay_s: float = MAX_DELA
     idx = idx[np.linspace(0, idx.size - 1, min(idx.size, MAX_SAMPLES)).astype(int)]
     t, dm, mm = t[idx], dm[idx], mm[idx]
     est, inside = _search(t_imu, omega, t, dm, mm, max_delay_s)
+    # each quarter on a 1 ms grid within ±8 ms of the whole log's estimate (beyond: disagreement)
+    near = est + np.arange(-8, 9) * STEP_S
     parts = np.array_split(np.arange(t.shape[0]), 4)
-    q = tuple(_search(t_imu, omega, t[p], dm[p], mm[p], max_delay_s)[0] for p in parts)
+    q = tuple(float(near[_best(t_imu, omega, t[p], dm[p], mm[p], near)]) for p in parts)
     if not inside:
         return MagDelay(0.0, est, q, f"minimum at the edge of ±{max_delay_s * 1000:.0f} ms")
     if np.std(q) > MAX_QUARTER_STD_S:
