@@ -1,11 +1,18 @@
-"""`attlog run` as a Python function: read → estimate → write → plot. No printing here."""
+"""`attlog run` as a Python function: read → estimate → write → plot. No printing here.
+
+A run is a stream of chunks (io.sources.LogSource → EstimateStream → EstimateChunk), each
+written (TableSink), counted (SummaryCounts) and decimated for the figures (FigureSink) as it
+comes, so that memory does not grow with the log (docs/ekf.md §Logs larger than memory). An
+estimate held in memory (estimate(), the Python API, and runs with --smooth) goes through the
+same sinks as one or a few chunks (Estimate.pieces).
+"""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -14,8 +21,9 @@ from .conventions import QUATERNION_CONVENTION
 from .estimation.config import EkfConfig
 from .estimation.ekf import EkfRun, nominal_step, run_ekf
 from .estimation.gyro_integration import integrate_gyro
-from .estimation.measurements import accel_mag_track
-from .simulation.simulate import Truth
+from .estimation.logstats import LogStats
+from .estimation.measurements import AccelMagMeasurements, accel_mag_track
+from .io.sources import LogSource
 from .types import (
     FLAG_BAD_DT,
     FLAG_GATED,
@@ -28,7 +36,29 @@ from .types import (
     AttitudeTrack,
     EkfResult,
     ImuLog,
+    LogMeta,
+    ReadReport,
 )
+
+if TYPE_CHECKING:
+    from .simulation.simulate import Truth
+
+
+@dataclass(frozen=True)
+class EstimateChunk:
+    """A run's estimate over consecutive IMU samples (a chunk of the log, or all of it)."""
+
+    offset: int  # index of the first IMU sample in the log
+    ekf: EkfResult  # the forward EKF's rows
+    gyro: AttitudeTrack  # gyro-only attitude on the same samples
+    measurements: AccelMagMeasurements | None  # the magnetometer samples attached here (imu_index into the chunk)
+    accel_mag: AttitudeTrack | None  # their accel+mag attitude
+    smoothed: EkfResult | None = None
+
+    @property
+    def result(self) -> EkfResult:
+        """The estimate written out: the smoothed one when there is one, else the forward EKF's."""
+        return self.smoothed if self.smoothed is not None else self.ekf
 
 
 @dataclass(frozen=True)
@@ -46,6 +76,68 @@ class Estimate:
     def result(self) -> EkfResult:
         """The estimate written out: the smoothed one when there is one, else the forward EKF's."""
         return self.smoothed if self.smoothed is not None else self.ekf.result
+
+    def pieces(self, size: int | None = None) -> Iterator[EstimateChunk]:
+        """The estimate as EstimateChunks of `size` IMU samples (default: one), views of its arrays."""
+        n = len(self.ekf.result)
+        size = max(1, int(size or n))
+        meas = self.ekf.measurements
+        for a in range(0, n, size):
+            b = min(n, a + size)
+            part = None
+            am = None
+            if meas is not None:
+                i, j = np.searchsorted(meas.imu_index, [a, b], side="left")
+                part = AccelMagMeasurements(meas.imu_index[i:j] - a, meas.t[i:j], meas.g_dir_b[i:j], meas.m_dir_b[i:j],
+                                            meas.q_nb[i:j], meas.valid[i:j], meas.gated[i:j], meas.mag_disturbed[i:j])
+                if self.accel_mag is not None:
+                    am = AttitudeTrack(self.accel_mag.t[i:j], self.accel_mag.q_nb[i:j], self.accel_mag.source)
+            gyro = AttitudeTrack(self.gyro.t[a:b], self.gyro.q_nb[a:b], self.gyro.source)
+            yield EstimateChunk(a, _result_rows(self.ekf.result, a, b), gyro, part, am,
+                                _result_rows(self.smoothed, a, b) if self.smoothed is not None else None)
+
+
+def _result_rows(r: EkfResult, a: int, b: int) -> EkfResult:
+    if a == 0 and b == len(r):
+        return r
+    return EkfResult(r.t[a:b], r.q_nb[a:b], r.bias_b[a:b], r.scale_b[a:b], r.sigma_att[a:b], r.sigma_bias[a:b],
+                     r.sigma_scale[a:b], r.flags[a:b], r.x_final, r.P_final)
+
+
+class EstimateStream:
+    """The estimate of a log given as chunks (io.sources.LogSource), chunk by chunk: the EKF
+    (estimation.stream.EkfStream), the gyro-only integration and the accel+mag attitudes, each
+    carrying its state across chunks. Initialisation reads the chunks up to the end of the
+    still start-up period first. Iterating gives one EstimateChunk per chunk of the source."""
+
+    def __init__(self, source: LogSource, config: EkfConfig) -> None:
+        from .estimation.gyro_integration import GyroIntegrator
+        from .estimation.initialisation import initialise_chunks
+        from .estimation.stream import EkfStream
+
+        stats = source.stats
+        self.source = source
+        self.config = config
+        self.init = initialise_chunks(source.init_chunks, config, n_imu=stats.n_imu, dt_median=stats.dt_median,
+                                      n_mag=stats.n_mag)
+        self.ekf = EkfStream(config, self.init, stats)
+        x0 = self.init.x0
+        self.gyro = GyroIntegrator(x0[:4], x0[4:7], x0[7:10], max_dt=config.max_dt_factor * stats.nominal_step)
+
+    @property
+    def update_rate_hz(self) -> float:
+        return self.ekf.settings.update_rate_hz
+
+    def __iter__(self) -> Iterator[EstimateChunk]:
+        for chunk in self.source.chunks():
+            step = self.ekf.step(chunk)
+            am = accel_mag_track(step.measurements) if step.measurements is not None else None
+            yield EstimateChunk(chunk.offset, step.result, self.gyro.step(chunk.imu), step.measurements, am)
+
+
+def estimate_stream(source: LogSource, config: EkfConfig) -> EstimateStream:
+    """The estimate of a log source, chunk by chunk (EstimateStream)."""
+    return EstimateStream(source, config)
 
 
 @dataclass
@@ -105,72 +197,106 @@ def estimate(log: ImuLog, config: EkfConfig | None = None, *, smooth: bool = Fal
     return Estimate(log, config, ekf, gyro, am, smoothed)
 
 
+class SummaryCounts:
+    """The counts of a RunSummary, added up chunk by chunk (EstimateChunk)."""
+
+    def __init__(self, quaternion_model: bool) -> None:
+        self.quaternion_model = quaternion_model
+        self.rows = self.used = self.tilt_used = self.heading_used = 0
+        self.gated = self.tilt_rejected = self.heading_rejected = self.disturbed = 0
+        self.invalid = self.skipped = self.bad_dt = 0
+        self.last: EkfResult | None = None
+
+    def add(self, piece: EstimateChunk) -> None:
+        r = piece.result
+        meas = piece.measurements
+        if meas is not None:
+            self.invalid += int(np.count_nonzero(~meas.valid))
+            # the IMU intervals that held a magnetometer sample
+            f = r.flags[np.unique(meas.imu_index)]
+            used = f & FLAG_MAG_USED > 0
+            bad_tilt = (f & (FLAG_GATED | FLAG_TILT_REJECTED | FLAG_INVALID_MEAS)) > 0
+            bad_heading = (f & (FLAG_HEADING_REJECTED | FLAG_MAG_DISTURBED | FLAG_INVALID_MEAS)) > 0
+            if self.quaternion_model:  # the paper's measurement: both or nothing
+                bad_tilt = bad_heading = ~used
+            self.rows += f.shape[0]
+            self.used += int(np.count_nonzero(used))
+            self.tilt_used += int(np.count_nonzero(used & ~bad_tilt))
+            self.heading_used += int(np.count_nonzero(used & ~bad_heading))
+            self.gated += int(np.count_nonzero(f & FLAG_GATED))
+            self.tilt_rejected += int(np.count_nonzero(f & FLAG_TILT_REJECTED))
+            self.heading_rejected += int(np.count_nonzero(f & FLAG_HEADING_REJECTED))
+            self.disturbed += int(np.count_nonzero(f & FLAG_MAG_DISTURBED))
+        self.skipped += int(np.count_nonzero(r.flags & FLAG_SKIPPED))
+        self.bad_dt += int(np.count_nonzero(r.flags & FLAG_BAD_DT))
+        if len(r):
+            self.last = _result_rows(r, len(r) - 1, len(r))
+
+    def pct(self, count: int) -> float:
+        return 100.0 * count / self.rows if self.rows else 0.0
+
+    def summary(self, input_name: str, stats: LogStats, init: Any, update_rate_hz: float, report: ReadReport,
+                smoothed: bool) -> RunSummary:
+        """The RunSummary of the counts, with the whole log's statistics and initialisation."""
+        n, n_mag = stats.n_imu, stats.n_mag
+        duration = float(stats.t_last - stats.t_first)
+        warnings = []
+        if n_mag == 0:
+            warnings.append("no magnetometer samples: attitude from gyro integration only (no correction)")
+        if self.rows and self.disturbed > 0.5 * self.rows:
+            warnings.append(f"the magnetometer disagreed with the start-up field on {self.pct(self.disturbed):.0f} % "
+                            "of its samples (heading from the gyros there): calibrate it or check for magnetic disturbance")
+        still = init.still
+        if still is None:
+            warnings.append("no still start-up period found: initial gyro biases set to 0")
+        last = self.last
+        assert last is not None
+        return RunSummary(
+            input=input_name,
+            samples=n,
+            duration_s=duration,
+            imu_rate_hz=(n - 1) / duration if duration > 0 else 0.0,
+            mag_samples=n_mag,
+            mag_rate_hz=update_rate_hz,
+            mag_used_pct=self.pct(self.used),
+            tilt_used_pct=self.pct(self.tilt_used),
+            heading_used_pct=self.pct(self.heading_used),
+            gated_pct=self.pct(self.gated),
+            tilt_rejected_pct=self.pct(self.tilt_rejected),
+            heading_rejected_pct=self.pct(self.heading_rejected),
+            mag_disturbed_pct=self.pct(self.disturbed),
+            invalid_accel_mag=self.invalid,
+            skipped_samples=self.skipped,
+            bad_time_steps=self.bad_dt,
+            still_start_s=still.duration if still is not None else 0.0,
+            init=init.mode,
+            inclination_deg=init.inclination_deg,
+            bias_dps=np.degrees(last.bias_b[0]).tolist(),
+            bias_sigma_dps=np.degrees(last.sigma_bias[0]).tolist(),
+            scale=last.scale_b[0].tolist(),
+            scale_sigma=last.sigma_scale[0].tolist(),
+            smoothed=smoothed,
+            read_skipped=dict(report.skipped),
+            input_rows=int(report.rows),
+            warnings=warnings,
+        )
+
+
 def summarize(est: Estimate, input_name: str = "") -> RunSummary:
     """Counts and final estimates of a run (samples, rates, % magnetometer updates used, % gated,
     final bias and scale with 1σ)."""
-    r = est.result
-    imu = est.log.imu
-    n = len(imu)
-    duration = float(imu.t[-1] - imu.t[0])
-    meas = est.ekf.measurements
-    n_mag = 0 if est.log.mag is None else len(est.log.mag)
-    invalid = int(np.count_nonzero(~meas.valid)) if meas is not None else 0
-    # shares of the IMU intervals that held a magnetometer sample
-    rows = np.unique(meas.imu_index) if meas is not None else np.zeros(0, dtype=int)
-    f = r.flags[rows]
-    used = f & FLAG_MAG_USED > 0
-
-    def pct(mask: np.ndarray) -> float:
-        return 100.0 * float(np.count_nonzero(mask)) / rows.size if rows.size else 0.0
-
-    bad_tilt = (f & (FLAG_GATED | FLAG_TILT_REJECTED | FLAG_INVALID_MEAS)) > 0
-    bad_heading = (f & (FLAG_HEADING_REJECTED | FLAG_MAG_DISTURBED | FLAG_INVALID_MEAS)) > 0
-    if est.config.measurement_model == "quaternion":  # the paper's measurement: both or nothing
-        bad_tilt = bad_heading = ~used
-    warnings = []
-    if est.log.mag is None or n_mag == 0:
-        warnings.append("no magnetometer samples: attitude from gyro integration only (no correction)")
-    if rows.size and np.count_nonzero(f & FLAG_MAG_DISTURBED) > 0.5 * rows.size:
-        warnings.append(f"the magnetometer disagreed with the start-up field on {pct(f & FLAG_MAG_DISTURBED > 0):.0f} % "
-                        "of its samples (heading from the gyros there): calibrate it or check for magnetic disturbance")
-    still = est.ekf.init.still
-    if still is None:
-        warnings.append("no still start-up period found: initial gyro biases set to 0")
-    last = -1
-    return RunSummary(
-        input=input_name,
-        samples=n,
-        duration_s=duration,
-        imu_rate_hz=(n - 1) / duration if duration > 0 else 0.0,
-        mag_samples=n_mag,
-        mag_rate_hz=est.ekf.update_rate_hz,
-        mag_used_pct=pct(used),
-        tilt_used_pct=pct(used & ~bad_tilt),
-        heading_used_pct=pct(used & ~bad_heading),
-        gated_pct=pct(f & FLAG_GATED > 0),
-        tilt_rejected_pct=pct(f & FLAG_TILT_REJECTED > 0),
-        heading_rejected_pct=pct(f & FLAG_HEADING_REJECTED > 0),
-        mag_disturbed_pct=pct(f & FLAG_MAG_DISTURBED > 0),
-        invalid_accel_mag=invalid,
-        skipped_samples=int(np.count_nonzero(r.flags & FLAG_SKIPPED)),
-        bad_time_steps=int(np.count_nonzero(r.flags & FLAG_BAD_DT)),
-        still_start_s=still.duration if still is not None else 0.0,
-        init=est.ekf.init.mode,
-        inclination_deg=est.ekf.init.inclination_deg,
-        bias_dps=np.degrees(r.bias_b[last]).tolist(),
-        bias_sigma_dps=np.degrees(r.sigma_bias[last]).tolist(),
-        scale=r.scale_b[last].tolist(),
-        scale_sigma=r.sigma_scale[last].tolist(),
-        smoothed=est.smoothed is not None,
-        read_skipped=dict(est.log.report.skipped),
-        input_rows=int(est.log.report.rows),
-        warnings=warnings,
-    )
+    counts = SummaryCounts(est.config.measurement_model == "quaternion")
+    for piece in est.pieces():
+        counts.add(piece)
+    stats = LogStats.of(est.log.imu, est.log.mag, est.config.max_update_hz)
+    return counts.summary(input_name, stats, est.ekf.init, est.ekf.update_rate_hz, est.log.report,
+                          est.smoothed is not None)
 
 
-def output_metadata(est: Estimate, input_name: str, world: str = "ned") -> dict[str, str]:
+def run_metadata(input_name: str, init_mode: str, meta: LogMeta, config: EkfConfig, smoothed: bool,
+                 world: str = "ned") -> dict[str, str]:
     """Metadata written beside the output table: frames, quaternion convention, provenance."""
-    if est.ekf.init.mode == "ned":
+    if init_mode == "ned":
         world = world.upper()
     else:
         world = "start frame (attitude relative to the first sample)"
@@ -178,14 +304,19 @@ def output_metadata(est: Estimate, input_name: str, world: str = "ned") -> dict[
         "attlog_version": __version__,
         "input": input_name,
         "world_frame": world,
-        "body_frame": est.log.meta.body_frame,
+        "body_frame": meta.body_frame,
         "quaternion": QUATERNION_CONVENTION,
         "euler": "ZYX aerospace: C_nb = Rz(yaw) Ry(pitch) Rx(roll), degrees",
         "time": "seconds since the log's first sample",
-        "estimate": "RTS-smoothed EKF (uses the whole log)" if est.smoothed is not None else "forward EKF (causal)",
-        "config": repr(est.config),
-    } | {k: str(v) for k, v in (("t0_utc_ns", est.log.meta.t0_utc_ns),
-                                ("t_first_s", est.log.meta.extra.get("t_first_s"))) if v is not None}
+        "estimate": "RTS-smoothed EKF (uses the whole log)" if smoothed else "forward EKF (causal)",
+        "config": repr(config),
+    } | {k: str(v) for k, v in (("t0_utc_ns", meta.t0_utc_ns),
+                                ("t_first_s", meta.extra.get("t_first_s"))) if v is not None}
+
+
+def output_metadata(est: Estimate, input_name: str, world: str = "ned") -> dict[str, str]:
+    """Metadata written beside the output table of an Estimate (run_metadata)."""
+    return run_metadata(input_name, est.ekf.init.mode, est.log.meta, est.config, est.smoothed is not None, world)
 
 
 def default_output_path(log_path: str) -> Path:
@@ -211,6 +342,36 @@ def check_columns(columns: str | Sequence[str] | None, output: str | Path | None
     return chosen
 
 
+class TableSink:
+    """The output table of a run, written chunk by chunk (attlog.io.csv_log.open_table)."""
+
+    def __init__(self, writer: Any, world: str, columns: Sequence[str] | None) -> None:
+        self.writer = writer
+        self.world = world
+        self.columns = columns
+
+    def add(self, piece: EstimateChunk) -> None:
+        from .schema import result_columns
+
+        meas = piece.measurements
+        cols = result_columns(piece.result, piece.gyro, piece.accel_mag,
+                              meas.imu_index if meas is not None else None, self.world)
+        if self.columns is not None:
+            cols = {name: cols[name] for name in self.columns}
+        self.writer.write(cols)
+
+
+def _check_world(world: str, init_mode: str) -> None:
+    if world == "enu" and init_mode != "ned":
+        from .errors import ConfigError
+
+        raise ConfigError("--world enu needs an absolute attitude (init ned), not one relative to the start")
+
+
+#: Rows written per call when an estimate in memory is written out (bounded temporaries).
+WRITE_ROWS = 1 << 18
+
+
 def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include_raw: bool = False,
                   world: str = "ned", columns: Sequence[str] | None = None, label: str | None = None) -> str:
     """Write the output table (.csv, .csv.gz, .parquet, or '-' for CSV on stdout) or a
@@ -218,15 +379,10 @@ def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include
     input_name is the input's path (never overwritten); label, when given, names it in the
     metadata instead. columns: write only these table columns, in this order
     (attlog.schema.select_columns; not for .mcap)."""
-    from .io.csv_log import write_attitude_csv, write_attitude_parquet
-    from .schema import result_columns
+    from .io.csv_log import open_table
 
     columns = check_columns(columns, output)
-
-    if world == "enu" and est.ekf.init.mode != "ned":
-        from .errors import ConfigError
-
-        raise ConfigError("--world enu needs an absolute attitude (init ned), not one relative to the start")
+    _check_world(world, est.ekf.init.mode)
     meta = output_metadata(est, input_name if label is None else label, world)
     out = str(output)
     protect = [input_name] if input_name and input_name != "-" else []
@@ -236,47 +392,97 @@ def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include
         raw = input_name if include_raw else None
         write_mcap_result(out, est, include_raw_from=raw, world=world, metadata=meta, protect=protect)
         return out
-    meas = est.ekf.measurements
-    cols = result_columns(est.result, est.gyro, est.accel_mag,
-                          meas.imu_index if meas is not None else None, world)
-    if columns is not None:
-        cols = {name: cols[name] for name in columns}
-    if out.endswith(".parquet"):
-        write_attitude_parquet(out, cols, meta, protect=protect)
-    else:
-        write_attitude_csv(out, cols, meta, protect=protect)
+    with open_table(out, meta, protect=protect) as writer:
+        sink = TableSink(writer, world, columns)
+        for piece in est.pieces(WRITE_ROWS):
+            sink.add(piece)
     return out
+
+
+class FigureSink:
+    """The data of the Fig. 5 and Fig. 6-style figures of a run, decimated chunk by chunk
+    (attlog.report.streaming): nothing of the log's length is kept."""
+
+    def __init__(self, n_imu: int, n_accel_mag: int, smoothed: bool, max_points: int | None = None) -> None:
+        from .report.axes import DEFAULT_MAX_POINTS
+        from .report.streaming import EnvelopeDecimator, LineDecimator, SpanAccumulator
+
+        mp = max_points or DEFAULT_MAX_POINTS
+        self.max_points = mp
+        self.lines = {"gyro": LineDecimator(n_imu, 3, mp), "ekf": LineDecimator(n_imu, 3, mp)}
+        if n_accel_mag:
+            self.lines["accel+mag"] = LineDecimator(n_accel_mag, 3, mp)
+        if smoothed:
+            self.lines["ekf smoothed"] = LineDecimator(n_imu, 3, mp)
+        self.bands = {(r, c): EnvelopeDecimator(n_imu, mp) for r in range(2) for c in range(3)}
+        self.gated = SpanAccumulator()
+        self.t0: float | None = None
+        self.t1 = 0.0
+
+    def add(self, piece: EstimateChunk) -> None:
+        from .report.figures import _euler_deg
+
+        r = piece.result
+        t = r.t
+        if self.t0 is None and len(t):
+            self.t0 = float(t[0])
+        if len(t):
+            self.t1 = float(t[-1])
+        tracks = [("gyro", piece.gyro), ("ekf", AttitudeTrack(piece.ekf.t, piece.ekf.q_nb, "ekf"))]
+        if piece.accel_mag is not None and "accel+mag" in self.lines:
+            tracks.append(("accel+mag", piece.accel_mag))
+        if piece.smoothed is not None and "ekf smoothed" in self.lines:
+            tracks.append(("ekf smoothed", AttitudeTrack(r.t, r.q_nb, "ekf smoothed")))
+        for name, track in tracks:
+            if len(track):
+                self.lines[name].add(track.t, _euler_deg(track.q_nb, track.world))
+        for c in range(3):
+            b, sb = np.degrees(r.bias_b[:, c]), np.degrees(r.sigma_bias[:, c])
+            self.bands[(0, c)].add(t, b - sb, b, b + sb)
+            s_, ss = r.scale_b[:, c], r.sigma_scale[:, c]
+            self.bands[(1, c)].add(t, s_ - ss, s_, s_ + ss)
+        if piece.measurements is not None:
+            self.gated.add(piece.measurements.t, piece.measurements.gated)
+
+    def draw(self, plots_dir: str | Path, stem: str, fmt: str = "png", *, reference: AttitudeTrack | None = None,
+             truth: Truth | None = None) -> list[str]:
+        """Save both figures (plot_paths); reference and truth tracks are drawn whole."""
+        from .report import figure_attitude, figure_gyro_calibration, save_figure
+        from .report.streaming import CalibrationBands, DecimatedTrack
+
+        tracks: list[Any] = [DecimatedTrack("gyro", self.lines["gyro"].lines())]
+        if "accel+mag" in self.lines:
+            tracks.append(DecimatedTrack("accel+mag", self.lines["accel+mag"].lines()))
+        tracks.append(DecimatedTrack("ekf", self.lines["ekf"].lines()))
+        if "ekf smoothed" in self.lines:
+            tracks.append(DecimatedTrack("ekf smoothed", self.lines["ekf smoothed"].lines()))
+        if reference is not None:
+            tracks.append(reference)
+        if truth is not None:
+            tracks.append(AttitudeTrack(truth.t, truth.q_nb, "truth"))
+        path5, path6 = plot_paths(plots_dir, stem, fmt)
+        fig5 = figure_attitude(tracks, title=f"{stem}: attitude by source (paper Fig. 5)",
+                               gated_spans=self.gated.finish(), max_points=self.max_points)
+        paths = [str(save_figure(fig5, path5))]
+        kw = {}
+        if truth is not None:
+            kw = dict(truth_t=truth.t, truth_bias_b=truth.bias_b, truth_scale_b=truth.scale_b)
+        bands = CalibrationBands({k: e.envelope() for k, e in self.bands.items()}, self.t0 or 0.0, self.t1)
+        fig6 = figure_gyro_calibration(bands, title=f"{stem}: gyro bias and scale factor (paper Fig. 6)",
+                                       max_points=self.max_points, **kw)
+        paths.append(str(save_figure(fig6, path6)))
+        return paths
 
 
 def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png",
                 truth: Truth | None = None) -> list[str]:
     """Fig. 5-style attitude comparison and Fig. 6-style gyro calibration figures (truth drawn when given)."""
-    from .report import figure_attitude, figure_gyro_calibration, save_figure
-    from .report.axes import flag_spans
-
-    r = est.result
-    tracks = [est.gyro]
-    if est.accel_mag is not None:
-        tracks.append(est.accel_mag)
-    tracks.append(AttitudeTrack(est.ekf.result.t, est.ekf.result.q_nb, "ekf"))
-    if est.smoothed is not None:
-        tracks.append(AttitudeTrack(r.t, r.q_nb, "ekf smoothed"))
-    if est.log.reference is not None and est.ekf.init.mode == "ned":
-        tracks.append(est.log.reference)
-    if truth is not None:
-        tracks.append(AttitudeTrack(truth.t, truth.q_nb, "truth"))
-    path5, path6 = plot_paths(plots_dir, stem, fmt)
-    paths = []
-    meas = est.ekf.measurements
-    gated = flag_spans(meas.t, meas.gated.astype(np.uint8), 1) if meas is not None else []
-    fig5 = figure_attitude(tracks, title=f"{stem}: attitude by source (paper Fig. 5)", gated_spans=gated)
-    paths.append(str(save_figure(fig5, path5)))
-    kw = {}
-    if truth is not None:
-        kw = dict(truth_t=truth.t, truth_bias_b=truth.bias_b, truth_scale_b=truth.scale_b)
-    fig6 = figure_gyro_calibration(r, title=f"{stem}: gyro bias and scale factor (paper Fig. 6)", **kw)
-    paths.append(str(save_figure(fig6, path6)))
-    return paths
+    n_am = len(est.accel_mag) if est.accel_mag is not None else 0
+    figs = FigureSink(len(est.ekf.result), n_am, est.smoothed is not None)
+    for piece in est.pieces(WRITE_ROWS):
+        figs.add(piece)
+    reference = est.log.reference if est.log.reference is not None and est.ekf.init.mode == "ned" else None
+    return figs.draw(plots_dir, stem, fmt, reference=reference, truth=truth)
 
 
 def plot_paths(plots_dir: str | Path, stem: str, fmt: str = "png") -> tuple[Path, Path]:
@@ -300,7 +506,8 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
         smooth: bool = False, calibration: Any = None, read_options: dict[str, Any] | None = None,
         include_raw: bool = False, world: str = "ned", tune: bool = False,
         columns: Sequence[str] | None = None, progress: Callable[[str], None] | None = None,
-        name: str | None = None) -> RunSummary:
+        name: str | None = None, chunk_samples: int | None = None,
+        in_memory_bytes: int | None = None) -> RunSummary:
     """Read a log, apply a calibration (attlog.calibration.calfile.Calibration) when given, run
     the EKF (then the RTS smoother with smooth), write the filtered log and (when plots_dir is
     given) the figures; a simulator truth file, when given, is drawn in them. read_options go
@@ -309,8 +516,16 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     selects the table's columns (see write_outputs). progress, when given, is called with the
     name of each stage as it starts (one of STAGES). name, when given, is how the input is
     called in the summary and the output's metadata instead of log_path (a batch worker that
-    reads an absolute path reports the path as the user gave it)."""
-    from .io.readers import read_log
+    reads an absolute path reports the path as the user gave it).
+
+    The log is processed chunk by chunk (docs/ekf.md §Logs larger than memory): read, filtered,
+    written and decimated for the figures chunk_samples IMU samples at a time
+    (io.sources.CHUNK_SAMPLES by default), with the same bytes out as in one pass. An attlog
+    serial dump larger than in_memory_bytes (io.sources.IN_MEMORY_BYTES) is never held whole;
+    other inputs are read whole first. --smooth, --tune and .mcap output need the whole
+    estimate and keep it in memory (the smoother's covariances on disk beyond 2 GiB)."""
+    from .io.csv_log import open_table
+    from .io.sources import IN_MEMORY_BYTES, open_source
     from .simulation.files import read_truth
 
     def stage(name: str) -> None:
@@ -321,12 +536,54 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     truth = read_truth(truth_path) if truth_path is not None else None
 
     start = time.perf_counter()
+    config = config or EkfConfig()
+    out = output if output is not None else str(default_output_path(log_path))
+    label = log_path if name is None else name
+    whole = tune or smooth or out.endswith(".mcap")
     stage("reading")
-    log = read_log(log_path, **(read_options or {}))
-    if calibration is not None:
-        from .calibration.calfile import apply_calibration
+    source = open_source(log_path, read_options, calibration=calibration, max_update_hz=config.max_update_hz,
+                         chunk_samples=chunk_samples,
+                         in_memory_bytes=1 << 62 if whole else (IN_MEMORY_BYTES if in_memory_bytes is None
+                                                                else in_memory_bytes))
+    try:
+        if whole:
+            assert source.log is not None
+            summary = _run_whole(source.log, out, plots_dir, config, stage, log_path=log_path, label=label,
+                                 name=name, plot_format=plot_format, truth=truth, smooth=smooth,
+                                 include_raw=include_raw, world=world, tune=tune, columns=columns)
+        else:
+            stage("filtering")
+            stream = estimate_stream(source, config)
+            _check_world(world, stream.init.mode)
+            meta = run_metadata(label, stream.init.mode, source.meta, config, False, world)
+            stats = source.stats
+            counts = SummaryCounts(config.measurement_model == "quaternion")
+            figs = FigureSink(stats.n_imu, stats.n_mag_attached, False) if plots_dir is not None else None
+            protect = [log_path] if log_path and log_path != "-" else []
+            with open_table(out, meta, protect=protect, background=True) as writer:
+                sink = TableSink(writer, world, columns)
+                for piece in stream:
+                    sink.add(piece)
+                    counts.add(piece)
+                    if figs is not None:
+                        figs.add(piece)
+                stage("writing")
+            summary = counts.summary(label, stats, stream.init, stream.update_rate_hz, source.report, False)
+            summary.outputs.append(out)
+            if figs is not None and plots_dir is not None:
+                stage("plotting")
+                ref = source.reference if stream.init.mode == "ned" else None
+                summary.outputs.extend(figs.draw(plots_dir, output_stem(out), plot_format, reference=ref, truth=truth))
+    finally:
+        source.close()
+    summary.elapsed_s = time.perf_counter() - start
+    return summary
 
-        log = apply_calibration(log, calibration)
+
+def _run_whole(log: ImuLog, out: str, plots_dir: str | None, config: EkfConfig, stage: Callable[[str], None], *,
+               log_path: str, label: str, name: str | None, plot_format: str, truth: Truth | None, smooth: bool,
+               include_raw: bool, world: str, tune: bool, columns: Sequence[str] | None) -> RunSummary:
+    """run() with the whole estimate in memory (--smooth, --tune, .mcap output)."""
     tune_skipped = None
     tuning = None
     if tune:
@@ -334,22 +591,20 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
 
         stage("tuning")
         try:
-            tuned = tune_noise(log.imu, log.mag, config or EkfConfig())
+            tuned = tune_noise(log.imu, log.mag, config)
             config, tuning = tuned.config, tuned.to_dict()
         except ValueError as exc:  # nothing to tune against (no magnetometer updates)
             tune_skipped = f"--tune skipped: {exc}"
     stage("filtering")
     est = estimate(log, config, smooth=smooth)
-    summary = summarize(est, log_path if name is None else name)
+    summary = summarize(est, label)
     summary.tuning = tuning
     if tune_skipped:
         summary.warnings.append(tune_skipped)
-    out = output if output is not None else str(default_output_path(log_path))
     stage("writing")
     summary.outputs.append(write_outputs(est, out, log_path, include_raw=include_raw, world=world,
                                          columns=columns, label=name))
     if plots_dir is not None:
         stage("plotting")
         summary.outputs.extend(write_plots(est, plots_dir, output_stem(out), plot_format, truth))
-    summary.elapsed_s = time.perf_counter() - start
     return summary

@@ -64,8 +64,14 @@ def _xyz(prefix: str, suffix: str, a: np.ndarray) -> dict[str, np.ndarray]:
     return {f"{prefix}_{ax}{suffix}": a[:, i] for i, ax in enumerate("xyz")}
 
 
-def _euler(prefix: str, q: np.ndarray) -> dict[str, np.ndarray]:
-    e = np.degrees(quat_to_euler(q))
+def _euler(prefix: str, q: np.ndarray, rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Euler angle columns of q; with rows, only those rows hold values (the others NaN, as the
+    conversion of their NaN quaternions would give), computed on them alone."""
+    if rows is None:
+        e = np.degrees(quat_to_euler(q))
+    else:
+        e = np.full((q.shape[0], 3), np.nan)
+        e[rows] = np.degrees(quat_to_euler(q[rows]))
     return {f"{prefix}roll_deg": e[:, 0], f"{prefix}pitch_deg": e[:, 1], f"{prefix}yaw_deg": e[:, 2]}
 
 
@@ -80,8 +86,10 @@ def result_columns(result: EkfResult, gyro: AttitudeTrack, accel_mag: AttitudeTr
     world "enu" rotates every quaternion (and so the Euler angles) to body→ENU: q_enu = q_enu,ned ⊗ q."""
     n = len(result)
     am = np.full((n, 4), np.nan)
+    am_rows = np.zeros(0, dtype=np.int64)
     if accel_mag is not None and accel_mag_rows is not None:
         am[accel_mag_rows] = accel_mag.q_nb
+        am_rows = np.unique(accel_mag_rows)
     q_ekf, q_gyro = result.q_nb, gyro.q_nb
     if world == "enu":
         q_ekf, q_gyro, am = (quat_positive(quat_multiply(Q_ENU_NED, q)) for q in (q_ekf, q_gyro, am))
@@ -101,7 +109,7 @@ def result_columns(result: EkfResult, gyro: AttitudeTrack, accel_mag: AttitudeTr
     cols["skipped"] = ((flags & (FLAG_SKIPPED | FLAG_BAD_DT)) > 0).astype(np.int8)
     cols["flags"] = flags.astype(np.int16)
     cols |= _euler("gyro_", q_gyro)
-    cols |= _euler("am_", am)
+    cols |= _euler("am_", am, am_rows)
     cols |= _quat("gyro_", q_gyro)
     cols |= _quat("am_", am)
     return cols

@@ -66,15 +66,15 @@ def test_from_list_and_usage_errors(logs, tmp_path):
 def test_an_unexpected_error_fails_that_file_only(logs, tmp_path, monkeypatch):
     import attlog.pipeline as pipeline
 
-    real, calls = pipeline.estimate, []
+    real, calls = pipeline.estimate_stream, []
 
-    def estimate(log, *a, **k):  # the second file hits a bug
-        calls.append(log)
+    def estimate_stream(source, *a, **k):  # the second file hits a bug
+        calls.append(source)
         if len(calls) == 2:
             raise RuntimeError("boom")
-        return real(log, *a, **k)
+        return real(source, *a, **k)
 
-    monkeypatch.setattr(pipeline, "estimate", estimate)
+    monkeypatch.setattr(pipeline, "estimate_stream", estimate_stream)
     monkeypatch.delenv("ATTLOG_DEBUG", raising=False)
     res = CliRunner().invoke(app, ["run", str(logs / "a.csv"), str(logs / "b.csv"), "-o", str(tmp_path) + "/"])
     assert res.exit_code == 1

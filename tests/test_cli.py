@@ -455,8 +455,8 @@ def test_garbage_and_nan_rows_give_one_warning(sim, tmp_path):
 
 
 def _failing_after_partial_write(exc: BaseException):
-    def fake(fh, table, metadata, gz):
-        fh.write(b"# partial\nt,q_w\n0,1\n")
+    def fake(self, columns):
+        self.fh.write(b"# partial\nt,q_w\n0,1\n")
         raise exc
 
     return fake
@@ -469,7 +469,7 @@ def _failing_after_partial_write(exc: BaseException):
 def test_csv_writer_failure_leaves_no_file(sim, tmp_path, monkeypatch, exc, code):
     import attlog.io.csv_log as csv_log
 
-    monkeypatch.setattr(csv_log, "_write_csv_stream", _failing_after_partial_write(exc))
+    monkeypatch.setattr(csv_log._CsvWriter, "write", _failing_after_partial_write(exc))
     out = tmp_path / "f.csv"
     r = invoke("run", sim["log"], "-o", out, "--no-plots")
     assert r.exit_code == code
@@ -486,7 +486,7 @@ def test_failed_run_keeps_previous_output(sim, tmp_path, monkeypatch):
 
     out = tmp_path / "f.csv"
     out.write_text("previous run\n")
-    monkeypatch.setattr(csv_log, "_write_csv_stream", _failing_after_partial_write(OSError(28, "No space left")))
+    monkeypatch.setattr(csv_log._CsvWriter, "write", _failing_after_partial_write(OSError(28, "No space left")))
     _assert_error(invoke("run", sim["log"], "-o", out, "--no-plots"))
     assert out.read_text() == "previous run\n"
     assert _files(tmp_path) == {"f.csv"}
@@ -495,13 +495,12 @@ def test_failed_run_keeps_previous_output(sim, tmp_path, monkeypatch):
 def test_parquet_writer_failure_leaves_no_file(sim, tmp_path, monkeypatch):
     import pyarrow.parquet as pq
 
-    def fake(table, where, **kw):
-        Path(where).write_bytes(b"PAR1 partial")
+    def fake(self, table, row_group_size=None):
         raise OSError(28, "No space left on device")
 
     out = tmp_path / "f.parquet"
     out.write_bytes(b"old")
-    monkeypatch.setattr(pq, "write_table", fake)
+    monkeypatch.setattr(pq.ParquetWriter, "write_table", fake)
     line = _assert_error(invoke("run", sim["log"], "-o", out, "--no-plots"))
     assert "No space left" in line
     assert out.read_bytes() == b"old"
@@ -514,7 +513,7 @@ def test_unexpected_error_is_one_line(sim, tmp_path, monkeypatch):
     def boom(*a, **k):
         raise TypeError("unexpected")
 
-    monkeypatch.setattr(pipeline, "estimate", boom)
+    monkeypatch.setattr(pipeline, "estimate_stream", boom)
     line = _assert_error(invoke("run", sim["log"], "-o", tmp_path / "f.csv"))
     assert "internal error" in line and "TypeError" in line
     assert _files(tmp_path) == set()
@@ -559,7 +558,7 @@ def test_keyboard_interrupt_exits_130_without_output(sim, tmp_path, monkeypatch)
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(pipeline, "estimate", interrupted)
+    monkeypatch.setattr(pipeline, "estimate_stream", interrupted)
     r = invoke("run", sim["log"], "-o", tmp_path / "out" / "f.csv", "--plots", tmp_path / "out")
     assert r.exit_code == 130
     assert r.stderr.strip() == "attlog: interrupted"

@@ -132,3 +132,114 @@ def test_sensor_models_convert_rows_independently():
     raw = rng.integers(0, 1024, size=(1000, 3)).astype(float)
     whole = model.gyro.apply(raw)
     np.testing.assert_array_equal(np.concatenate([model.gyro.apply(raw[i:i + 1]) for i in range(1000)]), whole)
+
+
+# ------------------------------------------------------------------ the whole pipeline
+
+
+@pytest.fixture(scope="module")
+def dump(tmp_path_factory):
+    """A serial dump with faults (lost and repeated frames, flipped bits, a cut end)."""
+    from attlog.simulation.dump import write_simulation_dump
+
+    p = tmp_path_factory.mktemp("pipe") / "f.bin"
+    write_simulation_dump(p, duration=120.0, seed=3, faults="loss=1e-3,flips=1e-5,dups=1e-3,truncate")
+    return p
+
+
+@pytest.mark.parametrize("byte_chunk", [4096, 100_003])
+def test_serial_dump_streamed_in_chunks_is_the_dump_read_whole(dump, byte_chunk):
+    from attlog.io.readers import read_log
+    from attlog.io.sources import SerialFileSource
+
+    whole = read_log(str(dump))
+    src = SerialFileSource(dump, chunk_samples=1000, byte_chunk=byte_chunk, max_update_hz=50.0)
+    _same_stats(src.stats, LogStats.of(whole.imu, whole.mag, 50.0))
+    assert src.report == whole.report
+    assert src.meta.extra == whole.meta.extra
+    ref = list(log_chunks(whole.imu, whole.mag, 1000))
+    got = list(src.chunks())
+    assert len(got) == len(ref)
+    for a, b in zip(got, ref):
+        np.testing.assert_array_equal(a.imu.t, b.imu.t)
+        np.testing.assert_array_equal(a.imu.omega_b, b.imu.omega_b)
+        np.testing.assert_array_equal(a.imu.f_b, b.imu.f_b)
+        np.testing.assert_array_equal(a.mag_or_empty().t, b.mag_or_empty().t)
+        np.testing.assert_array_equal(a.mag_or_empty().m_b, b.mag_or_empty().m_b)
+        assert (a.offset, a.next_t_imu, a.next_t_mag) == (b.offset, b.next_t_imu, b.next_t_mag)
+
+
+@pytest.mark.parametrize("suffix", [".parquet", ".csv", ".csv.gz"])
+def test_run_in_chunks_writes_the_bytes_of_one_pass(dump, tmp_path, suffix):
+    """The acceptance test of issue 7 item 2: chunked and one-pass outputs are the same bytes
+    (table and figures' data), for the dump read whole and streamed from the file."""
+    from attlog import pipeline
+
+    one = pipeline.run(str(dump), str(tmp_path / f"one{suffix}"), None, chunk_samples=1 << 30)
+    outs = {}
+    for name, kw in {"c777": dict(chunk_samples=777), "stream": dict(chunk_samples=5000, in_memory_bytes=0),
+                     "stream3": dict(chunk_samples=3, in_memory_bytes=0)}.items():
+        if name == "stream3" and suffix != ".parquet":
+            continue
+        s = pipeline.run(str(dump), str(tmp_path / f"{name}{suffix}"), None, **kw)
+        outs[name] = s
+        assert (tmp_path / f"{name}{suffix}").read_bytes() == (tmp_path / f"one{suffix}").read_bytes(), name
+        d1, d2 = one.to_dict(), s.to_dict()
+        for k in ("outputs", "elapsed_s"):
+            d1.pop(k), d2.pop(k)
+        assert d1 == d2
+    assert one.samples > 10_000 and one.read_skipped["lost frames"] > 0
+
+
+def test_large_serial_dumps_are_streamed_others_read_whole(dump, tmp_path):
+    from attlog.io.sources import MemorySource, SerialFileSource, open_source
+
+    assert isinstance(open_source(str(dump), in_memory_bytes=0), SerialFileSource)
+    assert isinstance(open_source(str(dump)), MemorySource)
+    csv = tmp_path / "f.csv"
+    from attlog.simulation.files import write_simulation
+
+    write_simulation(csv, duration=60.0, seed=1)
+    assert isinstance(open_source(str(csv), in_memory_bytes=0), MemorySource)
+
+
+def test_figures_of_a_run_in_chunks_equal_the_whole_array_ones(flight):
+    from attlog.pipeline import FigureSink, estimate
+    from attlog.report.axes import envelope_computed, flag_spans
+    from attlog.report.figures import attitude_lines
+
+    est = estimate(flight, EkfConfig())
+    n = len(est.ekf.result)
+    for size, mp in ((n, 20000), (333, 1000), (1, 50)):
+        sink = FigureSink(n, len(est.accel_mag), False, max_points=mp)
+        for piece in est.pieces(size):
+            sink.add(piece)
+        for name, track in (("gyro", est.gyro), ("accel+mag", est.accel_mag)):
+            for (x1, y1), (x2, y2) in zip(sink.lines[name].lines(), attitude_lines(track, mp)):
+                np.testing.assert_array_equal(x1, x2)
+                np.testing.assert_array_equal(y1, y2)
+        r = est.result
+        b, sb = np.degrees(r.bias_b[:, 1]), np.degrees(r.sigma_bias[:, 1])
+        want = envelope_computed(r.t, lambda a, c: (b[a:c] - sb[a:c], b[a:c], b[a:c] + sb[a:c]), mp)
+        got = sink.bands[(0, 1)].envelope()
+        for u, v in zip([*got[0], *got[1]], [*want[0], *want[1]]):
+            np.testing.assert_array_equal(u, v)
+        meas = est.ekf.measurements
+        assert sink.gated.finish() == flag_spans(meas.t, meas.gated.astype(np.uint8), 1)
+
+
+def test_span_accumulator_edge_cases():
+    from attlog.report.axes import flag_spans
+    from attlog.report.streaming import SpanAccumulator
+
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        n = int(rng.integers(1, 40))
+        t = np.cumsum(rng.uniform(0.1, 1.0, n))
+        on = rng.random(n) < 0.4
+        want = flag_spans(t, on.astype(np.uint8), 1)
+        for size in (1, 2, 5, n):
+            acc = SpanAccumulator()
+            for a in range(0, n, size):
+                acc.add(t[a:a + size], on[a:a + size])
+            assert acc.finish() == want

@@ -22,6 +22,7 @@ damaged rows are lost. Rows with the wrong number of fields are counted and skip
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import gzip
 import io
@@ -30,14 +31,13 @@ import os
 import re
 import sys
 import zlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 
 from attlog.conventions import C_FRD_FLU, STANDARD_GRAVITY
@@ -365,6 +365,8 @@ def _cells(
     data: bytes, offset: int, names: list[str], needed: list[str], label: str
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray, _RowCounter, int]:
     """values, present, non-numeric row mask, skipped-line counter, number of rows parsed."""
+    import pyarrow.compute as pc
+
     body = pa.py_buffer(data).slice(offset)
     if _NON_SPACE.search(data, offset) is None:
         empty = np.zeros(0)
@@ -405,6 +407,8 @@ def _cells(
 
 
 def _is_nan_word(s: pa.ChunkedArray) -> np.ndarray:
+    import pyarrow.compute as pc
+
     return pc.fill_null(pc.match_substring_regex(s, r"^[+-]?nan$", ignore_case=True), False).to_numpy(zero_copy_only=False)
 
 
@@ -667,6 +671,16 @@ def _metadata_lines(metadata: Mapping[str, Any] | None) -> bytes:
     return "".join(out).encode("utf-8")
 
 
+def _arrow(values: Any) -> pa.Array:
+    """A numpy column as an Arrow array: numbers without a copy when contiguous (and without
+    pa.array, whose first call imports pandas: 0.2 s of every run's start-up)."""
+    a = np.asarray(values)
+    if a.ndim == 1 and a.dtype.kind in "fiu" and a.dtype.byteorder in "=|":
+        a = np.ascontiguousarray(a)
+        return pa.Array.from_buffers(pa.from_numpy_dtype(a.dtype), a.shape[0], [None, pa.py_buffer(a)])
+    return pa.array(a)
+
+
 def _to_table(columns: Mapping[str, Any], metadata: Mapping[str, Any] | None = None) -> pa.Table:
     if len(columns) == 0:
         raise ValueError("no columns to write")
@@ -674,8 +688,7 @@ def _to_table(columns: Mapping[str, Any], metadata: Mapping[str, Any] | None = N
     for name, values in columns.items():
         if "," in name or "\n" in name or name.startswith("#"):
             raise ValueError(f"column name {name!r} must not contain ',' or newlines or start with '#'")
-        arr = values if isinstance(values, (pa.Array, pa.ChunkedArray)) else pa.array(np.asarray(values))
-        arrays[name] = arr
+        arrays[name] = arr = values if isinstance(values, (pa.Array, pa.ChunkedArray)) else _arrow(values)
         lengths.add(len(arr))
     if len(lengths) != 1:
         raise ValueError(f"columns have different lengths: {sorted(lengths)}")
@@ -687,34 +700,184 @@ def _to_table(columns: Mapping[str, Any], metadata: Mapping[str, Any] | None = N
 
 _WRITE_OPTIONS = dict(quoting_style="needed", quoting_header="none")
 
-
-def _write_csv_stream(fh: IO[bytes], table: pa.Table, metadata: Mapping[str, Any] | None, gz: bool) -> None:
-    if gz:
-        with gzip.GzipFile(filename="", fileobj=fh, mode="wb", compresslevel=6, mtime=0) as z:
-            _write_csv_stream(z, table, metadata, False)  # type: ignore[arg-type]
-        return
-    fh.write(_metadata_lines(metadata))
-    pacsv.write_csv(table, fh, pacsv.WriteOptions(**_WRITE_OPTIONS))
+#: Rows per Parquet row group: the output is cut into groups of this many rows whatever the
+#: chunks it was written in, so a log written chunk by chunk gives the bytes of one write.
+PARQUET_ROW_GROUP = 1 << 17
 
 
-def _emit_csv(path: PathLike, table: pa.Table, metadata: Mapping[str, Any] | None, protect: Sequence[PathLike]) -> Path | None:
+class TableWriter:
+    """Rows of an output table written incrementally (open_table): write(columns) appends rows;
+    every call must give the same columns in the same order and dtypes."""
+
+    def write(self, columns: Mapping[str, Any]) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+
+class _CsvWriter(TableWriter):
+    """`# key: value` lines, a header, then rows in shortest round-trip form (pyarrow)."""
+
+    def __init__(self, fh: Any, metadata: Mapping[str, Any] | None) -> None:
+        self.fh = fh
+        self.metadata = metadata
+        self.writer: Any = None
+
+    def write(self, columns: Mapping[str, Any]) -> None:
+        table = _to_table(columns)
+        if self.writer is None:
+            self.fh.write(_metadata_lines(self.metadata))
+            self.writer = pacsv.CSVWriter(self.fh, table.schema, write_options=pacsv.WriteOptions(**_WRITE_OPTIONS))
+        self.writer.write_table(table)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+class _ParquetWriter(TableWriter):
+    """Parquet (zstd; floats byte-stream-split, small integer columns dictionary-encoded; no
+    dictionary attempt on float columns, which never pays) in row groups of PARQUET_ROW_GROUP
+    rows, the metadata in the schema."""
+
+    def __init__(self, path: PathLike, metadata: Mapping[str, Any] | None) -> None:
+        self.path = path
+        self.metadata = {str(k): str(v) for k, v in (metadata or {}).items()}
+        self.writer: Any = None
+        self.pending: list[pa.Table] = []
+        self.rows = 0
+
+    def write(self, columns: Mapping[str, Any]) -> None:
+        import pyarrow.parquet as pq
+
+        table = _to_table(columns)
+        if self.writer is None:
+            schema = table.schema.with_metadata(self.metadata) if self.metadata else table.schema
+            floats = [f.name for f in schema if pa.types.is_floating(f.type)]
+            others = [f.name for f in schema if not pa.types.is_floating(f.type)]
+            self.writer = pq.ParquetWriter(self.path, schema, compression="zstd", use_dictionary=others,
+                                           column_encoding={name: "BYTE_STREAM_SPLIT" for name in floats})
+            self.schema = schema
+        self.pending.append(table.replace_schema_metadata(self.schema.metadata))
+        self.rows += table.num_rows
+        if self.rows >= PARQUET_ROW_GROUP:
+            self._flush(final=False)
+
+    def _flush(self, final: bool) -> None:
+        whole = pa.concat_tables(self.pending)
+        k = self.rows if final else self.rows // PARQUET_ROW_GROUP * PARQUET_ROW_GROUP
+        if k:
+            self.writer.write_table(whole.slice(0, k), row_group_size=PARQUET_ROW_GROUP)
+        rest = whole.slice(k)
+        self.pending = [rest] if rest.num_rows else []
+        self.rows = rest.num_rows
+
+    def close(self) -> None:
+        if self.writer is not None:
+            if self.rows:
+                self._flush(final=True)
+            self.writer.close()
+
+
+class _Background(TableWriter):
+    """Another TableWriter run on a thread: pyarrow encodes and compresses (without the GIL)
+    while the caller computes the next rows. At most `depth` calls wait; an error of the
+    writer is raised at the caller's next write or at finish."""
+
+    def __init__(self, inner: TableWriter, depth: int = 2) -> None:
+        import queue
+        import threading
+
+        self.inner = inner
+        self.queue: Any = queue.Queue(maxsize=depth)
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._work, name="attlog-writer", daemon=True)
+        self.thread.start()
+
+    def _work(self) -> None:
+        while True:
+            item = self.queue.get()
+            if item is None:
+                return
+            if self.error is None:
+                try:
+                    self.inner.write(item)
+                except BaseException as exc:  # noqa: BLE001 - handed to the caller
+                    self.error = exc
+
+    def write(self, columns: Mapping[str, Any]) -> None:
+        if self.error is not None:
+            raise self.error
+        self.queue.put(columns)
+
+    def stop(self) -> None:
+        """Let the thread finish the rows already given, then end it."""
+        if self.thread.is_alive():
+            self.queue.put(None)
+            self.thread.join()
+
+    def close(self) -> None:
+        self.stop()
+        if self.error is not None:
+            raise self.error
+        self.inner.close()
+
+
+@contextlib.contextmanager
+def _threaded(inner: TableWriter, background: bool) -> Iterator[TableWriter]:
+    """inner, or inner run on a thread (_Background); closed when the block ends normally."""
+    bg = _Background(inner) if background else None
+    try:
+        yield bg or inner
+    except BaseException:
+        if bg is not None:
+            bg.stop()
+        with contextlib.suppress(Exception):  # release the file; the output is discarded anyway
+            inner.close()
+        raise
+    (bg or inner).close()
+
+
+class _TextStdout:
+    """A binary sink onto a text-only stdout (e.g. under a test runner)."""
+
+    def write(self, data: bytes) -> int:
+        sys.stdout.write(bytes(data).decode("utf-8"))
+        return len(data)
+
+    def flush(self) -> None:
+        sys.stdout.flush()
+
+
+@contextlib.contextmanager
+def open_table(path: PathLike, metadata: Mapping[str, Any] | None = None, *,
+               protect: Sequence[PathLike] = (), background: bool = False) -> Iterator[TableWriter]:
+    """A TableWriter onto `path`: .parquet, .csv, .csv.gz, or '-' for CSV on stdout. Files are
+    written atomically (attlog.io.atomic: a temporary file renamed into place when the block
+    ends normally, removed on any exception); stdout gets the rows as they are written.
+    background: encode and write on a thread while the caller computes the next rows."""
     if str(path) == "-":
         buf = getattr(sys.stdout, "buffer", None)
-        if buf is not None:
-            sys.stdout.flush()
-            _write_csv_stream(buf, table, metadata, False)
-            buf.flush()
-        else:
-            tmp = io.BytesIO()
-            _write_csv_stream(tmp, table, metadata, False)
-            sys.stdout.write(tmp.getvalue().decode("utf-8"))
-            sys.stdout.flush()
-        return None
+        sys.stdout.flush()
+        with _threaded(_CsvWriter(buf if buf is not None else _TextStdout(), metadata), background) as w:
+            yield w
+        (buf or sys.stdout).flush()
+        return
     target = Path(path)
     with atomic_output(target, protect=protect) as tmp_path:
+        if target.name.endswith(".parquet"):
+            with _threaded(_ParquetWriter(tmp_path, metadata), background) as w:
+                yield w
+            return
         with open(tmp_path, "wb") as fh:
-            _write_csv_stream(fh, table, metadata, target.name.endswith(".gz"))
-    return target
+            if target.name.endswith(".gz"):
+                with gzip.GzipFile(filename="", fileobj=fh, mode="wb", compresslevel=6, mtime=0) as z:
+                    with _threaded(_CsvWriter(z, metadata), background) as w:
+                        yield w
+            else:
+                with _threaded(_CsvWriter(fh, metadata), background) as w:
+                    yield w
 
 
 def write_attitude_csv(
@@ -730,7 +893,11 @@ def write_attitude_csv(
     become spaces). Floats are written in shortest round-trip form (float64 exact), NaN as
     ``nan``; a path ending in ``.gz`` is gzip-compressed. Returns the path (None for stdout).
     """
-    return _emit_csv(path, _to_table(columns), metadata, protect)
+    _to_table(columns)  # bad columns fail before any output exists
+    _metadata_lines(metadata)
+    with open_table(path, metadata, protect=protect) as w:
+        w.write(columns)
+    return None if str(path) == "-" else Path(path)
 
 
 def write_attitude_parquet(
@@ -740,16 +907,13 @@ def write_attitude_parquet(
     *,
     protect: Sequence[PathLike] = (),
 ) -> Path:
-    """Write ``columns`` as a Parquet file (zstd), atomically, ``metadata`` in the schema metadata."""
-    import pyarrow.parquet as pq
-
+    """Write ``columns`` as a Parquet file (open_table), atomically, ``metadata`` in the schema metadata."""
     if str(path) == "-":
         raise AttlogError("Parquet output needs a file path, not '-' (use CSV for stdout)")
-    table = _to_table(columns, metadata)
-    target = Path(path)
-    with atomic_output(target, protect=protect) as tmp_path:
-        pq.write_table(table, tmp_path, compression="zstd")
-    return target
+    _to_table(columns)
+    with open_table(path, metadata, protect=protect) as w:
+        w.write(columns)
+    return Path(path)
 
 
 def read_attitude_table(path: PathLike) -> tuple[dict[str, np.ndarray], dict[str, str]]:
@@ -853,4 +1017,6 @@ def write_log_csv(path: PathLike, log: ImuLog, *, protect: Sequence[PathLike] = 
     if str(path) != "-":
         check_not_input(path, protect)
     columns, metadata = log_table(log)
-    return _emit_csv(path, pa.table(columns), metadata, protect)
+    with open_table(path, metadata, protect=protect) as w:
+        w.write(columns)
+    return None if str(path) == "-" else Path(path)

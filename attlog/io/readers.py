@@ -129,7 +129,8 @@ class _Prefixed(io.RawIOBase):
 
 def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: Any = None,
              profile: Any = None, imu_topic: str | None = None, mag_topic: str | None = None,
-             time: str = "header", frame: str | None = None, retime: bool = True) -> ImuLog:
+             time: str = "header", frame: str | None = None, retime: bool = True,
+             label: str | None = None) -> ImuLog:
     """Read a log in any supported format (FORMATS), in SI units.
 
     fmt overrides detection; mapping (csv_log.ColumnMapping) renames CSV columns; layout (a
@@ -139,8 +140,9 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
     for MCAP; retime gives bursty host-side time stamps back their steady sample rate
     (attlog.io.timebase). Raises LogFormatError (one line naming the path) for a missing, unreadable, empty
     or unrecognised file, for anything the format's reader refuses, and for a log with fewer
-    than two IMU samples whose gyro and accelerometer values are all finite."""
-    label = "<stdin>" if path == "-" else str(path)
+    than two IMU samples whose gyro and accelerometer values are all finite. label names the
+    input in messages and metadata (default: the path, "<stdin>" for "-")."""
+    label = label or ("<stdin>" if path == "-" else str(path))
     if fmt is not None and fmt not in FORMATS:
         raise LogFormatError(f"unknown format {fmt!r} (known: {', '.join(FORMATS)})")
     if fmt is None and layout is not None:

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -47,7 +47,8 @@ from .serial_protocol import (
     iter_frames,
 )
 
-__all__ = ["FORMAT_NAME", "frame_spans", "looks_like_serial", "read_serial", "read_serial_log", "read_serial_raw"]
+__all__ = ["FORMAT_NAME", "SerialChunks", "frame_spans", "looks_like_serial", "read_serial", "read_serial_log",
+           "read_serial_raw", "resolve_profile"]
 
 #: LogMeta.format of logs read here.
 FORMAT_NAME = "attlog-serial"
@@ -346,6 +347,15 @@ class _Decoder:
                 self.events.append((t, *decode_event_payload(payload)))
         return int(c[C_STOP])
 
+    def take(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The samples decoded since the last take (copies), the arrays then reused: a reader
+        that passes each chunk on holds one chunk's samples, not the whole log's."""
+        i, m = self.n_imu, self.n_mag
+        out = (self.imu_t[:i].copy(), self.gyro[:i].copy(), self.accel[:i].copy(), self.mag_t[:m].copy(),
+               self.mag[:m].copy())
+        self.n_imu = self.n_mag = 0
+        return out
+
     def _header(self, t: float, info: HeaderInfo) -> None:
         self.n_headers += 1
         if self.headers and info != self.headers[-1][1]:
@@ -413,31 +423,77 @@ def read_serial_raw(
     except (OSError, AttributeError, ValueError):
         size_hint = 0
     dec = _Decoder(size_hint)
-    buf = np.empty(chunk_size + MAX_FRAME_SIZE, dtype=np.uint8)
-    view = memoryview(buf)
-    have = 0
     try:
-        while True:
-            try:
-                got = _read_into(fh, view[have:have + chunk_size])
-            except OSError as exc:
-                raise LogFormatError(f"{label}: cannot read: {exc.strerror or exc}") from None
-            dec.bytes_total += got
-            n = have + got
-            final = got == 0
-            stop = dec.run(buf, n, final)
-            if final:
-                break
-            tail = n - stop
-            buf[:tail] = buf[stop:n]
-            have = tail
+        for _ in _decode_stream(fh, dec, chunk_size, label):
+            pass
     finally:
         if close:
             fh.close()
     return _finish(dec, label)
 
 
+def _decode_stream(fh: IO[bytes], dec: _Decoder, chunk_size: int, label: str) -> Iterator[None]:
+    """Run `dec` over the stream's bytes, `chunk_size` at a time (the partial frame at the end of
+    a chunk carried over); yields after each chunk is decoded."""
+    buf = np.empty(chunk_size + MAX_FRAME_SIZE, dtype=np.uint8)
+    view = memoryview(buf)
+    have = 0
+    while True:
+        try:
+            got = _read_into(fh, view[have:have + chunk_size])
+        except OSError as exc:
+            raise LogFormatError(f"{label}: cannot read: {exc.strerror or exc}") from None
+        dec.bytes_total += got
+        n = have + got
+        final = got == 0
+        stop = dec.run(buf, n, final)
+        yield
+        if final:
+            break
+        tail = n - stop
+        buf[:tail] = buf[stop:n]
+        have = tail
+
+
+class SerialChunks:
+    """An attlog serial dump decoded chunk by chunk: iterating yields, per `chunk_size` bytes,
+    the samples decoded from them as raw counts (imu_t, gyro, accel, mag_t, mag); afterwards
+    `report` and `meta` are those read_serial_raw gives (LogFormatError where it raises). Memory
+    holds one chunk of bytes and its samples. Iterable once."""
+
+    def __init__(self, source: str | os.PathLike[str] | IO[bytes], *, chunk_size: int = 8 << 20,
+                 label: str | None = None) -> None:
+        if chunk_size < 1:
+            raise ValueError("chunk_size must be positive")
+        self.source, self.chunk_size = source, chunk_size
+        self.label = label or _label(source)
+        self.report: ReadReport | None = None
+        self.meta: LogMeta | None = None
+
+    def __iter__(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        fh, close = _open(self.source, self.label)
+        dec = _Decoder()
+        try:
+            for _ in _decode_stream(fh, dec, self.chunk_size, self.label):
+                yield dec.take()
+        finally:
+            if close:
+                fh.close()
+        self.report, self.meta = _report_and_meta(dec, self.label)
+
+
 def _finish(dec: _Decoder, label: str) -> RawImuLog:
+    report, meta = _report_and_meta(dec, label)
+    return RawImuLog(
+        imu_t=dec.imu_t[:dec.n_imu], gyro=dec.gyro[:dec.n_imu], accel=dec.accel[:dec.n_imu],
+        mag_t=dec.mag_t[:dec.n_mag], mag=dec.mag[:dec.n_mag],
+        meta=meta, report=report, events=tuple(dec.events),
+    )
+
+
+def _report_and_meta(dec: _Decoder, label: str) -> tuple[ReadReport, LogMeta]:
+    """What a finished decode read and skipped, and the dump's metadata; LogFormatError (one
+    line naming the source) when no valid frame or fewer than two IMU frames were found."""
     v = dec.counts
     c = {
         "rows": int(v[C_ROWS]), "crc failures": int(v[C_CRC]), "bytes skipped": int(v[C_SKIPPED]),
@@ -474,23 +530,19 @@ def _finish(dec: _Decoder, label: str) -> RawImuLog:
         "protocol_version": header.version if header else None,
         "events": [list(e) for e in dec.events],
     }
-    meta = LogMeta(source=label, format=FORMAT_NAME, extra=extra)
-    return RawImuLog(
-        imu_t=dec.imu_t[:dec.n_imu], gyro=dec.gyro[:dec.n_imu], accel=dec.accel[:dec.n_imu],
-        mag_t=dec.mag_t[:dec.n_mag], mag=dec.mag[:dec.n_mag],
-        meta=meta, report=report, events=tuple(dec.events),
-    )
+    return report, LogMeta(source=label, format=FORMAT_NAME, extra=extra)
 
 
 # ------------------------------------------------------------------ counts → SI
 
-def _resolve_profile(profile: Any, raw: RawImuLog) -> tuple[Any, str, list[str]]:
-    """(DeviceModel, description, notes) for `profile` (DeviceModel, DeviceProfile, path or None)."""
+def resolve_profile(profile: Any, header: dict[str, Any] | None) -> tuple[Any, str, list[str]]:
+    """(DeviceModel, description, notes) for `profile` (DeviceModel, DeviceProfile, path or None)
+    and the dump's first HEADER (meta.extra["header"]): the model does not depend on the header,
+    only the notes do."""
     from ..calibration.device_profile import DeviceProfile, load_device_profile_info
     from ..calibration.models import DeviceModel
 
     notes: list[str] = []
-    header = raw.meta.extra.get("header")
     if isinstance(profile, DeviceModel):
         return profile, profile.name or "given device model", notes
     if isinstance(profile, DeviceProfile):
@@ -517,7 +569,7 @@ def read_serial(
 ) -> tuple[RawImuLog, ImuLog]:
     """Both the raw counts and the SI log of a dump (see read_serial_raw / read_serial_log)."""
     raw = read_serial_raw(source, chunk_size=chunk_size, label=label)
-    model, name, notes = _resolve_profile(profile, raw)
+    model, name, notes = resolve_profile(profile, raw.meta.extra.get("header"))
     extra = dict(raw.meta.extra) | {"profile": name, "profile_notes": notes}
     meta = LogMeta(source=raw.meta.source, format=raw.meta.format, t0_utc_ns=raw.meta.t0_utc_ns,
                    body_frame=raw.meta.body_frame, world_frame=raw.meta.world_frame, extra=extra)

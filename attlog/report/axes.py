@@ -316,6 +316,54 @@ def plot_line(
     return line
 
 
+def band_envelope(
+    x: Any,
+    center: Any,
+    sigma: Any,
+    *,
+    n_sigma: float = 1.0,
+    max_points: int = DEFAULT_MAX_POINTS,
+    convert: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """The decimated band ((x, center − n_sigma·sigma, center + n_sigma·sigma), (x, center)) that
+    :func:`plot_band` draws; ``convert`` (e.g. np.degrees) is applied to center and sigma first.
+    Long series are converted and decimated chunk by chunk (:func:`envelope_computed`)."""
+    x = np.asarray(x, dtype=float)
+    center = np.asarray(center)
+    sigma = np.asarray(sigma)
+    if x.ndim != 1 or center.shape != x.shape or sigma.shape != x.shape:
+        raise ValueError(f"x, center and sigma must be 1-D of the same length, got {x.shape}, "
+                         f"{center.shape} and {sigma.shape}")
+
+    def rows(a: int, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c = np.asarray(center[a:b], dtype=float)
+        s = np.asarray(sigma[a:b], dtype=float)
+        if convert is not None:
+            c, s = convert(c), convert(s)
+        return c - n_sigma * s, c, c + n_sigma * s
+
+    return envelope_computed(x, rows, max_points)
+
+
+def draw_band(
+    ax: Any,
+    envelope: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    *,
+    max_points: int = DEFAULT_MAX_POINTS,
+    color: str = "tab:blue",
+    label: str | None = None,
+    band_label: str | None = None,
+    alpha: float = 0.25,
+) -> tuple[Any, Any]:
+    """Draw a decimated band (:func:`band_envelope`, or attlog.report.streaming's): the centre line
+    and the band (fill_between). Returns (Line2D, PolyCollection)."""
+    (xb, lob, hib), (xc, yc) = envelope
+    ok = np.isfinite(lob) & np.isfinite(hib)
+    band = ax.fill_between(xb, lob, hib, where=ok, color=color, alpha=alpha, linewidth=0, label=band_label)
+    line = plot_line(ax, xc, yc, max_points=max_points, color=color, linewidth=1.3, label=label)
+    return line, band
+
+
 def plot_band(
     ax: Any,
     x: Any,
@@ -335,25 +383,8 @@ def plot_band(
     ``convert`` (e.g. np.degrees) is applied to center and sigma first. Long series are
     converted and decimated chunk by chunk (:func:`envelope_computed`): no full-length
     temporary arrays."""
-    x = np.asarray(x, dtype=float)
-    center = np.asarray(center)
-    sigma = np.asarray(sigma)
-    if x.ndim != 1 or center.shape != x.shape or sigma.shape != x.shape:
-        raise ValueError(f"x, center and sigma must be 1-D of the same length, got {x.shape}, "
-                         f"{center.shape} and {sigma.shape}")
-
-    def rows(a: int, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        c = np.asarray(center[a:b], dtype=float)
-        s = np.asarray(sigma[a:b], dtype=float)
-        if convert is not None:
-            c, s = convert(c), convert(s)
-        return c - n_sigma * s, c, c + n_sigma * s
-
-    (xb, lob, hib), (xc, yc) = envelope_computed(x, rows, max_points)
-    ok = np.isfinite(lob) & np.isfinite(hib)
-    band = ax.fill_between(xb, lob, hib, where=ok, color=color, alpha=alpha, linewidth=0, label=band_label)
-    line = plot_line(ax, xc, yc, max_points=max_points, color=color, linewidth=1.3, label=label)
-    return line, band
+    env = band_envelope(x, center, sigma, n_sigma=n_sigma, max_points=max_points, convert=convert)
+    return draw_band(ax, env, max_points=max_points, color=color, label=label, band_label=band_label, alpha=alpha)
 
 
 #: Above this many spans, :func:`shade_spans` draws them as one collection, not one patch each.

@@ -26,14 +26,16 @@ from ..types import AttitudeTrack, EkfResult
 from .axes import (
     DEFAULT_MAX_POINTS,
     add_legend,
+    band_envelope,
     decimate_computed,
+    draw_band,
     is_reference_source,
-    plot_band,
     plot_line,
     shade_spans,
     source_style,
     style_axes,
 )
+from .streaming import CalibrationBands, DecimatedTrack
 
 FIGSIZE = (10.0, 7.0)
 DPI = 120
@@ -65,8 +67,15 @@ def _euler_deg(q_nb: np.ndarray, world: str) -> np.ndarray:
     return np.degrees(quat_to_euler(q))
 
 
+def attitude_lines(track: AttitudeTrack, max_points: int = DEFAULT_MAX_POINTS) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(x, y) of roll, pitch, yaw in degrees, decimated as figure_attitude draws them: the Euler
+    angles are computed chunk by chunk and only each bucket's extremes kept (long logs: no
+    (n, 3) array)."""
+    return decimate_computed(track.t, lambda a, b, q=track.q_nb, w=track.world: _euler_deg(q[a:b], w), max_points)
+
+
 def figure_attitude(
-    tracks: Sequence[AttitudeTrack],
+    tracks: Sequence[AttitudeTrack | DecimatedTrack],
     *,
     title: str = "",
     gated_spans: Sequence[tuple[float, float]] = (),
@@ -80,7 +89,9 @@ def figure_attitude(
     wrapped to (−180, 180] and its line is broken (NaN point) where it jumps by more than 180°,
     so the wrap draws no vertical stroke. NaN rows of a track leave gaps. ``gated_spans``
     (start, end) in s are shaded on every panel, labelled ``gated_label`` once. Each line has at
-    most ``max_points`` points (min/max-preserving decimation) plus its wrap breaks.
+    most ``max_points`` points (min/max-preserving decimation) plus its wrap breaks. A
+    :class:`~attlog.report.streaming.DecimatedTrack` brings its lines already decimated (a log
+    seen chunk by chunk).
     """
     fig, axes2d = _new_figure(3, 1)
     axes = axes2d[:, 0]
@@ -89,11 +100,14 @@ def figure_attitude(
         for ax in axes:
             shade_spans(ax, gated_spans, label=gated_label)
     for track in tracks:
-        if len(track) == 0:
+        if isinstance(track, DecimatedTrack):
+            lines = track.lines
+            if not lines or lines[0][0].shape[0] == 0:
+                continue
+        elif len(track) == 0:
             continue
-        # Euler angles chunk by chunk, only each bucket's extremes kept (long logs: no (n, 3) array)
-        lines = decimate_computed(track.t, lambda a, b, q=track.q_nb, w=track.world: _euler_deg(q[a:b], w),
-                                  max_points)
+        else:
+            lines = attitude_lines(track, max_points)
         style = source_style(track.source)
         ref = is_reference_source(track.source)
         for k, ax in enumerate(axes):
@@ -137,8 +151,23 @@ def _truth_series(
     return tt, a
 
 
+def calibration_bands(result: EkfResult, *, n_sigma: float = 1.0,
+                      max_points: int = DEFAULT_MAX_POINTS) -> CalibrationBands:
+    """Fig. 6's bands of an EkfResult (bias in °/s, scale), decimated as figure_gyro_calibration
+    draws them."""
+    t = np.asarray(result.t, dtype=float)
+    bands = {}
+    for r, (est, sig, to_deg) in enumerate(((np.asarray(result.bias_b), np.asarray(result.sigma_bias), True),
+                                            (np.asarray(result.scale_b), np.asarray(result.sigma_scale), False))):
+        for c in range(3):
+            # converted to °/s chunk by chunk inside band_envelope (long logs: no full copies)
+            bands[(r, c)] = band_envelope(t, est[:, c], sig[:, c], n_sigma=n_sigma, max_points=max_points,
+                                          convert=np.degrees if to_deg else None)
+    return CalibrationBands(bands, float(t[0]) if t.size else 0.0, float(t[-1]) if t.size else 0.0)
+
+
 def figure_gyro_calibration(
-    result: EkfResult,
+    result: EkfResult | CalibrationBands,
     *,
     truth_t: Any = None,
     truth_bias_b: Any = None,
@@ -153,27 +182,26 @@ def figure_gyro_calibration(
     converted from rad/s to °/s like the bias). Truth, when given, is a thin black dashed line:
     ``truth_bias_b`` in rad/s and ``truth_scale_b`` either constant (3,) — drawn over the whole
     log — or per-sample (m, 3) on ``truth_t`` (default: the result's times, then m = n).
+    ``result`` may also be the bands already decimated (:func:`calibration_bands`, or a log
+    seen chunk by chunk; per-sample truth then needs truth_t).
     """
-    t = np.asarray(result.t, dtype=float)
+    bands = result if isinstance(result, CalibrationBands) else calibration_bands(result, n_sigma=n_sigma,
+                                                                                   max_points=max_points)
+    t = np.asarray(result.t, dtype=float) if isinstance(result, EkfResult) else np.array([bands.t0, bands.t1])
     fig, axes = _new_figure(2, 3)
     ref_style = source_style("truth")
     ekf_color = source_style("ekf")["color"]
     band_name = "±σ" if n_sigma == 1.0 else f"±{n_sigma:g}σ"
-    rows = (  # converted to °/s chunk by chunk inside plot_band (long logs: no full copies)
-        ("bias", np.asarray(result.bias_b), np.asarray(result.sigma_bias),
-         _truth_series(t, truth_t, truth_bias_b, "truth_bias_b"), True, "bias {ax} (°/s)"),
-        ("scale", np.asarray(result.scale_b), np.asarray(result.sigma_scale),
-         _truth_series(t, truth_t, truth_scale_b, "truth_scale_b"), False, "scale factor {ax} (–)"),
+    rows = (
+        (_truth_series(t, truth_t, truth_bias_b, "truth_bias_b"), True, "bias {ax} (°/s)"),
+        (_truth_series(t, truth_t, truth_scale_b, "truth_scale_b"), False, "scale factor {ax} (–)"),
     )
-    for r, (_, est, sig, truth, to_deg, ylabel) in enumerate(rows):
+    for r, (truth, to_deg, ylabel) in enumerate(rows):
         for c in range(3):
             ax = axes[r, c]
-            if t.size:
-                plot_band(
-                    ax, t, est[:, c], sig[:, c], n_sigma=n_sigma, max_points=max_points,
-                    color=ekf_color, label="EKF estimate", band_label=band_name,
-                    convert=np.degrees if to_deg else None,
-                )
+            env = bands.bands.get((r, c))
+            if env is not None and env[1][0].size:
+                draw_band(ax, env, max_points=max_points, color=ekf_color, label="EKF estimate", band_label=band_name)
             if truth is not None:
                 tt, tv = truth
                 vals = np.degrees(tv[:, c]) if to_deg else tv[:, c]
