@@ -173,11 +173,11 @@ def test_fig8_accel_mag_corrupted_ekf_not(inertial, segment, ramp, am_min, am_me
     ekf_tilt = run.errors(ekf)[2]
     during = (ekf.t > a) & (ekf.t < b + 10.0)
     assert ekf_tilt[during].max() < 1.0  # measured 0.30°
-    # the gate flags cover the segment (default: once the 5 s low-pass has seen the sustained
-    # acceleration, 2 s in; before that its tilt noise has grown with |‖f̄‖ − g|)
+    # the gate flags cover the segment (default: once the second-order 2 × 1.5 s low-pass has
+    # seen the sustained acceleration, 3 s in; before that its tilt noise grows with |‖f̄‖ − g|)
     meas = est.ekf.measurements
     gated = (est.ekf.result.flags[meas.imu_index] & FLAG_GATED) > 0
-    onset = ramp if _is_paper(run) else max(ramp, 2.0)
+    onset = ramp if _is_paper(run) else max(ramp, 3.0)
     assert np.all(gated[(meas.t > a + onset) & (meas.t < b - ramp)])
     assert gated[(meas.t > a) & (meas.t < b)].mean() > (0.95 if _is_paper(run) else 0.85)  # 0.90 measured
 

@@ -38,7 +38,7 @@ P_DIP_REF = 16  # dip of the reference field (rad, + down)
 P_DIP_TOL = 17  # the field is disturbed when its dip (seen with the predicted tilt) is off by more (rad)
 P_SAT = 18  # 3 entries: gyro saturation level per axis (rad/s, inf when none)
 P_HEAD_REACQUIRE = 21  # after this long (s) of rejected heading from an undisturbed field, trust it again
-P_LP_TAU = 22  # time constant (s) of the specific-force low-pass in the non-turning frame; 0 = raw
+P_LP_TAU = 22  # time constant (s) of each of the two stages of the long specific-force low-pass; 0 = raw
 P_GATE = 23  # accelerometer gate ε (m/s²): tilt not measured when (‖f̄‖ − g)² > ε²
 P_GRAVITY = 24  # g (m/s²)
 P_TILT_DYN = 25  # tilt variance per update added per (m/s²)² of low-passed ‖f̄‖ − g
@@ -52,8 +52,8 @@ N_PARAMS = 28
 # scale factors [13:16] the frame is propagated with — the estimate's bias, and its scale factors
 # followed slowly (P_LP_CAL_TAU, every 16 steps), so that the tilt measured while turning fast
 # does not feed back at once on the scale factors it corrects — and [16] the steps since they
-# were last followed.
-N_LP = 17
+# were last followed; [17:20] the first stage of the long (second-order) low-pass.
+N_LP = 20
 
 #: The innovation gates apply once every gyro bias is known to 0.2 °/s (1σ): before that a large
 #: innovation more likely means the prediction drifted than that the measurement is wrong.
@@ -226,8 +226,9 @@ def rotate_into(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
 def lowpass_step(lp: np.ndarray, f: np.ndarray, dq: np.ndarray, a_long: float, a_quiet: float,
                  v: np.ndarray) -> None:
     """One step of the specific-force low-passes in the non-turning frame (docs/ekf.md): q_s ← q_s ⊗ Δq
-    (Δq unnormalised is fine; NaN: not turned), then f̄ ← f̄ + α(C(q_s)·f − f̄) for the long and
-    the quiet low-pass; α ≥ 1 (and a NaN state) restarts them at this sample."""
+    (Δq unnormalised is fine; NaN: not turned), then f̄ ← f̄ + α(C(q_s)·f − f̄) for the quiet
+    low-pass and the same twice in cascade (second order, critically damped) for the long one;
+    α ≥ 1 (and a NaN state) restarts them at this sample."""
     if lp[0] != lp[0]:
         lp[0] = 1.0
         lp[1] = 0.0
@@ -251,7 +252,8 @@ def lowpass_step(lp: np.ndarray, f: np.ndarray, dq: np.ndarray, a_long: float, a
         a_long = 1.0
         a_quiet = 1.0
     for i in range(3):
-        lp[4 + i] = v[i] if a_long >= 1.0 else lp[4 + i] + a_long * (v[i] - lp[4 + i])
+        lp[17 + i] = v[i] if a_long >= 1.0 else lp[17 + i] + a_long * (v[i] - lp[17 + i])
+        lp[4 + i] = v[i] if a_long >= 1.0 else lp[4 + i] + a_long * (lp[17 + i] - lp[4 + i])
         lp[7 + i] = v[i] if a_quiet >= 1.0 else lp[7 + i] + a_quiet * (v[i] - lp[7 + i])
 
 

@@ -25,8 +25,8 @@ class EkfConfig:
       tilt_noise_deg_rthz — attitude error about the world N and E axes, °/√Hz
       heading_noise_deg_rthz — attitude error about the world D axis, °/√Hz
     Gate (paper): the accelerometer is ignored when (‖f‖ − g)² > accel_gate_mps2².
-    accel_lowpass_s: the tilt is measured from the specific force low-passed with this time
-    constant in a frame that does not turn with the body (vibration and the accelerations of
+    accel_lowpass_s: the tilt is measured from the specific force low-passed (two first-order
+    stages of this time constant in cascade) in a frame that does not turn with the body (vibration and the accelerations of
     bounded motion average out, gravity stays); 0 = the raw sample (paper). A second, quiet
     low-pass (accel_lowpass_quiet_s) is used instead whenever it passes the gate: more
     bandwidth when the body is not accelerating. The gate tests the low-passed norm.
@@ -78,7 +78,7 @@ class EkfConfig:
     measurement_model: str = "decoupled"
     max_update_hz: float = 25.0
     mag_delay_s: float | None = None
-    accel_lowpass_s: float = 5.0
+    accel_lowpass_s: float = 1.5
     accel_lowpass_quiet_s: float = 0.1
     tilt_dynamic_factor: float = 1.0
     tilt_gate_deg: float = 5.0
