@@ -541,7 +541,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     label = log_path if name is None else name
     whole = tune or smooth or out.endswith(".mcap")
     stage("reading")
-    source = open_source(log_path, read_options, calibration=calibration, max_update_hz=config.max_update_hz,
+    source = open_source(log_path, read_options, calibration=calibration, config=config,
                          chunk_samples=chunk_samples,
                          in_memory_bytes=1 << 62 if whole else (IN_MEMORY_BYTES if in_memory_bytes is None
                                                                 else in_memory_bytes))

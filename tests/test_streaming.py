@@ -152,12 +152,16 @@ def test_serial_dump_streamed_in_chunks_is_the_dump_read_whole(dump, byte_chunk)
     from attlog.io.readers import read_log
     from attlog.io.sources import SerialFileSource
 
+    from attlog.io.sources import MemorySource
+
     whole = read_log(str(dump))
-    src = SerialFileSource(dump, chunk_samples=1000, byte_chunk=byte_chunk, max_update_hz=50.0)
-    _same_stats(src.stats, LogStats.of(whole.imu, whole.mag, 50.0))
+    mem = MemorySource(whole, config=EkfConfig(), chunk_samples=1000)
+    src = SerialFileSource(dump, chunk_samples=1000, byte_chunk=byte_chunk, config=EkfConfig())
+    _same_stats(src.stats, mem.stats)
+    assert src.mag_delay == mem.mag_delay
     assert src.report == whole.report
     assert src.meta.extra == whole.meta.extra
-    ref = list(log_chunks(whole.imu, whole.mag, 1000))
+    ref = list(mem.chunks())
     got = list(src.chunks())
     assert len(got) == len(ref)
     for a, b in zip(got, ref):
@@ -243,3 +247,53 @@ def test_span_accumulator_edge_cases():
             for a in range(0, n, size):
                 acc.add(t[a:a + size], on[a:a + size])
             assert acc.finish() == want
+
+
+@pytest.fixture(scope="module")
+def late_dump(tmp_path_factory):
+    """A serial dump whose magnetometer is stamped 40 ms late (its delay estimated and removed)."""
+    from attlog.calibration.device_profile import device_model_to_counts, load_device_profile_info
+    from attlog.io.serial_protocol import HeaderInfo
+    from attlog.io.serial_writer import write_serial_dump
+    from attlog.types import RawImuLog
+
+    info = load_device_profile_info(None)
+    log = simulate("paper-flight", duration=300.0, seed=3).log
+    c = device_model_to_counts(info, log.imu.omega_b, log.imu.f_b, log.mag.m_b)
+    raw = RawImuLog(log.imu.t, c.gyro, c.accel, log.mag.t + 0.04, c.mag)
+    header = HeaderInfo(device_id=info.device_id, adc_ref_mv=int(round(info.adc_reference_mv)),
+                        adc_bits=info.adc_bits, imu_rate_hz=100.0, mag_rate_hz=20.0,
+                        gyro_range_dps=tuple(int(round(v)) for v in info.gyro_range_dps),
+                        accel_range_mg=int(round(info.accel_range_g * 1000)), mag_range_ut=int(round(info.mag_range_ut)))
+    p = tmp_path_factory.mktemp("late") / "late.bin"
+    write_serial_dump(p, raw, header)
+    return p
+
+
+@pytest.mark.parametrize("prefix", [None, 12_000])
+def test_the_magnetometer_delay_is_removed_in_chunks_as_in_one_pass(late_dump, tmp_path, monkeypatch, prefix):
+    """The delay is estimated on the log's first MAG_DELAY_SAMPLES IMU samples, whether the log
+    is in memory (run_ekf, estimate, a MemorySource) or streamed from the file."""
+    import attlog.estimation.ekf as ekf
+    from attlog import pipeline
+    from attlog.io.csv_log import read_attitude_table
+    from attlog.io.readers import read_log
+    from attlog.io.sources import open_source
+
+    if prefix is not None:
+        monkeypatch.setattr(ekf, "MAG_DELAY_SAMPLES", prefix)
+    streamed = open_source(str(late_dump), in_memory_bytes=0, chunk_samples=4000)
+    whole = open_source(str(late_dump))
+    assert abs(streamed.mag_delay.delay_s - 0.04) <= 0.003
+    assert streamed.mag_delay == whole.mag_delay
+    pipeline.run(str(late_dump), str(tmp_path / "s.parquet"), None, in_memory_bytes=0, chunk_samples=4000)
+    pipeline.run(str(late_dump), str(tmp_path / "w.parquet"), None)
+    assert (tmp_path / "s.parquet").read_bytes() == (tmp_path / "w.parquet").read_bytes()
+    est = pipeline.estimate(read_log(str(late_dump)), EkfConfig())
+    assert est.ekf.mag_delay == whole.mag_delay
+    from attlog.schema import result_columns
+
+    cols, _ = read_attitude_table(tmp_path / "s.parquet")
+    want = result_columns(est.result, est.gyro, est.accel_mag, est.ekf.measurements.imu_index)
+    for name, v in want.items():  # the streamed run is the in-memory API's estimate, bit for bit
+        np.testing.assert_array_equal(cols[name], v, err_msg=name)

@@ -331,12 +331,23 @@ def ekf_result(t: np.ndarray, out: KernelOutputs, state: KernelState) -> EkfResu
                      flags=out.flags, x_final=state.x.copy(), P_final=state.P.copy())
 
 
+#: The magnetometer delay is estimated from the first this many IMU samples of a log (35 min at
+#: 1 kHz, 5.8 h at 100 Hz) and the magnetometer samples up to the last of them: the estimate
+#: needs far less (timing.MAX_SAMPLES turning samples), and a log read chunk by chunk holds its
+#: first chunk of this size, not the whole log (docs/ekf.md §Logs larger than memory).
+MAG_DELAY_SAMPLES = 1 << 21
+
+
 def magnetometer_delay(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig) -> MagDelay:
     """The magnetometer's delay behind the gyro the filter corrects for: config.mag_delay_s, or
-    estimated from the log when it is None (attlog.calibration.timing.mag_delay)."""
+    estimated from the log when it is None (attlog.calibration.timing.mag_delay, on the log's
+    first MAG_DELAY_SAMPLES IMU samples: its first LogChunk of that size)."""
     if config.mag_delay_s is not None or mag is None:
         d = float(config.mag_delay_s or 0.0)
         return MagDelay(d, d, (), "" if mag is not None else "no magnetometer")
+    if len(imu) > MAG_DELAY_SAMPLES:
+        first = next(log_chunks(imu, mag, MAG_DELAY_SAMPLES))
+        imu, mag = first.imu, first.mag_or_empty()
     return mag_delay(imu, mag)
 
 

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import LogFormatError
+from ..estimation.config import EkfConfig
 from ..estimation.logstats import LogStats, NotStreamable, StatsAccumulator
 from ..types import AttitudeTrack, ImuLog, ImuSamples, LogChunk, LogMeta, MagSamples, ReadReport, log_chunks
 
@@ -45,9 +46,10 @@ class LogSource:
     report: ReadReport
     stats: LogStats
     reference: AttitudeTrack | None = None
-    log: ImuLog | None = None  # the whole log, when it is in memory
+    log: ImuLog | None = None  # the whole log as read, when it is in memory
     chunk_samples: int = CHUNK_SAMPLES
     cleanup: list[Path] = field(default_factory=list)
+    mag_delay: Any = None  # calibration.timing.MagDelay removed from the magnetometer's time stamps
 
     def chunks(self) -> Iterator[LogChunk]:
         raise NotImplementedError
@@ -66,39 +68,65 @@ class LogSource:
 
 
 class MemorySource(LogSource):
-    """A log in memory, in chunks of chunk_samples IMU samples (views of its arrays)."""
+    """A log in memory, in chunks of chunk_samples IMU samples (views of its arrays); the
+    magnetometer's time stamps moved back by its delay (estimation.ekf.magnetometer_delay)."""
 
-    def __init__(self, log: ImuLog, *, label: str = "", max_update_hz: float = np.inf,
+    def __init__(self, log: ImuLog, *, label: str = "", config: EkfConfig | None = None,
                  chunk_samples: int | None = None) -> None:
-        super().__init__(label or log.meta.source, log.meta, log.report, LogStats.of(log.imu, log.mag, max_update_hz),
+        from ..estimation.ekf import magnetometer_delay
+
+        config = config or EkfConfig()
+        delay = magnetometer_delay(log.imu, log.mag, config)
+        mag = log.mag
+        if mag is not None and delay.delay_s != 0.0:
+            mag = MagSamples(mag.t - delay.delay_s, mag.m_b)
+        self._mag = mag
+        super().__init__(label or log.meta.source, log.meta, log.report, LogStats.of(log.imu, mag, config.max_update_hz),
                          log.reference, log, chunk_samples or CHUNK_SAMPLES)
+        self.mag_delay = delay
 
     def chunks(self) -> Iterator[LogChunk]:
         assert self.log is not None
-        return log_chunks(self.log.imu, self.log.mag, self.chunk_samples)
+        return log_chunks(self.log.imu, self._mag, self.chunk_samples)
 
 
 class SerialFileSource(LogSource):
     """An attlog serial dump (a file) read chunk by chunk, through a device profile and an
-    optional calibration, never held whole."""
+    optional calibration, never held whole. Passes over the file: its first MAG_DELAY_SAMPLES
+    IMU samples for the magnetometer delay (when config.mag_delay_s leaves it to be estimated),
+    the whole file for the statistics and the read report, then chunks() each time."""
 
     def __init__(self, path: str | os.PathLike[str], *, label: str | None = None, profile: Any = None,
-                 calibration: Any = None, max_update_hz: float = np.inf, chunk_samples: int | None = None,
+                 calibration: Any = None, config: EkfConfig | None = None, chunk_samples: int | None = None,
                  byte_chunk: int = 8 << 20) -> None:
+        from ..calibration.timing import MagDelay
+        from ..estimation.ekf import MAG_DELAY_SAMPLES, magnetometer_delay
         from .serial_reader import resolve_profile
 
+        config = config or EkfConfig()
         self.path = Path(path)
         self.byte_chunk = byte_chunk
         self.calibration = calibration
+        self.shift = 0.0
         if calibration is not None:
             from ..calibration.calfile import check_si_calibration
 
             check_si_calibration(calibration, LogMeta().body_frame)
         label = label or str(path)
         self.model, name, notes = resolve_profile(profile, None)
-        self._profile = profile
-        # pass 1: statistics and the read report
-        acc = StatsAccumulator(max_update_hz)
+        # the magnetometer delay, from the first chunk of MAG_DELAY_SAMPLES (as for a log in memory)
+        if config.mag_delay_s is None:
+            pieces = _cut(self._decoded(label).si, MAG_DELAY_SAMPLES)
+            first = next(pieces, None)
+            pieces.close()
+            delay = (magnetometer_delay(first.imu, first.mag_or_empty(), config) if first is not None
+                     and (first.mag is not None or first.next_t_imu is not None)
+                     else MagDelay(0.0, 0.0, (), "no magnetometer"))
+        else:
+            delay = MagDelay(float(config.mag_delay_s), float(config.mag_delay_s), (), "")
+        self.shift = delay.delay_s
+        # the statistics and the read report
+        acc = StatsAccumulator(config.max_update_hz)
         decoded = self._decoded(label)
         for chunk in _cut(decoded.si, chunk_samples or CHUNK_SAMPLES):
             acc.add(chunk)
@@ -113,12 +141,16 @@ class SerialFileSource(LogSource):
             n = stats.n_imu
             raise LogFormatError(f"{label}: {n - stats.n_usable} of {n} IMU samples have NaN/inf gyro or accelerometer "
                                  "values; at least 2 usable samples are needed")
+        if stats.n_mag == 0:
+            delay = MagDelay(0.0, 0.0, (), "no magnetometer")
         super().__init__(label, meta, report, stats, None, None, chunk_samples or CHUNK_SAMPLES)
+        self.mag_delay = delay
 
     def _decoded(self, label: str) -> "_Decoded":
         from .serial_reader import SerialChunks
 
-        return _Decoded(SerialChunks(self.path, chunk_size=self.byte_chunk, label=label), self.model, self.calibration)
+        return _Decoded(SerialChunks(self.path, chunk_size=self.byte_chunk, label=label), self.model, self.calibration,
+                        self.shift)
 
     def chunks(self) -> Iterator[LogChunk]:
         return _cut(self._decoded(self.label).si, self.chunk_samples)
@@ -126,11 +158,13 @@ class SerialFileSource(LogSource):
 
 @dataclass
 class _Decoded:
-    """The SI samples of a dump's byte blocks, in stream order."""
+    """The SI samples of a dump's byte blocks, in stream order (the magnetometer's time stamps
+    moved back by `shift`, its delay)."""
 
     chunks: Any  # serial_reader.SerialChunks
     model: Any  # DeviceModel
     calibration: Any
+    shift: float = 0.0
 
     def si(self) -> Iterator[tuple[ImuSamples, MagSamples | None]]:
         for imu_t, gyro, accel, mag_t, mag in self.chunks:
@@ -139,6 +173,8 @@ class _Decoded:
                 from ..calibration.calfile import calibrate_samples
 
                 imu, m = calibrate_samples(imu, m, self.calibration)
+            if m is not None and self.shift != 0.0:
+                m = MagSamples(m.t - self.shift, m.m_b)
             yield imu, m
 
 
@@ -183,7 +219,7 @@ def _cut(pieces: Any, size: int) -> Iterator[LogChunk]:
 
 
 def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, calibration: Any = None,
-                max_update_hz: float = np.inf, chunk_samples: int | None = None,
+                config: EkfConfig | None = None, chunk_samples: int | None = None,
                 in_memory_bytes: int = IN_MEMORY_BYTES, label: str | None = None) -> LogSource:
     """The log at log_path ('-': standard input) as a LogSource: streamed when it is an attlog
     serial dump larger than in_memory_bytes (SerialFileSource), else read whole (read_log,
@@ -221,7 +257,7 @@ def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, ca
             if fmt == "attlog-serial":
                 try:
                     src = SerialFileSource(path, label=label, profile=opts.get("profile"), calibration=calibration,
-                                           max_update_hz=max_update_hz, chunk_samples=chunk_samples)
+                                           config=config, chunk_samples=chunk_samples)
                     src.cleanup = cleanup
                     return src
                 except NotStreamable:
@@ -231,7 +267,7 @@ def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, ca
             from ..calibration.calfile import apply_calibration
 
             log = apply_calibration(log, calibration)
-        src = MemorySource(log, label=label, max_update_hz=max_update_hz, chunk_samples=chunk_samples)
+        src = MemorySource(log, label=label, config=config, chunk_samples=chunk_samples)
         src.cleanup = cleanup
         return src
     except BaseException:
