@@ -486,6 +486,8 @@ def _print_summary(s: Any, to_stderr: bool) -> None:
         f"{s.mag_disturbed_pct:.1f} %, invalid {s.invalid_accel_mag}",
         f"  skipped samples {s.skipped_samples}, bad time steps {s.bad_time_steps}"
         + ("; RTS-smoothed" if s.smoothed else ""),
+        f"  magnetometer delay behind the gyro {s.mag_delay_ms:.1f} ms removed"
+        + (f" (none: {s.mag_delay_note})" if s.mag_delay_note else ""),
         f"  final gyro bias (°/s)   x y z: {_fmt3(s.bias_dps, s.bias_sigma_dps, 3)}",
         f"  final gyro scale factor x y z: {_fmt3(s.scale, s.scale_sigma, 4)}",
         "  wrote " + ", ".join(s.outputs),

@@ -168,6 +168,8 @@ class RunSummary:
     scale: list[float]
     scale_sigma: list[float]
     smoothed: bool = False
+    mag_delay_ms: float = 0.0  # removed from the magnetometer's time stamps (calibration.timing)
+    mag_delay_note: str = ""  # why none was removed, when the log could not tell
     tuning: dict[str, Any] | None = None
     read_skipped: dict[str, int] = field(default_factory=dict)
     input_rows: int = 0
@@ -236,8 +238,9 @@ class SummaryCounts:
         return 100.0 * count / self.rows if self.rows else 0.0
 
     def summary(self, input_name: str, stats: LogStats, init: Any, update_rate_hz: float, report: ReadReport,
-                smoothed: bool) -> RunSummary:
-        """The RunSummary of the counts, with the whole log's statistics and initialisation."""
+                smoothed: bool, mag_delay: Any = None) -> RunSummary:
+        """The RunSummary of the counts, with the whole log's statistics, initialisation and the
+        magnetometer delay removed (calibration.timing.MagDelay)."""
         n, n_mag = stats.n_imu, stats.n_mag
         duration = float(stats.t_last - stats.t_first)
         warnings = []
@@ -276,6 +279,8 @@ class SummaryCounts:
             scale=last.scale_b[0].tolist(),
             scale_sigma=last.sigma_scale[0].tolist(),
             smoothed=smoothed,
+            mag_delay_ms=1000.0 * mag_delay.delay_s if mag_delay is not None else 0.0,
+            mag_delay_note=mag_delay.reason if mag_delay is not None else "",
             read_skipped=dict(report.skipped),
             input_rows=int(report.rows),
             warnings=warnings,
@@ -290,7 +295,7 @@ def summarize(est: Estimate, input_name: str = "") -> RunSummary:
         counts.add(piece)
     stats = LogStats.of(est.log.imu, est.log.mag, est.config.max_update_hz)
     return counts.summary(input_name, stats, est.ekf.init, est.ekf.update_rate_hz, est.log.report,
-                          est.smoothed is not None)
+                          est.smoothed is not None, est.ekf.mag_delay)
 
 
 def run_metadata(input_name: str, init_mode: str, meta: LogMeta, config: EkfConfig, smoothed: bool,
@@ -568,7 +573,8 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
                     if figs is not None:
                         figs.add(piece)
                 stage("writing")
-            summary = counts.summary(label, stats, stream.init, stream.update_rate_hz, source.report, False)
+            summary = counts.summary(label, stats, stream.init, stream.update_rate_hz, source.report, False,
+                                     source.mag_delay)
             summary.outputs.append(out)
             if figs is not None and plots_dir is not None:
                 stage("plotting")

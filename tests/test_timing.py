@@ -25,12 +25,17 @@ def _late(log: ImuLog, delay: float) -> ImuLog:
     return replace(log, mag=MagSamples(log.mag.t + delay, log.mag.m_b))
 
 
-@pytest.mark.parametrize("delay", [0.0, 0.02, -0.03])
+@pytest.mark.parametrize("delay", [0.02, -0.03])
 def test_delay_is_found_to_the_millisecond(flight, delay):
     log = _late(flight.log, delay)
     d = mag_delay(log.imu, log.mag)
     assert d.trusted, d.reason
     assert abs(d.delay_s - delay) <= 0.003  # a 20 Hz magnetometer: 50 ms between samples
+
+
+def test_no_delay_is_not_corrected(flight):
+    d = mag_delay(flight.log.imu, flight.log.mag)
+    assert d.delay_s == 0.0 and abs(d.estimate_s) <= 0.003
 
 
 def test_a_still_log_cannot_tell_and_gets_zero():

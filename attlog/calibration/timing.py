@@ -15,8 +15,8 @@ turning at ≥ 0.3 rad/s are used (the others carry no timing information). A ha
 h adds ω × h to the residual, which shifts its level, not the minimum. The estimate is trusted
 only where the log says so: at least 500 turning samples, the minimum inside the range, and
 the estimates of the four quarters of the turning samples spread by at most 4 ms (standard
-deviation; the whole log's estimate has about half that); otherwise the delay is 0 and
-the reason is reported. Measured on the BROAD
+deviation; the whole log's estimate has about half that), and the estimate at least twice
+its σ away from zero; otherwise the delay is 0 and the reason is reported. Measured on the BROAD
 recordings (myon aktos-t, 285.7 Hz): 9–12 ms on all eight dev trials; simulated logs: 0.
 """
 from __future__ import annotations
@@ -109,6 +109,9 @@ def mag_delay(imu: ImuSamples, mag: MagSamples, *, max_delay_s: float = MAX_DELA
     q = tuple(float(near[_best(t_imu, omega, t[p], dm[p], mm[p], near)]) for p in parts)
     if not inside:
         return MagDelay(0.0, est, q, f"minimum at the edge of ±{max_delay_s * 1000:.0f} ms")
-    if np.std(q) > MAX_QUARTER_STD_S:
+    spread = float(np.std(q))
+    if spread > MAX_QUARTER_STD_S:
         return MagDelay(0.0, est, q, "the quarters of the log disagree")
+    if abs(est) < max(STEP_S, spread):  # within about 2σ of zero (σ ≈ spread/2)
+        return MagDelay(0.0, est, q, f"{est * 1000:.0f} ms is not significant")
     return MagDelay(est, est, q, "")
