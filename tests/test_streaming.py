@@ -199,6 +199,9 @@ def test_large_serial_dumps_are_streamed_others_read_whole(dump, tmp_path):
     from attlog.io.sources import MemorySource, SerialFileSource, open_source
 
     assert isinstance(open_source(str(dump), in_memory_bytes=0), SerialFileSource)
+    cli_defaults = {"fmt": None, "layout": None, "profile": None, "imu_topic": None, "mag_topic": None,
+                    "time": "header", "frame": None}  # what `attlog run` passes
+    assert isinstance(open_source(str(dump), cli_defaults, in_memory_bytes=0), SerialFileSource)
     assert isinstance(open_source(str(dump)), MemorySource)
     csv = tmp_path / "f.csv"
     from attlog.simulation.files import write_simulation

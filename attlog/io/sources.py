@@ -122,6 +122,7 @@ class SerialFileSource(LogSource):
             delay = (magnetometer_delay(first.imu, first.mag_or_empty(), config) if first is not None
                      and (first.mag is not None or first.next_t_imu is not None)
                      else MagDelay(0.0, 0.0, (), "no magnetometer"))
+            del first  # 2^21 samples: not to be held through the passes that follow
         else:
             delay = MagDelay(float(config.mag_delay_s), float(config.mag_delay_s), (), "")
         self.shift = delay.delay_s
@@ -231,7 +232,9 @@ def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, ca
     fmt = opts.get("fmt")
     path = log_path
     cleanup: list[Path] = []
-    streamable_opts = set(opts) <= {"fmt", "profile"}
+    # a serial dump is streamed unless options for other readers are given (read_log then says so)
+    streamable_opts = all(v is None for k, v in opts.items() if k not in ("fmt", "profile", "time")) \
+        and opts.get("time", "header") == "header"
     if log_path == "-" and streamable_opts and fmt in (None, "attlog-serial"):
         stdin = getattr(sys.stdin, "buffer", None)
         peek = getattr(stdin, "peek", None)  # a look at the first bytes, leaving them in the stream
