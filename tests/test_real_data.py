@@ -18,29 +18,36 @@ from broad import score_trial  # noqa: E402
 CONSUMER_BIAS_DPS = np.array([-4.5, 0.0, 1.1])
 
 
-#: Known shortfall: without a still start, on this uncalibrated board (accelerometer off by 4 %),
-#: online calibration under the default 5 s low-pass ends at −1.6 / −2.8 °/s on x (true −4.5).
-NO_STILL_START = pytest.mark.xfail(strict=True, reason="online x-bias learning without a still start "
-                                   "falls short on the uncalibrated consumer board")
+CONSUMER_LOGS = ["unmoved-with-x-pointing-forward", "full-sphere", "rotate-ccw-around-z-pointing-up",
+                 "roll-and-tilt-at-45-90"]
+#: Known shortfall: without a still start, the z bias comes from the heading alone, and this
+#: uncalibrated magnetometer's dip swings by ±10°: 0.25 / −0.16 °/s found against 1.1.
+Z_WITHOUT_STILL = pytest.mark.xfail(strict=True, reason="z bias from an uncalibrated magnetometer "
+                                    "without a still start")
 
 
-@pytest.mark.parametrize("name", ["unmoved-with-x-pointing-forward",
-                                  pytest.param("full-sphere", marks=NO_STILL_START),
-                                  pytest.param("rotate-ccw-around-z-pointing-up", marks=NO_STILL_START),
-                                  "roll-and-tilt-at-45-90"])
+@pytest.mark.parametrize("name", CONSUMER_LOGS)
 def test_consumer_board_bias_found_and_output_finite(shared_data, name):
+    """x and y biases: from the still start where there is one, from online calibration otherwise
+    (the accelerometer reads 3.5 % high: the gate and tilt noise take its own reading of g)."""
     log = read_csv_log(shared_data / "consumer-imu" / f"{name}.csv.gz")
-    # this magnetometer is uncalibrated (its dip swings by ±10° with orientation), so the
-    # default dip check rejects most of it and the z bias is then unobservable; with the
-    # check relaxed, online calibration finds all three biases
-    for config, axes in ((EkfConfig(), [0, 1]), (EkfConfig(dip_tol_deg=90.0), [0, 1, 2])):
-        est = estimate(log, config)
-        r = est.ekf.result
-        assert np.all(np.isfinite(r.q_nb)) and np.all(np.isfinite(r.bias_b))
-        s = summarize(est, name)
-        # from the still start where there is one, from online calibration otherwise
-        np.testing.assert_allclose(np.array(s.bias_dps)[axes], CONSUMER_BIAS_DPS[axes], atol=0.6)
-        assert np.all(np.abs(np.array(s.scale) - 1) < 0.1)
+    est = estimate(log, EkfConfig())
+    r = est.ekf.result
+    assert np.all(np.isfinite(r.q_nb)) and np.all(np.isfinite(r.bias_b))
+    s = summarize(est, name)
+    np.testing.assert_allclose(np.array(s.bias_dps)[:2], CONSUMER_BIAS_DPS[:2], atol=0.6)
+    assert np.all(np.abs(np.array(s.scale) - 1) < 0.1)
+
+
+@pytest.mark.parametrize("name", [CONSUMER_LOGS[0], pytest.param(CONSUMER_LOGS[1], marks=Z_WITHOUT_STILL),
+                                  pytest.param(CONSUMER_LOGS[2], marks=Z_WITHOUT_STILL), CONSUMER_LOGS[3]])
+def test_consumer_board_z_bias_with_the_dip_check_relaxed(shared_data, name):
+    """This magnetometer is uncalibrated (its dip swings by ±10° with orientation), so the default
+    dip check rejects most of it and the z bias is then unobservable; with the check relaxed the
+    z bias is found too."""
+    log = read_csv_log(shared_data / "consumer-imu" / f"{name}.csv.gz")
+    s = summarize(estimate(log, EkfConfig(dip_tol_deg=90.0)), name)
+    np.testing.assert_allclose(np.array(s.bias_dps), CONSUMER_BIAS_DPS, atol=0.6)
 
 
 def test_consumer_still_log_is_detected_as_still(shared_data):

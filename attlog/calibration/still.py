@@ -203,9 +203,15 @@ class StillScanner:
 class StartScanner:
     """Without a still period: the first finite specific-force sample, the mean of the finite
     magnetometer samples up to its time and (if there are none) the first finite magnetometer
-    sample, fed chunk by chunk like StillScanner."""
+    sample, and the norms of the first START_NORMS finite specific-force samples, fed chunk by
+    chunk like StillScanner."""
+
+    #: specific-force norms kept for the start-up gravity norm (median)
+    START_NORMS = 2000
 
     def __init__(self, need_mag: bool) -> None:
+        self.norms: list[np.ndarray] = []
+        self.n_norms = 0
         self.f0: np.ndarray | None = None
         self.t_f0 = np.inf
         self.m_sum = np.zeros(3)
@@ -216,11 +222,16 @@ class StartScanner:
 
     @property
     def done(self) -> bool:
-        return self.f0 is not None and (not self.need_mag or self.m_n > 0 or self.m_first is not None)
+        return (self.f0 is not None and self.n_norms >= self.START_NORMS
+                and (not self.need_mag or self.m_n > 0 or self.m_first is not None))
 
     def feed(self, t: np.ndarray, f: np.ndarray, mag_t: np.ndarray | None = None, mag: np.ndarray | None = None) -> bool:
         if self.t_first is None and t.shape[0]:
             self.t_first = float(t[0])
+        if self.n_norms < self.START_NORMS:
+            n = np.linalg.norm(f[np.all(np.isfinite(f), axis=1)], axis=1)[: self.START_NORMS - self.n_norms]
+            self.norms.append(n)
+            self.n_norms += n.shape[0]
         if self.f0 is None:
             good = np.flatnonzero(np.all(np.isfinite(f), axis=1))
             if good.size:
@@ -235,6 +246,10 @@ class StartScanner:
             if self.m_first is None and np.any(fin):
                 self.m_first = mag[np.argmax(fin)].copy()
         return self.done
+
+    def gravity_norm(self) -> float | None:
+        """Median ‖f‖ of the first START_NORMS finite samples (None if there are none)."""
+        return float(np.median(np.concatenate(self.norms))) if self.n_norms else None
 
     def vectors(self) -> tuple[np.ndarray, float, np.ndarray | None]:
         """(f0, its time, m0) as the start vectors of initialise without a still period."""

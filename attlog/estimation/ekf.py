@@ -91,7 +91,6 @@ def kernel_params(config: EkfConfig, dt_median: float, update_rate_hz: float) ->
     p[kern.P_CALM_RATE] = np.radians(config.reacquire_max_rate_dps)
     p[kern.P_LP_TAU] = config.accel_lowpass_s
     p[kern.P_GATE] = config.accel_gate_mps2
-    p[kern.P_GRAVITY] = config.gravity_mps2
     p[kern.P_LP_CAL_TAU] = FRAME_CALIBRATION_LAG_S
     p[kern.P_LP_QUIET] = min(config.accel_lowpass_quiet_s, config.accel_lowpass_s)
     # an error of k·|‖f̄‖ − g|/g (the acceleration the low-pass left), correlated over about 2τ:
@@ -192,6 +191,7 @@ def kernel_settings(config: EkfConfig, init: EkfInit, stats: LogStats) -> Kernel
     rate = instants / span if span > 0 else 1.0
     params = kernel_params(config, stats.nominal_step, max(rate, 1e-9))
     params[kern.P_SAT : kern.P_SAT + 3] = stats.saturation
+    params[kern.P_GRAVITY] = init.gravity_norm  # the accelerometer's own reading of g
     E = init.world_axes
     m_ref_h = np.zeros(3)
     params[kern.P_DIP_REF] = 0.0

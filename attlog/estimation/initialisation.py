@@ -30,6 +30,7 @@ class EkfInit:
     bias_sigma0: np.ndarray  # (3,) rad/s
     inclination_deg: float | None  # of m_ref in NED, given or measured
     mode: str
+    gravity_norm: float  # ‖f‖ the accelerometer reads for gravity at start (gate and tilt noise)
 
 
 def tilt_quaternion(g_dir_b: np.ndarray) -> np.ndarray:
@@ -109,11 +110,13 @@ def initialise_chunks(chunks: Callable[[], Iterable[tuple[ImuSamples, MagSamples
         bias0 = np.zeros(3)
         bias_sigma = np.full(3, np.radians(config.no_still_bias_sigma_dps))
         f0, _, m0 = start_sc.vectors()
-    return _initial_state(config, still, bias0, bias_sigma, f0, m0)
+    # gravity as this accelerometer reads it: the still period's mean, else the start's median
+    g_norm = float(np.linalg.norm(f0)) if still is not None else start_sc.gravity_norm()
+    return _initial_state(config, still, bias0, bias_sigma, f0, m0, g_norm)
 
 
 def _initial_state(config: EkfConfig, still: StillPeriod | None, bias0: np.ndarray, bias_sigma: np.ndarray,
-                   f0: np.ndarray, m0: np.ndarray | None) -> EkfInit:
+                   f0: np.ndarray, m0: np.ndarray | None, g_norm: float | None) -> EkfInit:
     g_dir0 = -f0 / np.linalg.norm(f0)
     inclination = None
     m_ref = None
@@ -147,4 +150,7 @@ def _initial_state(config: EkfConfig, still: StillPeriod | None, bias0: np.ndarr
         P0[4:7, 4:7] = np.diag(bias_sigma**2)
         P0[7:10, 7:10] = np.eye(3) * config.init_scale_sigma**2
     field_norm = float(np.linalg.norm(m0)) if m0 is not None else None
-    return EkfInit(x0, P0, g_ref, m_ref, world_axes(g_ref), field_norm, still, bias_sigma, inclination, config.init)
+    # an accelerometer off by more than 20 % is broken, not uncalibrated: keep the configured g
+    g = g_norm if g_norm is not None and abs(g_norm / config.gravity_mps2 - 1.0) < 0.2 else config.gravity_mps2
+    return EkfInit(x0, P0, g_ref, m_ref, world_axes(g_ref), field_norm, still, bias_sigma, inclination, config.init,
+                   g)
