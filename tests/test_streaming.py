@@ -300,3 +300,29 @@ def test_the_magnetometer_delay_is_removed_in_chunks_as_in_one_pass(late_dump, t
     want = result_columns(est.result, est.gyro, est.accel_mag, est.ekf.measurements.imu_index)
     for name, v in want.items():  # the streamed run is the in-memory API's estimate, bit for bit
         np.testing.assert_array_equal(cols[name], v, err_msg=name)
+
+
+def test_an_interrupted_background_writer_does_not_hang():
+    """Ctrl-C while the writer thread is stuck (stdout piped into a reader that stopped reading):
+    the run still exits."""
+    import threading
+    import time
+
+    from attlog.io.csv_log import TableWriter, _Background
+
+    gate = threading.Event()
+
+    class Stuck(TableWriter):
+        def write(self, columns):
+            gate.wait(20)
+
+    bg = _Background(Stuck(), depth=1)
+    bg.write({})
+    time.sleep(0.1)
+    bg.write({})  # waits in the queue behind the stuck write
+    t = time.perf_counter()
+    bg.abort()
+    assert time.perf_counter() - t < 3.0 and bg.aborted
+    gate.set()
+    bg.thread.join(5)
+    assert not bg.thread.is_alive()

@@ -792,6 +792,7 @@ class _Background(TableWriter):
         self.inner = inner
         self.queue: Any = queue.Queue(maxsize=depth)
         self.error: BaseException | None = None
+        self.aborted = False
         self.thread = threading.Thread(target=self._work, name="attlog-writer", daemon=True)
         self.thread.start()
 
@@ -800,7 +801,7 @@ class _Background(TableWriter):
             item = self.queue.get()
             if item is None:
                 return
-            if self.error is None:
+            if self.error is None and not self.aborted:
                 try:
                     self.inner.write(item)
                 except BaseException as exc:  # noqa: BLE001 - handed to the caller
@@ -817,6 +818,20 @@ class _Background(TableWriter):
             self.queue.put(None)
             self.thread.join()
 
+    def abort(self) -> None:
+        """Drop the rows still waiting and end the thread without waiting long for it: a write
+        stuck on a pipe nobody reads must not keep an interrupted run from exiting (the
+        thread is a daemon; the output is discarded)."""
+        import queue
+
+        self.aborted = True
+        with contextlib.suppress(queue.Empty):
+            while True:
+                self.queue.get_nowait()
+        with contextlib.suppress(queue.Full):
+            self.queue.put_nowait(None)
+        self.thread.join(timeout=2.0)
+
     def close(self) -> None:
         self.stop()
         if self.error is not None:
@@ -832,7 +847,9 @@ def _threaded(inner: TableWriter, background: bool) -> Iterator[TableWriter]:
         yield bg or inner
     except BaseException:
         if bg is not None:
-            bg.stop()
+            bg.abort()
+            if bg.thread.is_alive():  # still writing: leave the file to it, it is discarded anyway
+                raise
         with contextlib.suppress(Exception):  # release the file; the output is discarded anyway
             inner.close()
         raise
