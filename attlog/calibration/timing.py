@@ -53,7 +53,11 @@ class MagDelay:
 
 
 def _rates(t_imu: np.ndarray, omega: np.ndarray, t: np.ndarray) -> np.ndarray:
-    return np.column_stack([np.interp(t, t_imu, omega[:, a]) for a in range(3)])
+    """ω (n, 3) interpolated linearly to times t (held beyond the ends): one search for the three axes."""
+    i = np.clip(np.searchsorted(t_imu, t), 1, t_imu.shape[0] - 1)
+    t0, t1 = t_imu[i - 1], t_imu[i]
+    w = np.clip((t - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0, 1.0)[:, None]
+    return omega[i - 1] * (1.0 - w) + omega[i] * w
 
 
 def _best(t_imu: np.ndarray, omega: np.ndarray, t: np.ndarray, dm: np.ndarray, m: np.ndarray,
