@@ -13,7 +13,7 @@ RSS (ru_maxrss) belongs to that run alone:
 * mcap's NonSeekingReader(validate_crcs=True) iterating the records alone (no decoding), and the
   seeking reader's iter_messages(log_time_order=False) for its peak RSS.
 
-The issue's floor: 150,000 msg/s end to end on a 1e6-message file.
+The aim: 150,000 msg/s end to end on a 1e6-message file.
 """
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""Peak memory and wall time of `attlog run` on long serial dumps (issue 7, item 2), and the
-end-to-end floor of item 1: `attlog run` on a 1-hour 100 Hz dump to Parquet against reading
+"""Peak memory and wall time of `attlog run` on long serial dumps, and the
+end-to-end aim: `attlog run` on a 1-hour 100 Hz dump to Parquet against reading
 the dump alone.
 
 Dumps: the paper flight simulated for one hour (1 kHz IMU / 20 Hz magnetometer, or 100 Hz /
@@ -135,7 +135,7 @@ def main() -> None:
         h1 = _dump(d, "h1_1khz.bin", 1, 1000.0)
         long = None if args.skip_24h else _dump(d, f"h{args.hours}_1khz.bin", args.hours, 1000.0)
 
-        print("\nend-to-end floor (issue 7 item 1): attlog run on a 1-hour 100 Hz dump to Parquet, against "
+        print("\nend to end: attlog run on a 1-hour 100 Hz dump to Parquet, against "
               "reading the dump alone", flush=True)
         out = str(d / "floor.parquet")
         warm = json.loads(subprocess.run([sys.executable, "-c", _WARM, str(h1_100), out, str(args.repeat)],

@@ -5,7 +5,7 @@ VQF (C++ batch, online and offline), imufusion (Fusion, C, per-sample Python loo
 1. Throughput (samples/s, warm, best of N) on a simulated 1-hour 100 Hz paper-flight with a
    100 Hz magnetometer (9D for everyone; the peers get synchronous gyro/accel/mag arrays, the
    magnetometer sample nearest in time to each IMU sample, nothing interpolated), as ratios.
-   Floor of issue 7: attlog EKF >= 1.0x VQF's samples/s.
+   Aim: attlog EKF >= 1.0x VQF's samples/s.
 2. Accuracy on the BROAD dev trials (../shared/data/broad-dev) with the benchmark's metric
    (total RMSE over movement rows, mean over trials), every peer at its default settings.
 3. attlog's numba cold start (fresh process, as bench_ekf.py measures it) and `attlog --help`
@@ -183,7 +183,7 @@ def throughput(args) -> None:
           "over that filter's, > 1 = attlog faster)")
     vqf_sps = rows[2][1]
     kr, er = k_sps / vqf_sps, e_sps / vqf_sps
-    print(f"floor (issue 7): attlog EKF >= 1.0x VQF online samples/s: kernel {kr:.2f}x -> "
+    print(f"aim: attlog EKF >= 1.0x VQF online samples/s: kernel {kr:.2f}x -> "
           f"{'MET' if kr >= 1.0 else 'NOT MET'}; end-to-end run_ekf {er:.2f}x -> "
           f"{'met' if er >= 1.0 else 'not met'} (VQF's figure is its whole filter from raw arrays)")
 

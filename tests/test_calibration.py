@@ -311,7 +311,7 @@ def test_calibrate_noise_needs_a_long_still_stretch(six):
 
 
 def test_calibration_lowers_the_ekf_attitude_error(result):
-    """The issue's acceptance: a flight run with the matching calibration is more accurate."""
+    """A flight run with the matching calibration is more accurate."""
     from attlog.estimation.config import EkfConfig
     from attlog.estimation.ekf import run_ekf
     from attlog.metrics import attitude_errors_deg

@@ -1,5 +1,5 @@
 """The EKF on the simulated paper flight: better than either source alone, gyro calibration
-recovered, the inertial-acceleration segment gated (issue acceptance, simulated truth)."""
+recovered, the inertial-acceleration segment gated (simulated truth)."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""A magnet near the sensor for 20 s: the decoupled measurement keeps the tilt (issue acceptance)
+"""A magnet near the sensor for 20 s: the decoupled measurement keeps the tilt
 and, by its field checks, the heading; the paper's measurement, with no checks, follows the
 magnet in heading."""
 from __future__ import annotations

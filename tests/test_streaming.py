@@ -1,5 +1,5 @@
 """Logs larger than memory: every stage of `attlog run` fed chunk by chunk gives the bits of one
-pass (issue 7, item 2)."""
+pass."""
 from __future__ import annotations
 
 import numpy as np
@@ -175,7 +175,7 @@ def test_serial_dump_streamed_in_chunks_is_the_dump_read_whole(dump, byte_chunk)
 
 @pytest.mark.parametrize("suffix", [".parquet", ".csv", ".csv.gz"])
 def test_run_in_chunks_writes_the_bytes_of_one_pass(dump, tmp_path, suffix):
-    """The acceptance test of issue 7 item 2: chunked and one-pass outputs are the same bytes
+    """Chunked and one-pass outputs are the same bytes
     (table and figures' data), for the dump read whole and streamed from the file."""
     from attlog import pipeline
 
