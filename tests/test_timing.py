@@ -1,7 +1,6 @@
 """The magnetometer delay estimated from the log (attlog.calibration.timing): simulated truth."""
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from attlog.calibration.timing import mag_delay
