@@ -10,14 +10,15 @@ magnetometer's rotation best:
 ṁ by central differences over ±k samples (k chosen so that the difference spans ≥ 10 ms; a
 wider difference averages the noise, the rotation within it stays small), ω interpolated
 linearly (gyro samples at the middle of their intervals) to t_j − d, d on a 5 ms grid within
-±max_delay_s refined to 1 ms. Only samples
-turning at ≥ 0.3 rad/s are used (the others carry no timing information). A hard-iron offset
-h adds ω × h to the residual, which shifts its level, not the minimum. The estimate is trusted
-only where the log says so: at least 500 turning samples, the minimum inside the range, and
-the estimates of the four quarters of the turning samples spread by at most 4 ms (standard
-deviation; the whole log's estimate has about half that), and the estimate at least twice
-its σ away from zero; otherwise the delay is 0 and the reason is reported. Measured on the BROAD
-recordings (myon aktos-t, 285.7 Hz): 9–12 ms on all eight dev trials; simulated logs: 0.
+±max_delay_s refined to 1 ms. Only samples turning at ≥ 0.3 rad/s are used (the others carry
+no timing information). A hard-iron offset h adds ω × h to the residual, which shifts its
+level, not the minimum. The estimate is trusted only where the log says so: at least 500
+turning samples, the minimum inside the range, the estimates of the four quarters of the
+turning samples spread by at most 4 ms (standard deviation; the whole log's estimate has
+about half that), and the estimate at least twice its σ away from zero; otherwise the delay
+is 0 and the reason is reported. Measured on the BROAD recordings (285.7 Hz): 12–13 ms on
+seven dev trials, 10 ms on the one with a magnet attached; simulated logs: 0 (a 20 ms late
+simulated magnetometer: 19 ms).
 """
 from __future__ import annotations
 
