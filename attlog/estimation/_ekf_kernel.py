@@ -258,18 +258,18 @@ def lowpass_step(lp: np.ndarray, f: np.ndarray, dq: np.ndarray, a_long: float, a
 
 
 @njit(inline="always", **KERNEL_OPTIONS)
-def lowpassed_gravity(lp: np.ndarray, off: int, g_b: np.ndarray) -> float:
-    """The body gravity direction g_b = −C(q_s)ᵀ f̄/‖f̄‖ from the low-pass at lp[off:off+3]
-    (4: long, 7: quiet); returns ‖f̄‖ (0 when undefined)."""
-    fx, fy, fz = lp[off], lp[off + 1], lp[off + 2]
-    nf = np.sqrt(fx * fx + fy * fy + fz * fz)
+def lowpassed_gravity(lp: np.ndarray, off: int, g_b: np.ndarray, qc: np.ndarray) -> float:
+    """The body gravity direction g_b = −C(q_s)ᵀ f̄/‖f̄‖ = −C(q_s*)·f̄/‖f̄‖ from the low-pass at
+    lp[off:off+3] (4: long, 7: quiet); returns ‖f̄‖ (0 when undefined). qc: 4-element scratch."""
+    nf = np.sqrt(lp[off] * lp[off] + lp[off + 1] * lp[off + 1] + lp[off + 2] * lp[off + 2])
     if not nf > 0.0:
         return 0.0
-    w, x, y, z = lp[0], lp[1], lp[2], lp[3]
-    # Cᵀ(q_s)·f̄
-    g_b[0] = -((1 - 2 * (y * y + z * z)) * fx + 2 * (x * y + w * z) * fy + 2 * (x * z - w * y) * fz) / nf
-    g_b[1] = -(2 * (x * y - w * z) * fx + (1 - 2 * (x * x + z * z)) * fy + 2 * (y * z + w * x) * fz) / nf
-    g_b[2] = -(2 * (x * z + w * y) * fx + 2 * (y * z - w * x) * fy + (1 - 2 * (x * x + y * y)) * fz) / nf
+    qc[0] = lp[0]
+    for i in range(1, 4):
+        qc[i] = -lp[i]
+    rotate_into(qc, lp[off:off + 3], g_b)
+    for i in range(3):
+        g_b[i] = -g_b[i] / nf
     return nf
 
 
@@ -474,9 +474,9 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
         r_tilt = rvar[0]
         if tilt_ok:
             # the quiet low-pass while it passes the gate (more bandwidth), else the long one
-            nf = lowpassed_gravity(lp, 7, g_b)
+            nf = lowpassed_gravity(lp, 7, g_b, tmp)
             if not (nf - grav) ** 2 <= gate2:
-                nf = lowpassed_gravity(lp, 4, g_b)
+                nf = lowpassed_gravity(lp, 4, g_b, tmp)
             if not nf > 0.0:
                 tilt_ok = False
             elif (nf - grav) ** 2 > gate2:

@@ -192,7 +192,7 @@ def kernel_settings(config: EkfConfig, init: EkfInit, stats: LogStats) -> Kernel
     params = kernel_params(config, stats.nominal_step, max(rate, 1e-9))
     params[kern.P_SAT : kern.P_SAT + 3] = stats.saturation
     # decoupled model: the accelerometer's own reading of g; the paper's gate uses g itself
-    params[kern.P_GRAVITY] = init.gravity_norm if config.measurement_model == "decoupled" else config.gravity_mps2
+    params[kern.P_GRAVITY] = init.gravity_norm if decoupled else config.gravity_mps2
     E = init.world_axes
     m_ref_h = np.zeros(3)
     params[kern.P_DIP_REF] = 0.0
