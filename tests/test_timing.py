@@ -43,18 +43,24 @@ def test_a_still_log_cannot_tell_and_gets_zero():
     assert not d.trusted and d.delay_s == 0.0 and "rotation" in d.reason
 
 
-def test_correcting_the_delay_brings_the_heading_back(flight):
+@pytest.mark.parametrize("noise", [{}, {"tilt_noise_deg_rthz": 0.05, "heading_noise_deg_rthz": 0.2}])
+def test_correcting_the_delay_brings_the_heading_back(flight, noise):
+    """With the delay found and removed, the heading is as good as from the on-time log (the
+    sub-sample rest is carried by the gyro); left in, it costs ≥ 20 % (default R, which leans on
+    the gyro) and several times (R near the simulator's sensor noise)."""
     log = _late(flight.log, 0.04)
-    cfg = EkfConfig(declination_deg=DEFAULT_DECLINATION_DEG)
+    cfg = EkfConfig(declination_deg=DEFAULT_DECLINATION_DEG, **noise)
     truth = flight.truth
 
-    def heading_rmse(config: EkfConfig) -> float:
-        r = estimate(log, config).ekf.result
+    def heading_rmse(lg: ImuLog, config: EkfConfig) -> float:
+        r = estimate(lg, config).ekf.result
         return rmse(attitude_errors_deg(r.q_nb, quat_slerp(r.t, truth.t, truth.q_nb))[1])
 
     est = estimate(log, cfg).ekf
     assert abs(est.mag_delay.delay_s - 0.04) <= 0.003
-    assert heading_rmse(cfg) < 0.8 * heading_rmse(cfg.updated(mag_delay_s=0.0))
+    on_time = heading_rmse(flight.log, cfg)
+    assert heading_rmse(log, cfg) < 1.05 * on_time
+    assert heading_rmse(log, cfg.updated(mag_delay_s=0.0)) > 1.2 * on_time
 
 
 def test_a_set_delay_is_used_as_given(flight):

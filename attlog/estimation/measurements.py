@@ -21,7 +21,7 @@ class AccelMagMeasurements:
     imu_index: np.ndarray  # (m,) int
     t: np.ndarray  # (m,) magnetometer times
     g_dir_b: np.ndarray  # (m, 3) unit gravity direction in the body (−f/‖f‖), NaN where undefined
-    m_dir_b: np.ndarray  # (m, 3) unit field direction in the body
+    m_dir_b: np.ndarray  # (m, 3) unit field direction in the body at the IMU instant t_imu[k]
     q_nb: np.ndarray  # (m, 4)
     valid: np.ndarray  # (m,) bool
     gated: np.ndarray  # (m,) bool
@@ -32,6 +32,18 @@ def attach_to_imu(t_imu: np.ndarray, t_mag: np.ndarray) -> np.ndarray:
     """Index of the IMU sample whose interval (t[k−1], t[k]] holds each magnetometer time; −1 past the end."""
     k = np.searchsorted(t_imu, t_mag, side="left")
     return np.where(k < t_imu.shape[0], k, -1)
+
+
+def carry_field(m_b: np.ndarray, omega_b: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """m_b(t + τ) = exp(−[ω τ]×) m_b(t): a fixed world vector seen from a body turning at ω for τ
+    (ṁ_b = −ω × m_b), rows (n, 3); Rodrigues' formula."""
+    rv = omega_b * tau[:, None]
+    th = np.linalg.norm(rv, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.where(th > 0, rv / th, 0.0)
+    kxm = np.cross(k, m_b)
+    return (m_b * np.cos(th) - kxm * np.sin(th)
+            + k * np.sum(k * m_b, axis=1, keepdims=True) * (1.0 - np.cos(th)))
 
 
 def _unit_rows(v: np.ndarray) -> np.ndarray:
@@ -69,12 +81,14 @@ def accel_mag_measurements(
     field_norm_tol: float = np.inf,
 ) -> AccelMagMeasurements:
     """Accel+mag attitude at every magnetometer sample (paper §2.2), the gate (‖f‖ − g)² > ε²
-    (paper §3), and the field-norm check |‖m‖/field_norm − 1| > field_norm_tol."""
+    (paper §3), and the field-norm check |‖m‖/field_norm − 1| > field_norm_tol. Each field
+    reading is carried by the gyro from its own time to the IMU instant t[k] it is used at
+    (`carry_field`), so that it and the accelerometer describe the same attitude."""
     k = attach_to_imu(imu.t, mag.t)
     keep = k >= 0
     k = k[keep]
     f = imu.f_b[k]
-    m = mag.m_b[keep]
+    m = carry_field(mag.m_b[keep], imu.omega_b[k], imu.t[k] - mag.t[keep])
     q, valid = accel_mag_quaternion(f, m, m_ref, method=method, g_ref_n=g_ref)
     with np.errstate(invalid="ignore"):
         gated = (np.linalg.norm(f, axis=1) - gravity) ** 2 > gate**2

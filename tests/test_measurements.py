@@ -1,0 +1,54 @@
+"""The accel+mag measurement stream (attlog.estimation.measurements): which IMU instant a field
+reading is used at, and how it is carried there by the gyro."""
+from __future__ import annotations
+
+import numpy as np
+
+from attlog.estimation.measurements import accel_mag_measurements, attach_to_imu, carry_field
+from attlog.estimation.quaternion import quat_slerp, quat_to_dcm
+from attlog.simulation import simulate
+
+
+def test_a_quarter_turn_about_down_carries_north_to_body_minus_y():
+    """FRD body yawing right by 90° (ω = 90 °/s about z for 1 s): the world vector that was
+    straight ahead (body x) is now on the body's left, −y. Hand case of ṁ_b = −ω × m_b."""
+    out = carry_field(np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 0.0, np.pi / 2]]), np.array([1.0]))
+    np.testing.assert_allclose(out, [[0.0, -1.0, 0.0]], atol=1e-15)
+
+
+def test_carrying_keeps_the_length_and_matches_the_first_order_step():
+    rng = np.random.default_rng(1)
+    m = rng.normal(size=(50, 3)) * 20
+    w = rng.normal(size=(50, 3))
+    tau = rng.uniform(0, 0.01, 50)
+    out = carry_field(m, w, tau)
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), np.linalg.norm(m, axis=1), rtol=1e-12)
+    first = m - tau[:, None] * np.cross(w, m)
+    assert np.abs(out - first).max() < np.abs(tau[:, None] * w).max() ** 2 * np.abs(m).max()
+    np.testing.assert_array_equal(carry_field(m, np.zeros((50, 3)), tau), m)  # no turn, no change
+
+
+def test_each_field_reading_describes_the_attitude_at_its_imu_instant():
+    """Simulated magnetometer on its own time base, half an IMU period before each IMU sample:
+    the measurement's field direction is the truth's at the IMU time t[k] it is used at, to
+    the magnetometer's noise, not the truth's at the reading's own time."""
+    f = simulate("paper-flight", duration=120.0, seed=0)
+    imu, mag = f.log.imu, f.log.mag
+    meas = accel_mag_measurements(imu, mag, np.array([0.0, 0.0, 1.0]), f.m_ref_n, gravity=9.80665,
+                                  gate=0.5, method="improved")
+    k = attach_to_imu(imu.t, mag.t)
+    assert np.array_equal(meas.imu_index, k[k >= 0]) and np.all(imu.t[k] > mag.t)
+
+    def truth_dir(t: np.ndarray) -> np.ndarray:
+        m = np.einsum("nji,j->ni", quat_to_dcm(quat_slerp(t, f.truth.t, f.truth.q_nb)), f.m_ref_n)
+        return m / np.linalg.norm(m, axis=1, keepdims=True)
+
+    def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=1), -1.0, 1.0)))
+
+    at_imu = angle_deg(meas.m_dir_b, truth_dir(imu.t[meas.imu_index]))
+    at_reading = angle_deg(meas.m_dir_b, truth_dir(meas.t))
+    turning = np.linalg.norm(imu.omega_b[meas.imu_index], axis=1) > np.radians(20)
+    noise_deg = np.degrees(np.sqrt(2.0) * 0.08 / 23.0)  # 0.08 µT on each axis across a 23 µT field
+    assert np.sqrt(np.mean(at_imu[turning] ** 2)) < 1.1 * noise_deg
+    assert np.sqrt(np.mean(at_reading[turning] ** 2)) > np.sqrt(np.mean(at_imu[turning] ** 2)) + 0.05
