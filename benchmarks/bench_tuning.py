@@ -25,7 +25,7 @@ from attlog.estimation.config import EkfConfig  # noqa: E402
 from attlog.estimation.ekf import run_ekf  # noqa: E402
 from attlog.estimation.quaternion import quat_angle  # noqa: E402
 from attlog.estimation.smoother import smooth  # noqa: E402
-from attlog.estimation.tuning import DEFAULT_PARAMS, TUNABLE, tune  # noqa: E402
+from attlog.estimation.tuning import DEFAULT_BOUNDS, DEFAULT_PARAMS, TUNABLE, tune  # noqa: E402
 from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate  # noqa: E402
 
 SHORT = {"tilt_noise_deg_rthz": "tilt", "heading_noise_deg_rthz": "head", "gyro_noise_dps_rthz": "gyro",
@@ -106,7 +106,7 @@ def main() -> None:
     ap.add_argument("--objective", default="likelihood", choices=("likelihood", "nis"))
     ap.add_argument("--max-evals", type=int, default=30)
     ap.add_argument("--params", default=",".join(DEFAULT_PARAMS), help=f"comma-separated, of: {', '.join(TUNABLE)}")
-    ap.add_argument("--bounds", default="0.1,10", help="factor bounds low,high")
+    ap.add_argument("--bounds", default=",".join(f"{b:g}" for b in DEFAULT_BOUNDS), help="factor bounds low,high")
     ap.add_argument("--max-update-hz", type=float, default=None,
                     help="tune on the magnetometer thinned to this rate (default: tune()'s default)")
     ap.add_argument("--seeds", type=int, default=3, help="simulated flights (0: none)")

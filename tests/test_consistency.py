@@ -7,13 +7,15 @@ full NEES δθᵀ C⁻¹ δθ (C the 3×3 body-axis covariance from the stored P
 L the columns 1–3 of L(q)) should average 3; the smoother returns σ only, so its NEES uses
 the per-axis σ (ignores cross-covariances).
 
-Measured on paper-flight, 300 s, seeds 0–2 (docs/tuning.md has the table): with the default
-settings the bands cover 92–100 % (NEES/3 ≈ 0.16–0.21): the filter is ≈ 2.4× under-confident
-in the simulator, because the default R is sized for real sensors (BROAD) whose accel+mag errors
-are far larger than the simulator's. With the settings `tune` picks from each log (no truth),
-coverage is 68–96 % per axis, 81–89 % on average, NEES/3 ≈ 0.42–0.64: still conservative, but
-inside the band asserted below. (On the BROAD dev trials the defaults are the other way round,
-over-confident: 14–50 % mean coverage per axis against motion capture.)
+Measured on paper-flight, 300 s, seeds 0–2 (docs/tuning.md has the table), 1σ coverage per body
+axis x, y, z:
+* with Q and R from the simulated sensors' own noise figures (`sensor_noise_config`): forward
+  78–81, 72–75, 66–68 %, smoothed 78–82, 72–80, 62–70 %, NEES/3 0.73–0.89: consistent;
+* with the settings `tune` picks from each log (no truth): forward 85–90, 79–85, 65–72 %,
+  smoothed 88–92, 80–87, 52–67 %, NEES/3 0.55–1.0;
+* with the defaults: 85–100 %, NEES/3 0.12–0.24, about 2.4× under-confident, because the default
+  R is sized for real sensors (BROAD) whose accel+mag errors are far larger than the
+  simulator's. (On the BROAD dev trials the defaults are the other way round, over-confident.)
 
 Band: a consistent filter gives 68 %, but the errors are strongly correlated in time (tens of
 seconds), so three 300-s flights hold only some tens of independent samples per axis and the
@@ -67,13 +69,36 @@ def _measure(flight, cfg: EkfConfig) -> dict[str, np.ndarray | float]:
     return out
 
 
+def sensor_noise_config(flight) -> EkfConfig:
+    """Q and R from the simulated sensors' own noise (what a datasheet or an Allan variance gives):
+    gyro density as is; tilt density = accelerometer density / g (rad/√Hz); heading density =
+    magnetometer σ per sample / horizontal field, over √(magnetometer rate)."""
+    x = flight.log.meta.extra
+    spec = x["sensors"]
+    tilt = np.degrees(spec["accel_noise_density_ug"] * 1e-6)
+    m_h = float(np.hypot(*x["m_ref_n_ut"][:2]))
+    heading = np.degrees(spec["mag_noise_ut"] / m_h) / np.sqrt(x["mag_rate_hz"])
+    return EkfConfig(declination_deg=DEFAULT_DECLINATION_DEG, gyro_noise_dps_rthz=tuple(spec["gyro_noise_density_dps"]),
+                     bias_rw_dps_rts=spec["gyro_bias_rw_dps_rts"], scale_rw_rts=spec["gyro_scale_rw_per_rts"],
+                     tilt_noise_deg_rthz=float(tilt), heading_noise_deg_rthz=float(heading))
+
+
+def test_sensor_noise_config_by_hand():
+    f = simulate("paper-flight", duration=60.0, seed=0)
+    cfg = sensor_noise_config(f)
+    assert cfg.tilt_noise_deg_rthz == pytest.approx(np.degrees(350e-6))  # 350 µg/√Hz: 0.020 °/√Hz
+    # 0.08 µT across the 18.8 µT horizontal field (23 µT, inclination −35°) at 20 Hz
+    assert cfg.heading_noise_deg_rthz == pytest.approx(np.degrees(0.08 / (23 * np.cos(np.radians(35)))) / np.sqrt(20))
+
+
 @pytest.fixture(scope="module")
 def measured():
-    rows = {"default": [], "tuned": []}
+    rows = {"default": [], "sensor": [], "tuned": []}
     for seed in SEEDS:
         f = simulate("paper-flight", duration=300.0, seed=seed)
         cfg = EkfConfig(declination_deg=DEFAULT_DECLINATION_DEG)
         rows["default"].append(_measure(f, cfg))
+        rows["sensor"].append(_measure(f, sensor_noise_config(f)))
         rows["tuned"].append(_measure(f, tune(f.log.imu, f.log.mag, cfg).config))
     for kind, ms in rows.items():  # shown with pytest -s
         for seed, m in zip(SEEDS, ms):
@@ -100,13 +125,33 @@ def test_default_sigma_is_not_over_confident(measured, which):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "default settings are ~2.4x under-confident in the simulator: 1σ bands cover 92-100 % of the "
-    "true error (NEES/3 ≈ 0.16-0.21) instead of 68 %, forward and smoothed; the default R is sized for "
-    "real sensors whose accel+mag errors are far larger than the simulator's (tune() brings coverage to ~85 %)"))
+    "default settings are ~2.4x under-confident in the simulator: 1σ bands cover 85-100 % of the "
+    "true error (NEES/3 ≈ 0.12-0.24) instead of 68 %, forward and smoothed; the default R is sized for "
+    "real sensors whose accel+mag errors are far larger than the simulator's (the sensors' own noise "
+    "figures or tune() give consistent bands)"))
 @pytest.mark.parametrize("which", ["forward", "smoothed"])
 def test_default_sigma_bands_cover_about_68_percent(measured, which):
     cov = _coverage(measured["default"], which)
     assert np.all((cov > BAND[0]) & (cov < BAND[1])), cov
+
+
+@pytest.mark.parametrize("which", ["forward", "smoothed"])
+def test_sigma_bands_cover_about_68_percent_with_the_sensors_noise(measured, which):
+    """Q and R from the sensors' own noise figures: every axis of every flight in the band, the
+    mean over axes and flights within 0.6–0.85, the NEES within a factor 2 of consistent."""
+    cov = _coverage(measured["sensor"], which)
+    assert np.all((cov > BAND[0]) & (cov < BAND[1])), cov
+    assert 0.6 < cov.mean() < 0.85, cov
+    nees = np.array([m["forward_nees" if which == "forward" else "smoothed_nees_diag"] for m in measured["sensor"]])
+    assert np.all((nees > 0.5) & (nees < 2)), nees
+
+
+@pytest.mark.parametrize("kind, ratio", [("default", 0.7), ("sensor", 0.7), ("tuned", 0.85)])
+def test_the_smoother_beats_the_causal_filter(measured, kind, ratio):
+    """At least 30 % lower RMS error with the defaults and with the sensors' noise; with the tuned
+    settings, whose causal error is already 5× below the defaults', at least 15 %."""
+    for m in measured[kind]:
+        assert m["smoothed_rms_deg"] < ratio * m["forward_rms_deg"], (kind, m["forward_rms_deg"], m["smoothed_rms_deg"])
 
 
 @pytest.mark.parametrize("which", ["forward", "smoothed"])
@@ -130,5 +175,5 @@ def test_tuning_brings_coverage_toward_68_percent(measured):
 def test_full_and_per_axis_nees_agree(measured):
     """The per-axis NEES (what the smoother allows) is close to the full one on the forward filter:
     the cross-covariances of the body-axis errors are small."""
-    for m in measured["default"] + measured["tuned"]:
+    for m in measured["default"] + measured["sensor"] + measured["tuned"]:
         assert m["forward_nees_diag"] == pytest.approx(m["forward_nees"], rel=0.2)

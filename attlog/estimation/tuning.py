@@ -54,6 +54,9 @@ REJECTED_GROWTH = 2.0
 REJECTED_SLACK = 0.01
 #: Innovations are evaluated at most this often (s⁻¹) by default (docs/tuning.md, "Why 2 Hz").
 DEFAULT_MAX_UPDATE_HZ = 2.0
+#: Each factor's search range: two decades either way, since the defaults are sized for real
+#: fields and a well-behaved sensor can be 50× better (docs/tuning.md, "Measured").
+DEFAULT_BOUNDS = (0.01, 100.0)
 
 #: χ²(dof) 95 % quantiles, dof = 1…4 (scipy.stats.chi2.ppf(0.95, dof)).
 CHI2_95 = (3.841458820694124, 5.991464547107979, 7.814727903251178, 9.487729036781154)
@@ -264,7 +267,7 @@ class TuneResult:
     after: Consistency
     evaluations: int
     at_bound: tuple[str, ...]
-    bounds: tuple[float, float] = (0.1, 10.0)
+    bounds: tuple[float, float] = DEFAULT_BOUNDS
     update_hz: float = float("nan")  # accel+mag update rate of the stream tuned on (after thinning)
     history: tuple[tuple[tuple[float, ...], float], ...] = field(repr=False, default=())
 
@@ -359,7 +362,7 @@ def _line_search(f, x: np.ndarray, i: int, lo: float, hi: float, evals: int,
 
 
 def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None, *,
-         params: Sequence[str] = DEFAULT_PARAMS, max_evals: int = 30, bounds: tuple[float, float] = (0.1, 10.0),
+         params: Sequence[str] = DEFAULT_PARAMS, max_evals: int = 30, bounds: tuple[float, float] = DEFAULT_BOUNDS,
          objective: str = "likelihood", max_update_hz: float | None = DEFAULT_MAX_UPDATE_HZ) -> TuneResult:
     """Choose noise settings from the log's own innovations (no ground truth; docs/tuning.md).
 
