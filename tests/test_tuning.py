@@ -21,7 +21,6 @@ from attlog.estimation.tuning import (
     apply_factors,
     consistency,
     innovation_statistics,
-    thin_magnetometer,
     tune,
 )
 from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate
@@ -127,17 +126,6 @@ def test_gate_rejections_are_censored(short_flight):
     assert math.isfinite(st.censored_nis_per_dof())
 
 
-def test_thin_magnetometer(flight):
-    mag = flight.log.mag
-    thin = thin_magnetometer(mag, 2.0)
-    rate = (len(thin) - 1) / (thin.t[-1] - thin.t[0])
-    assert 1.9 < rate <= 2.0 + 1e-9
-    np.testing.assert_array_equal(thin.t, mag.t[::10])
-    assert thin_magnetometer(mag, 100.0) is mag
-    with pytest.raises(ValueError):
-        thin_magnetometer(mag, 0.0)
-
-
 def test_r_too_small_is_raised_toward_consistency(flight, tuned_low):
     """The config assumes an accel+mag error about 3× smaller than the flight's (NIS ≫ 1): tuning
     brings NIS per dof toward 1 and the true error does not get worse."""
@@ -194,7 +182,7 @@ def test_tune_is_deterministic_bounded_and_reports(short_flight):
     for k, v in zip(kw["params"], best_key):
         assert a.factors[k] == pytest.approx(math.exp(v), rel=1e-9)
     # consistency() is the same statistic on one run
-    c = consistency(f.log.imu, thin_magnetometer(f.log.mag, 2.0), cfg)
+    c = consistency(f.log.imu, f.log.mag, cfg.updated(max_update_hz=2.0))
     assert c == a.before
 
 

@@ -250,8 +250,10 @@ class KernelInputs:
 
 
 def kernel_inputs(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig, init: EkfInit) -> KernelInputs:
-    """The compiled loop's inputs for a whole log (one chunk): kernel_settings from its
-    statistics and chunk_inputs with its rest mask."""
+    """The compiled loop's inputs for a whole log (one chunk), as run_ekf prepares them: the
+    magnetometer delay removed, kernel_settings from its statistics and chunk_inputs with its
+    rest mask."""
+    mag, _ = remove_mag_delay(imu, mag, config)
     stats = LogStats.of(imu, mag, config.max_update_hz)
     settings = kernel_settings(config, init, stats)
     c = chunk_inputs(LogChunk(imu, mag), config, init, settings, rest_mask(imu, init.x0[4:7], config.gravity_mps2))
@@ -339,17 +341,39 @@ def ekf_result(t: np.ndarray, out: KernelOutputs, state: KernelState) -> EkfResu
 MAG_DELAY_SAMPLES = 1 << 21
 
 
+def configured_mag_delay(config: EkfConfig, has_mag: bool) -> MagDelay | None:
+    """The magnetometer delay when the log need not be read for it: config.mag_delay_s when set,
+    0 without a magnetometer; None when it is to be estimated from the log."""
+    if not has_mag:
+        return MagDelay(0.0, 0.0, (), "no magnetometer")
+    if config.mag_delay_s is not None:
+        d = float(config.mag_delay_s)
+        return MagDelay(d, d, (), "")
+    return None
+
+
 def magnetometer_delay(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig) -> MagDelay:
     """The magnetometer's delay behind the gyro the filter corrects for: config.mag_delay_s, or
     estimated from the log when it is None (attlog.calibration.timing.mag_delay, on the log's
     first MAG_DELAY_SAMPLES IMU samples: its first LogChunk of that size)."""
-    if config.mag_delay_s is not None or mag is None:
-        d = float(config.mag_delay_s or 0.0)
-        return MagDelay(d, d, (), "" if mag is not None else "no magnetometer")
+    given = configured_mag_delay(config, mag is not None)
+    if given is not None:
+        return given
+    assert mag is not None
     if len(imu) > MAG_DELAY_SAMPLES:
         first = next(log_chunks(imu, mag, MAG_DELAY_SAMPLES))
         imu, mag = first.imu, first.mag_or_empty()
     return mag_delay(imu, mag)
+
+
+def remove_mag_delay(imu: ImuSamples, mag: MagSamples | None,
+                     config: EkfConfig) -> tuple[MagSamples | None, MagDelay]:
+    """The magnetometer with its delay behind the gyro (magnetometer_delay) removed from its time
+    stamps, and that delay."""
+    delay = magnetometer_delay(imu, mag, config)
+    if mag is not None and delay.delay_s != 0.0:
+        mag = MagSamples(mag.t - delay.delay_s, mag.m_b)
+    return mag, delay
 
 
 def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = None,
@@ -369,9 +393,7 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     from .stream import EkfStream, concat_measurements
 
     config = config or EkfConfig()
-    delay = magnetometer_delay(imu, mag, config)
-    if mag is not None and delay.delay_s != 0.0:
-        mag = MagSamples(mag.t - delay.delay_s, mag.m_b)
+    mag, delay = remove_mag_delay(imu, mag, config)
     stats = LogStats.of(imu, mag, config.max_update_hz)
     if init is None:
         init = initialise(imu, mag, config)

@@ -9,7 +9,7 @@ innovation sequence,
     J = ½ Σ_k [ν_kᵀ S_k⁻¹ ν_k + log det S_k]   (+ censored terms for gate-rejected rows),
 
 or, with objective="nis", to bring the mean NIS per degree of freedom to 1. Each evaluation
-is one `run_ekf` over the whole log, by default with the magnetometer thinned to ≤ 2 Hz: real
+is one `run_ekf` over the whole log, by default with updates at most 2 Hz (max_update_hz): real
 accel+mag errors are correlated over ≳ 0.5 s, and a white-noise likelihood at the full rate
 drives R far too low (docs/tuning.md has the numbers). The settings are densities, so values
 found at 2 Hz mean the same information per second at the log's own rate.
@@ -227,20 +227,6 @@ def consistency(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig) -> C
     return Consistency.of(evaluate(imu, mag, config)[1])
 
 
-def thin_magnetometer(mag: MagSamples | None, max_rate_hz: float) -> MagSamples | None:
-    """Every N-th magnetometer sample, N the smallest integer that brings the mean rate to at
-    most max_rate_hz (the accel+mag updates happen at magnetometer samples)."""
-    if not max_rate_hz > 0:
-        raise ValueError(f"max_update_hz must be > 0, got {max_rate_hz!r}")
-    if mag is None or len(mag) < 2:
-        return mag
-    rate = (len(mag) - 1) / (mag.t[-1] - mag.t[0])
-    step = max(1, math.ceil(rate / max_rate_hz - 1e-9))
-    if step == 1:
-        return mag
-    return MagSamples(mag.t[::step], mag.m_b[::step])
-
-
 def _scaled(config: EkfConfig, name: str, factor: float) -> Any:
     value = getattr(config, name)
     if isinstance(value, tuple):
@@ -268,7 +254,7 @@ class TuneResult:
     evaluations: int
     at_bound: tuple[str, ...]
     bounds: tuple[float, float] = DEFAULT_BOUNDS
-    update_hz: float = float("nan")  # accel+mag update rate of the stream tuned on (after thinning)
+    update_hz: float = float("nan")  # accel+mag update rate of the stream tuned on (at most max_update_hz)
     history: tuple[tuple[tuple[float, ...], float], ...] = field(repr=False, default=())
 
     @property
@@ -370,8 +356,8 @@ def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = Non
     `config`. objective: "likelihood" minimises the innovations' negative log-likelihood;
     "nis" minimises (ln NIS per dof)² plus 10⁻³ Σ (ln factor)² (the smallest change that makes
     the NIS consistent). max_evals: EKF runs in all (≥ 1 + 2 per setting), the first one with
-    `config`. max_update_hz: the runs see every N-th magnetometer sample, so that the updates
-    come at most this often (None: all); the returned config is meant for the whole log.
+    `config`. max_update_hz: the runs update at most this often (EkfConfig.max_update_hz, the
+    lower of the two; None: the config's own); the returned config keeps the config's own rate.
     A candidate whose gates reject more than max(2×, +1 point) of the share of rows the given
     config rejects is refused. Deterministic: a fixed schedule of coordinate-wise
     golden-section searches in log-space, the first sweep over the whole bounds, later ones
@@ -397,8 +383,11 @@ def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = Non
     if max_evals < 1 + 2 * p:
         raise ValueError(f"max_evals must be at least {1 + 2 * p} for {p} settings")
     lo, hi = math.log(bounds[0]), math.log(bounds[1])
-    if max_update_hz is not None:
-        mag = thin_magnetometer(mag, max_update_hz)
+    if max_update_hz is not None and not max_update_hz > 0:
+        raise ValueError(f"max_update_hz must be > 0, got {max_update_hz!r}")
+    # the evaluation runs update at most max_update_hz often; the tuned config keeps its own rate
+    run_config = config if max_update_hz is None else config.updated(
+        max_update_hz=min(config.max_update_hz, max_update_hz))
 
     cache: dict[tuple[float, ...], tuple[float, InnovationStats]] = {}
     max_rejected = 1.0  # set from the first run
@@ -408,7 +397,7 @@ def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = Non
     def stats_at(x: np.ndarray) -> tuple[float, InnovationStats]:
         key = tuple(round(float(v), 9) for v in x)
         if key not in cache:
-            cfg = apply_factors(config, {k: math.exp(v) for k, v in zip(params, key)})
+            cfg = apply_factors(run_config, {k: math.exp(v) for k, v in zip(params, key)})
             run, st = evaluate(imu, mag, cfg)
             rates.append(run.update_rate_hz)
             if cache and st.rejected_fraction() > max_rejected:

@@ -69,17 +69,14 @@ class LogSource:
 
 class MemorySource(LogSource):
     """A log in memory, in chunks of chunk_samples IMU samples (views of its arrays); the
-    magnetometer's time stamps moved back by its delay (estimation.ekf.magnetometer_delay)."""
+    magnetometer's time stamps moved back by its delay (estimation.ekf.remove_mag_delay)."""
 
     def __init__(self, log: ImuLog, *, label: str = "", config: EkfConfig | None = None,
                  chunk_samples: int | None = None) -> None:
-        from ..estimation.ekf import magnetometer_delay
+        from ..estimation.ekf import remove_mag_delay
 
         config = config or EkfConfig()
-        delay = magnetometer_delay(log.imu, log.mag, config)
-        mag = log.mag
-        if mag is not None and delay.delay_s != 0.0:
-            mag = MagSamples(mag.t - delay.delay_s, mag.m_b)
+        mag, delay = remove_mag_delay(log.imu, log.mag, config)
         self._mag = mag
         super().__init__(label or log.meta.source, log.meta, log.report, LogStats.of(log.imu, mag, config.max_update_hz),
                          log.reference, log, chunk_samples or CHUNK_SAMPLES)
@@ -99,8 +96,7 @@ class SerialFileSource(LogSource):
     def __init__(self, path: str | os.PathLike[str], *, label: str | None = None, profile: Any = None,
                  calibration: Any = None, config: EkfConfig | None = None, chunk_samples: int | None = None,
                  byte_chunk: int = 8 << 20) -> None:
-        from ..calibration.timing import MagDelay
-        from ..estimation.ekf import MAG_DELAY_SAMPLES, magnetometer_delay
+        from ..estimation.ekf import MAG_DELAY_SAMPLES, configured_mag_delay, magnetometer_delay
         from .serial_reader import resolve_profile
 
         config = config or EkfConfig()
@@ -115,16 +111,15 @@ class SerialFileSource(LogSource):
         label = label or str(path)
         self.model, name, notes = resolve_profile(profile, None)
         # the magnetometer delay, from the first chunk of MAG_DELAY_SAMPLES (as for a log in memory)
-        if config.mag_delay_s is None:
+        delay = configured_mag_delay(config, True)
+        if delay is None:
             pieces = _cut(self._decoded(label).si, MAG_DELAY_SAMPLES)
             first = next(pieces, None)
             pieces.close()
-            delay = (magnetometer_delay(first.imu, first.mag_or_empty(), config) if first is not None
-                     and (first.mag is not None or first.next_t_imu is not None)
-                     else MagDelay(0.0, 0.0, (), "no magnetometer"))
+            has_mag = first is not None and (first.mag is not None or first.next_t_imu is not None)
+            delay = (magnetometer_delay(first.imu, first.mag_or_empty(), config) if has_mag
+                     else configured_mag_delay(config, False))
             del first  # 2^21 samples: not to be held through the passes that follow
-        else:
-            delay = MagDelay(float(config.mag_delay_s), float(config.mag_delay_s), (), "")
         self.shift = delay.delay_s
         # the statistics and the read report
         acc = StatsAccumulator(config.max_update_hz)
@@ -143,7 +138,7 @@ class SerialFileSource(LogSource):
             raise LogFormatError(f"{label}: {n - stats.n_usable} of {n} IMU samples have NaN/inf gyro or accelerometer "
                                  "values; at least 2 usable samples are needed")
         if stats.n_mag == 0:
-            delay = MagDelay(0.0, 0.0, (), "no magnetometer")
+            delay = configured_mag_delay(config, False)
         super().__init__(label, meta, report, stats, None, None, chunk_samples or CHUNK_SAMPLES)
         self.mag_delay = delay
 
