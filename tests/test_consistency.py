@@ -11,8 +11,8 @@ Measured on paper-flight, 300 s, seeds 0–2 (docs/tuning.md has the table), 1σ
 axis x, y, z:
 * with Q and R from the simulated sensors' own noise figures (`sensor_noise_config`): forward
   78–81, 72–75, 66–68 %, smoothed 78–82, 72–80, 62–70 %, NEES/3 0.73–0.89: consistent;
-* with the settings `tune` picks from each log (no truth): forward 85–90, 79–85, 65–72 %,
-  smoothed 88–92, 80–87, 52–67 %, NEES/3 0.55–1.0;
+* with the settings `tune` picks from each log (no truth): forward 88–93, 82–88, 66–73 %,
+  smoothed 91–95, 82–90, 55–67 %, NEES/3 0.50–0.83;
 * with the defaults: 85–100 %, NEES/3 0.12–0.24, about 2.4× under-confident, because the default
   R is sized for real sensors (BROAD) whose accel+mag errors are far larger than the
   simulator's. (On the BROAD dev trials the defaults are the other way round, over-confident.)
