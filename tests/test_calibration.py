@@ -17,17 +17,9 @@ from attlog.calibration.noise import allan_deviation, analyse_noise
 from attlog.calibration.still_periods import detect_still_periods
 from attlog.conventions import STANDARD_GRAVITY
 from attlog.errors import CalibrationError
-from attlog.simulation import SensorSpec, simulate
-from attlog.simulation.trajectory import (
-    MAG_SWEEP_HARD_IRON_UT,
-    MAG_SWEEP_SOFT_IRON,
-    SIX_POSITION_ACCEL_BIAS,
-    SIX_POSITION_ACCEL_MATRIX,
-)
-
-#: One uncalibrated device for every scenario (the scenarios' own overrides set the same values).
-DEVICE = SensorSpec(accel_matrix=SIX_POSITION_ACCEL_MATRIX, accel_bias_ms2=SIX_POSITION_ACCEL_BIAS,
-                    mag_hard_iron_ut=MAG_SWEEP_HARD_IRON_UT, mag_soft_iron=MAG_SWEEP_SOFT_IRON)
+from attlog.simulation import simulate
+from attlog.simulation.trajectory import MAG_SWEEP_HARD_IRON_UT, SIX_POSITION_ACCEL_BIAS
+from uncalibrated_device import DEVICE
 
 
 @pytest.fixture(scope="module")
