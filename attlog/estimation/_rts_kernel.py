@@ -8,21 +8,39 @@ from ._ekf_kernel import inflate_attitude, propagate_covariance, state_sigmas
 from .ekf_model import KERNEL_OPTIONS, N_STATE, measurement_basis, predict_blocks
 
 
+@njit(inline="always", **KERNEL_OPTIONS)
+def upper_symmetric(P: np.ndarray, out: np.ndarray) -> None:
+    """out = P's upper triangle mirrored (the smoother reads only that half of a stored P)."""
+    for i in range(N_STATE):
+        for j in range(i, N_STATE):
+            out[i, j] = P[i, j]
+            out[j, i] = P[i, j]
+
+
 @njit(**KERNEL_OPTIONS)
 def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: np.ndarray, params: np.ndarray,
-             calibrate: bool, E: np.ndarray, out_x: np.ndarray, out_sigma: np.ndarray) -> None:
+             calibrate: bool, E: np.ndarray, x_s: np.ndarray, P_s: np.ndarray, out_x: np.ndarray,
+             out_sigma: np.ndarray) -> None:
     """Smoothed states: x_s(k) = x(k) + C_k (x_s(k+1) − x⁻(k+1)), P_s(k) = P(k) + C_k (P_s(k+1) − P⁻(k+1)) C_kᵀ,
     C_k = P(k) F_kᵀ P⁻(k+1)⁻¹, with the prediction x⁻, P⁻, F recomputed exactly as the forward pass
     made it (prop[k+1] = [Δt used, gap variance]). Without online calibration only the q block is
-    smoothed (b and s are constants with zero covariance)."""
+    smoothed (b and s are constants with zero covariance). Over the m rows of a chunk, backwards:
+    omega_m and prop have m + 1 rows when a chunk follows (row m is its first sample, whose
+    smoothed x_s, P_s are given), m rows for the log's last chunk (x_s, P_s then start from its
+    last row). x_s, P_s are left at the smoothed state of row 0. Only the upper triangle of each
+    P_post[k] is read."""
     n = x_post.shape[0]
     nact = N_STATE if calibrate else 4
-    x_s = x_post[n - 1].copy()
-    P_s = P_post[n - 1].copy()
-    for i in range(N_STATE):
-        out_x[n - 1, i] = x_s[i]
     h = np.empty(4)
-    state_sigmas(x_s, P_s, h, out_sigma[n - 1])
+    k0 = n - 1
+    if omega_m.shape[0] == n:  # the log's last sample: smoothed = filtered
+        k0 = n - 2
+        upper_symmetric(P_post[n - 1], P_s)
+        for i in range(N_STATE):
+            x_s[i] = x_post[n - 1, i]
+            out_x[n - 1, i] = x_s[i]
+        state_sigmas(x_s, P_s, h, out_sigma[n - 1])
+    Pk = np.empty((N_STATE, N_STATE))
     x_pred = np.empty(N_STATE)
     A = np.empty((4, 4))
     G = np.empty((4, 3))
@@ -34,9 +52,9 @@ def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: 
     F = np.empty((N_STATE, N_STATE))
     P_pred = np.empty((N_STATE, N_STATE))
     basis = np.empty((4, 4))
-    for k in range(n - 2, -1, -1):
+    for k in range(k0, -1, -1):
         xk = x_post[k]
-        Pk = P_post[k]
+        upper_symmetric(P_post[k], Pk)
         for i in range(N_STATE):
             for j in range(N_STATE):
                 P_pred[i, j] = Pk[i, j]
@@ -58,9 +76,7 @@ def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: 
                 measurement_basis(xk[0:4], E, basis)
                 inflate_attitude(P_pred, basis, 0, 3, prop[k + 1, 1])
         if dt == 0.0 and prop[k + 1, 1] == 0.0:
-            # the forward pass did not move from k to k+1 (skipped sample, bad step): the same state
-            new_x = x_s.copy()
-            new_P = P_s.copy()
+            pass  # the forward pass did not move from k to k+1 (skipped sample, bad step): the same state
         else:
             # Cᵀ = P⁻⁻¹ (F P)   on the active block
             FP = np.ascontiguousarray(F[:nact, :nact]) @ np.ascontiguousarray(Pk[:nact, :nact])
@@ -74,8 +90,8 @@ def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: 
             for i in range(nact):
                 for j in range(nact):
                     new_P[i, j] += 0.5 * (corr[i, j] + corr[j, i])
-        x_s = new_x
-        P_s = new_P
+            x_s[:] = new_x
+            P_s[:, :] = new_P
         for i in range(N_STATE):
             out_x[k, i] = x_s[i]
         state_sigmas(x_s, P_s, h, out_sigma[k])

@@ -1,14 +1,40 @@
 """Rauch–Tung–Striebel smoothing of a forward EKF run (docs/ekf.md §Smoother): every sample gets
-the benefit of the whole log. Offline only; the forward run must have stored its covariances."""
+the benefit of the whole log. Offline only: the forward run must have stored its covariances,
+in memory (`smooth`, from run_ekf(..., store_covariance=True)) or on disk chunk by chunk
+(`SmootherStore`, for logs larger than memory). Both run the same compiled backward pass over
+the same numbers and give the same bits."""
 from __future__ import annotations
+
+import tempfile
+from typing import IO
 
 import numpy as np
 
 from ..types import EkfResult, ImuSamples
 from ._rts_kernel import rts_loop
 from .config import EkfConfig
-from .ekf import EkfRun
+from .ekf import EkfRun, KernelOutputs
+from .ekf_model import N_STATE
 from .quaternion import quat_positive
+
+_IU = np.triu_indices(N_STATE)
+#: One forward row on disk: x⁺ (10), the upper triangle of P⁺ (55), [Δt, gap variance] (2), ω_m (3).
+FORWARD_ROW = N_STATE + _IU[0].shape[0] + 2 + 3
+#: One smoothed row on disk: x_s (10), 1σ of [attitude, b, s] (9).
+SMOOTHED_ROW = N_STATE + 9
+#: Bytes per sample of the disk store (forward and smoothed rows, float64).
+STORE_BYTES_PER_SAMPLE = 8 * (FORWARD_ROW + SMOOTHED_ROW)
+
+
+def smoothed_result(forward: EkfResult, x: np.ndarray, sigma: np.ndarray) -> EkfResult:
+    """The smoothed EkfResult of the smoother's states x (n, 10) and 1σ (n, 9) on the forward
+    rows' samples; flags as the forward run's."""
+    q = x[:, :4] / np.linalg.norm(x[:, :4], axis=1, keepdims=True)
+    return EkfResult(
+        t=forward.t, q_nb=quat_positive(q), bias_b=x[:, 4:7], scale_b=x[:, 7:10],
+        sigma_att=sigma[:, 0:3], sigma_bias=sigma[:, 3:6], sigma_scale=sigma[:, 6:9],
+        flags=forward.flags, x_final=x[-1].copy() if len(x) else forward.x_final, P_final=forward.P_final,
+    )
 
 
 def smooth(imu: ImuSamples, run: EkfRun, config: EkfConfig) -> EkfResult:
@@ -16,14 +42,86 @@ def smooth(imu: ImuSamples, run: EkfRun, config: EkfConfig) -> EkfResult:
     if run.P_post is None or run.x_post is None or run.prop is None:
         raise ValueError("the forward run did not store its covariances (run_ekf(..., store_covariance=True))")
     n = len(imu)
-    out_x = np.empty((n, 10))
+    out_x = np.empty((n, N_STATE))
     out_sigma = np.empty((n, 9))
     rts_loop(imu.omega_b, run.x_post, run.P_post, run.prop, run.params, config.online_calibration,
-             run.init.world_axes, out_x, out_sigma)
-    q = out_x[:, :4] / np.linalg.norm(out_x[:, :4], axis=1, keepdims=True)
-    fwd = run.result
-    return EkfResult(
-        t=fwd.t, q_nb=quat_positive(q), bias_b=out_x[:, 4:7], scale_b=out_x[:, 7:10],
-        sigma_att=out_sigma[:, 0:3], sigma_bias=out_sigma[:, 3:6], sigma_scale=out_sigma[:, 6:9],
-        flags=fwd.flags, x_final=out_x[-1].copy(), P_final=fwd.P_final,
-    )
+             run.init.world_axes, np.empty(N_STATE), np.empty((N_STATE, N_STATE)), out_x, out_sigma)
+    return smoothed_result(run.result, out_x, out_sigma)
+
+
+class SmootherStore:
+    """A forward run kept on disk for the backward pass (STORE_BYTES_PER_SAMPLE = 712 bytes per
+    sample in a temporary file, deleted when the store is closed): the forward pass adds its
+    chunks in order (add), `backward` runs the RTS pass over them from the end in chunks of
+    chunk_samples, `rows` reads the smoothed rows back. Memory holds one chunk."""
+
+    def __init__(self, n: int, params: np.ndarray, calibrate: bool, world_axes: np.ndarray, *,
+                 directory: str | None = None) -> None:
+        self.n = int(n)
+        self.params = np.asarray(params, dtype=np.float64)
+        self.calibrate = bool(calibrate)
+        self.world_axes = np.asarray(world_axes, dtype=np.float64)
+        self.added = 0
+        self._forward: IO[bytes] = tempfile.TemporaryFile(dir=directory, prefix="attlog-smoother-")
+        self._smoothed: IO[bytes] = tempfile.TemporaryFile(dir=directory, prefix="attlog-smoother-")
+        self.done = False
+
+    def close(self) -> None:
+        self._forward.close()
+        self._smoothed.close()
+
+    def __enter__(self) -> "SmootherStore":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def add(self, omega_m: np.ndarray, out: KernelOutputs) -> None:
+        """The next chunk of the forward pass: its gyro readings and the kernel's outputs, which
+        must hold the covariances (KernelOutputs.allocate(m, P))."""
+        m = out.x.shape[0]
+        if out.prop.shape[0] != m:
+            raise ValueError("the forward pass did not keep its covariances")
+        rec = np.empty((m, FORWARD_ROW))
+        rec[:, :N_STATE] = out.x
+        rec[:, N_STATE:N_STATE + _IU[0].shape[0]] = out.P[:, _IU[0], _IU[1]]
+        rec[:, FORWARD_ROW - 5:FORWARD_ROW - 3] = out.prop
+        rec[:, FORWARD_ROW - 3:] = omega_m
+        self._forward.seek(8 * FORWARD_ROW * self.added)
+        rec.tofile(self._forward)
+        self.added += m
+
+    def _read(self, fh: IO[bytes], width: int, a: int, b: int) -> np.ndarray:
+        fh.seek(8 * width * a)
+        return np.fromfile(fh, dtype=np.float64, count=(b - a) * width).reshape(b - a, width)
+
+    def backward(self, chunk_samples: int = 1 << 16) -> None:
+        """The RTS pass over the whole stored run, from its last sample to its first."""
+        if self.added != self.n:
+            raise ValueError(f"the store holds {self.added} of {self.n} samples")
+        x_s = np.empty(N_STATE)
+        P_s = np.empty((N_STATE, N_STATE))
+        size = max(1, int(chunk_samples))
+        for a in range(((self.n - 1) // size) * size, -1, -size):
+            b = min(self.n, a + size)
+            rec = self._read(self._forward, FORWARD_ROW, a, min(self.n, b + 1))  # and the row after
+            m = b - a
+            P = np.empty((m, N_STATE, N_STATE))
+            P[:, _IU[0], _IU[1]] = rec[:m, N_STATE:N_STATE + _IU[0].shape[0]]
+            out = np.empty((m, SMOOTHED_ROW))
+            out_x, out_sigma = np.empty((m, N_STATE)), np.empty((m, 9))
+            rts_loop(np.ascontiguousarray(rec[:, FORWARD_ROW - 3:]), np.ascontiguousarray(rec[:m, :N_STATE]), P,
+                     np.ascontiguousarray(rec[:, FORWARD_ROW - 5:FORWARD_ROW - 3]), self.params, self.calibrate,
+                     self.world_axes, x_s, P_s, out_x, out_sigma)
+            out[:, :N_STATE] = out_x
+            out[:, N_STATE:] = out_sigma
+            self._smoothed.seek(8 * SMOOTHED_ROW * a)
+            out.tofile(self._smoothed)
+        self.done = True
+
+    def rows(self, a: int, forward: EkfResult) -> EkfResult:
+        """The smoothed rows a … a + len(forward) − 1, on the forward rows' samples (after backward)."""
+        if not self.done:
+            raise ValueError("the backward pass has not run")
+        rec = self._read(self._smoothed, SMOOTHED_ROW, a, a + len(forward))
+        return smoothed_result(forward, rec[:, :N_STATE], rec[:, N_STATE:])
