@@ -41,6 +41,7 @@ from .types import (
 )
 
 if TYPE_CHECKING:
+    from .estimation.smoother import SmootherStore
     from .simulation.simulate import Truth
 
 
@@ -108,9 +109,12 @@ class EstimateStream:
     """The estimate of a log given as chunks (io.sources.LogSource), chunk by chunk: the EKF
     (estimation.stream.EkfStream), the gyro-only integration and the accel+mag attitudes, each
     carrying its state across chunks. Initialisation reads the chunks up to the end of the
-    still start-up period first. Iterating gives one EstimateChunk per chunk of the source."""
+    still start-up period first. Iterating gives one EstimateChunk per chunk of the source.
+    keep: the forward pass is added to this store for the smoother (estimation.smoother); smoothed:
+    a store whose backward pass has run, whose rows are attached as each chunk's smoothed rows."""
 
-    def __init__(self, source: LogSource, config: EkfConfig) -> None:
+    def __init__(self, source: LogSource, config: EkfConfig, *, keep: SmootherStore | None = None,
+                 smoothed: SmootherStore | None = None) -> None:
         from .estimation.gyro_integration import GyroIntegrator
         from .estimation.initialisation import initialise_chunks
         from .estimation.stream import EkfStream
@@ -118,6 +122,8 @@ class EstimateStream:
         stats = source.stats
         self.source = source
         self.config = config
+        self.keep = keep
+        self.smoothed = smoothed
         self.init = initialise_chunks(source.init_chunks, config, n_imu=stats.n_imu, dt_median=stats.dt_median,
                                       n_mag=stats.n_mag)
         self.ekf = EkfStream(config, self.init, stats)
@@ -129,15 +135,49 @@ class EstimateStream:
         return self.ekf.settings.update_rate_hz
 
     def __iter__(self) -> Iterator[EstimateChunk]:
+        from .estimation.ekf import KernelOutputs
+        from .estimation.ekf_model import N_STATE
+
         for chunk in self.source.chunks():
-            step = self.ekf.step(chunk)
+            m = len(chunk.imu)
+            out = KernelOutputs.allocate(m, np.empty((m, N_STATE, N_STATE))) if self.keep is not None else None
+            step = self.ekf.step(chunk, out)
+            if self.keep is not None:
+                self.keep.add(chunk.imu.omega_b, step.out)
             am = accel_mag_track(step.measurements) if step.measurements is not None else None
-            yield EstimateChunk(chunk.offset, step.result, self.gyro.step(chunk.imu), step.measurements, am)
+            sm = self.smoothed.rows(chunk.offset, step.result) if self.smoothed is not None else None
+            yield EstimateChunk(chunk.offset, step.result, self.gyro.step(chunk.imu), step.measurements, am, sm)
+
+    def smoother_store(self) -> SmootherStore:
+        """An empty SmootherStore for this log's forward pass (`keep`)."""
+        from .estimation.smoother import SmootherStore
+
+        s = self.ekf.settings
+        return SmootherStore(self.source.stats.n_imu, s.params, s.calibrate, s.world_axes)
 
 
 def estimate_stream(source: LogSource, config: EkfConfig) -> EstimateStream:
     """The estimate of a log source, chunk by chunk (EstimateStream)."""
     return EstimateStream(source, config)
+
+
+def smoothed_stream(source: LogSource, config: EkfConfig) -> tuple[EstimateStream, SmootherStore]:
+    """The RTS-smoothed estimate of a log source, chunk by chunk, in three passes over it: the
+    forward EKF with its covariances kept on disk (estimation.smoother.SmootherStore), the
+    backward pass from the end, then the forward EKF again with the smoothed rows attached (the
+    returned stream). Memory holds a chunk; the disk holds 712 bytes per sample until the
+    store is closed (the caller's job)."""
+    first = EstimateStream(source, config)
+    store = first.smoother_store()
+    try:
+        first.keep = store
+        for _ in first:
+            pass
+        store.backward(source.chunk_samples)
+    except BaseException:
+        store.close()
+        raise
+    return EstimateStream(source, config, smoothed=store), store
 
 
 @dataclass
@@ -527,7 +567,8 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     written and decimated for the figures chunk_samples IMU samples at a time
     (io.sources.CHUNK_SAMPLES by default), with the same bytes out as in one pass. An attlog
     serial dump larger than in_memory_bytes (io.sources.IN_MEMORY_BYTES) is never held whole;
-    other inputs are read whole first. --smooth, --tune and .mcap output need the whole
+    other inputs are read whole first. smooth runs three passes over the chunks (smoothed_stream),
+    with 712 bytes per sample on disk while it runs. tune and .mcap output need the whole
     estimate and keep it in memory (the smoother's covariances on disk beyond 2 GiB)."""
     from .io.csv_log import open_table
     from .io.sources import IN_MEMORY_BYTES, open_source
@@ -544,7 +585,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     config = config or EkfConfig()
     out = output if output is not None else str(default_output_path(log_path))
     label = log_path if name is None else name
-    whole = tune or smooth or out.endswith(".mcap")
+    whole = tune or out.endswith(".mcap")
     stage("reading")
     source = open_source(log_path, read_options, calibration=calibration, config=config,
                          chunk_samples=chunk_samples,
@@ -558,22 +599,30 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
                                  include_raw=include_raw, world=world, tune=tune, columns=columns)
         else:
             stage("filtering")
-            stream = estimate_stream(source, config)
-            _check_world(world, stream.init.mode)
-            meta = run_metadata(label, stream.init.mode, source.meta, config, False, world)
-            stats = source.stats
-            counts = SummaryCounts(config.measurement_model == "quaternion")
-            figs = FigureSink(stats.n_imu, stats.n_mag_attached, False) if plots_dir is not None else None
-            protect = [log_path] if log_path and log_path != "-" else []
-            with open_table(out, meta, protect=protect, background=True) as writer:
-                sink = TableSink(writer, world, columns)
-                for piece in stream:
-                    sink.add(piece)
-                    counts.add(piece)
-                    if figs is not None:
-                        figs.add(piece)
-                stage("writing")
-            summary = counts.summary(label, stats, stream.init, stream.update_rate_hz, source.report, False,
+            store = None
+            if smooth:
+                stream, store = smoothed_stream(source, config)
+            else:
+                stream = estimate_stream(source, config)
+            try:
+                _check_world(world, stream.init.mode)
+                meta = run_metadata(label, stream.init.mode, source.meta, config, smooth, world)
+                stats = source.stats
+                counts = SummaryCounts(config.measurement_model == "quaternion")
+                figs = FigureSink(stats.n_imu, stats.n_mag_attached, smooth) if plots_dir is not None else None
+                protect = [log_path] if log_path and log_path != "-" else []
+                with open_table(out, meta, protect=protect, background=True) as writer:
+                    sink = TableSink(writer, world, columns)
+                    for piece in stream:
+                        sink.add(piece)
+                        counts.add(piece)
+                        if figs is not None:
+                            figs.add(piece)
+                    stage("writing")
+            finally:
+                if store is not None:
+                    store.close()
+            summary = counts.summary(label, stats, stream.init, stream.update_rate_hz, source.report, smooth,
                                      source.mag_delay)
             summary.outputs.append(out)
             if figs is not None and plots_dir is not None:

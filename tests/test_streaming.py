@@ -326,3 +326,23 @@ def test_an_interrupted_background_writer_does_not_hang():
     gate.set()
     bg.thread.join(5)
     assert not bg.thread.is_alive()
+
+
+def test_a_smoothed_run_in_chunks_writes_the_bytes_of_the_smoother_in_memory(dump, tmp_path):
+    """--smooth streams: forward pass to disk, backward pass, forward again with the smoothed rows
+    (pipeline.smoothed_stream). Its output is the bytes of the whole-array smoother's
+    (estimate(smooth=True) then write_outputs), and its summary the same."""
+    from attlog import pipeline
+    from attlog.io.readers import read_log
+
+    est = pipeline.estimate(read_log(str(dump)), EkfConfig(), smooth=True)
+    whole = tmp_path / "whole.parquet"
+    pipeline.write_outputs(est, whole, str(dump))
+    ref = pipeline.summarize(est, str(dump)).to_dict()
+    for name, kw in {"c777": dict(chunk_samples=777), "stream": dict(chunk_samples=5000, in_memory_bytes=0)}.items():
+        s = pipeline.run(str(dump), str(tmp_path / f"{name}.parquet"), None, smooth=True, **kw)
+        assert (tmp_path / f"{name}.parquet").read_bytes() == whole.read_bytes(), name
+        d = s.to_dict()
+        for k in ("outputs", "elapsed_s"):
+            d.pop(k), ref.pop(k, None)
+        assert d == ref and s.smoothed
