@@ -254,7 +254,7 @@ def run(
     preset: Annotated[Optional[str], typer.Option("--preset", help="Named settings under --config: default, or paper (the method as published: improved-TRIAD quaternion measurement, norm gate only).")] = None,
     world: Annotated[str, typer.Option("--world", help="World frame of the output quaternion and Euler angles: ned (default) or enu.")] = "ned",
     tune: Annotated[bool, typer.Option("--tune", help="Choose the measurement and gyro noise from the log itself (innovation likelihood, docs/tuning.md). Opt-in: on the BROAD dev set it does not improve accuracy.")] = False,
-    smooth: Annotated[bool, typer.Option("--smooth", help="After the forward EKF, an RTS smoother pass: every sample uses the whole log (800 bytes per sample while it runs).")] = False,
+    smooth: Annotated[bool, typer.Option("--smooth", help="After the forward EKF, an RTS smoother pass: every sample uses the whole log (712 bytes per sample on disk while it runs).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the run summary as JSON on stdout.")] = False,
     columns: Annotated[Optional[str], typer.Option("--columns", help="Write only these output columns, in this order: a comma list of names from docs/output.md, e.g. t,q_w,q_x,q_y,q_z,roll_deg,pitch_deg,yaw_deg (.csv, .csv.gz, .parquet, stdout).")] = None,
 ) -> None:
