@@ -62,3 +62,76 @@ def test_smoother_over_skipped_samples_in_relative_mode(flight):
     # (samples 500–504 are skipped, so the steps into 500…504 did not move: rows 499–504 agree)
     np.testing.assert_array_equal(sm.q_nb[499:505], np.broadcast_to(sm.q_nb[504], (6, 4)))
     np.testing.assert_allclose(sm.x_final, run.x_post[-1])
+
+
+def _reference_rts(omega, x_post, P_post, prop, params, calibrate, E):
+    """The RTS recursion written densely (numpy inverse and products), the prediction rebuilt
+    with the forward pass's own functions: what the compiled pass must equal."""
+    from attlog.estimation._ekf_kernel import inflate_attitude, propagate_covariance
+    from attlog.estimation.ekf_model import measurement_basis, predict_blocks
+
+    n, act = x_post.shape[0], (10 if calibrate else 4)
+    sym = [np.triu(P) + np.triu(P, 1).T for P in P_post]
+    xs, Ps = x_post[-1].copy(), sym[-1].copy()
+    out = np.empty_like(x_post)
+    out[-1] = xs
+    for k in range(n - 2, -1, -1):
+        xk, Pk = x_post[k], sym[k]
+        dt, gap = prop[k + 1]
+        F = np.eye(10)
+        P_pred = Pk.copy()
+        x_pred = xk.copy()
+        if dt > 0:
+            A, G, w, dq, jac = np.empty((4, 4)), np.empty((4, 3)), np.empty(3), np.empty(4), np.empty((4, 3))
+            predict_blocks(xk, omega[k + 1], dt, x_pred, A, G, w, dq, jac)
+            propagate_covariance(P_pred, A, G, x_pred, w, dt, params, calibrate, np.empty((4, 10)), np.empty((4, 6)),
+                                 omega[k + 1])
+            F[:4, :4] = A
+            F[:4, 4:7] = -G / xk[7:10]
+            F[:4, 7:10] = -G * w / xk[7:10]
+        elif gap > 0:
+            basis = np.empty((4, 4))
+            measurement_basis(xk[:4], E, basis)
+            inflate_attitude(P_pred, basis, 0, 3, gap)
+        else:
+            out[k] = xs
+            continue
+        C = Pk[:act, :act] @ F[:act, :act].T @ np.linalg.inv(P_pred[:act, :act])
+        new_x = xk.copy()
+        new_x[:act] += C @ (xs[:act] - x_pred[:act])
+        new_P = Pk.copy()
+        new_P[:act, :act] += C @ (Ps[:act, :act] - P_pred[:act, :act]) @ C.T
+        xs, Ps = new_x, new_P
+        out[k] = xs
+    return out
+
+
+@pytest.mark.parametrize("calibrate", [True, False])
+def test_compiled_backward_pass_equals_the_dense_recursion(flight, calibrate):
+    """Over 1500 samples with a skipped sample and a gap: the compiled pass (structured
+    products, Cholesky solve, chunk by chunk) against the recursion written densely."""
+    from dataclasses import replace
+
+    from attlog.estimation._rts_kernel import rts_loop
+    from attlog.types import ImuSamples
+
+    imu = flight.log.imu
+    n = 1500
+    w = imu.omega_b[2000:2000 + n].copy()
+    w[700] = np.nan
+    t = imu.t[2000:2000 + n].copy()
+    t[1100:] += 2.0  # a gap
+    log = replace(flight.log, imu=ImuSamples(t, w, imu.f_b[2000:2000 + n]), mag=None)
+    cfg = EkfConfig(online_calibration=calibrate)
+    run = run_ekf(log.imu, None, cfg, store_covariance=True)
+    assert run.prop[1100, 1] > 0 and run.prop[701, 0] > 0.015  # the gap and the step over the skipped sample
+    ref = _reference_rts(log.imu.omega_b, run.x_post, run.P_post, run.prop, run.params, calibrate, run.init.world_axes)
+    x_s, P_s = np.empty(10), np.empty((10, 10))
+    got = np.empty((n, 10))
+    for a, b in ((1000, n), (0, 1000)):  # two chunks, from the end
+        rts_loop(log.imu.omega_b[a:b + 1], run.x_post[a:b], run.P_post[a:b], run.prop[a:b + 1], run.params, calibrate,
+                 run.init.world_axes, x_s, P_s, got[a:b], np.empty((b - a, 9)))
+    # the q block's P⁻ is ill-conditioned (norm direction ~1e-10 against attitude ~1e-4): the two
+    # solves agree to ~1e-8 there, far below the > 1e-4 the pass moves the states by
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-7)
+    assert np.abs(got - run.x_post).max() > 1e-4  # the pass did move the states

@@ -17,6 +17,36 @@ def upper_symmetric(P: np.ndarray, out: np.ndarray) -> None:
             out[j, i] = P[i, j]
 
 
+@njit(inline="always", **KERNEL_OPTIONS)
+def cholesky_solve(S: np.ndarray, B: np.ndarray, m: int, L: np.ndarray) -> bool:
+    """B ← S⁻¹ B on the leading m×m block (S symmetric positive definite, B m×m), by the Cholesky
+    factor L (scratch); False, with B unchanged, when S is not numerically positive definite."""
+    for j in range(m):
+        d = S[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return False
+        L[j, j] = np.sqrt(d)
+        for i in range(j + 1, m):
+            v = S[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / L[j, j]
+    for c in range(m):
+        for i in range(m):  # L y = b
+            v = B[i, c]
+            for k in range(i):
+                v -= L[i, k] * B[k, c]
+            B[i, c] = v / L[i, i]
+        for i in range(m - 1, -1, -1):  # Lᵀ x = y
+            v = B[i, c]
+            for k in range(i + 1, m):
+                v -= L[k, i] * B[k, c]
+            B[i, c] = v / L[i, i]
+    return True
+
+
 @njit(**KERNEL_OPTIONS)
 def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: np.ndarray, params: np.ndarray,
              calibrate: bool, E: np.ndarray, x_s: np.ndarray, P_s: np.ndarray, out_x: np.ndarray,
@@ -41,6 +71,11 @@ def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: 
             out_x[n - 1, i] = x_s[i]
         state_sigmas(x_s, P_s, h, out_sigma[n - 1])
     Pk = np.empty((N_STATE, N_STATE))
+    Ct = np.empty((N_STATE, N_STATE))
+    Lc = np.empty((N_STATE, N_STATE))
+    W = np.empty((N_STATE, N_STATE))
+    dP = np.empty((N_STATE, N_STATE))
+    dx = np.empty(N_STATE)
     x_pred = np.empty(N_STATE)
     A = np.empty((4, 4))
     G = np.empty((4, 3))
@@ -78,20 +113,50 @@ def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: 
         if dt == 0.0 and prop[k + 1, 1] == 0.0:
             pass  # the forward pass did not move from k to k+1 (skipped sample, bad step): the same state
         else:
-            # Cᵀ = P⁻⁻¹ (F P)   on the active block
-            FP = np.ascontiguousarray(F[:nact, :nact]) @ np.ascontiguousarray(Pk[:nact, :nact])
-            Ct = np.linalg.solve(P_pred[:nact, :nact], FP)
-            dx = x_s[:nact] - x_pred[:nact]
-            dP = P_s[:nact, :nact] - P_pred[:nact, :nact]
-            new_x = xk.copy()
-            new_x[:nact] += Ct.T @ dx
-            new_P = Pk.copy()
-            corr = Ct.T @ dP @ Ct
+            # Cᵀ = P⁻⁻¹ (F P) on the active block; F differs from I in its first 4 rows only
             for i in range(nact):
                 for j in range(nact):
-                    new_P[i, j] += 0.5 * (corr[i, j] + corr[j, i])
-            x_s[:] = new_x
-            P_s[:, :] = new_P
+                    if i < 4:
+                        v = 0.0
+                        for a in range(nact):
+                            v += F[i, a] * Pk[a, j]
+                        Ct[i, j] = v
+                    else:
+                        Ct[i, j] = Pk[i, j]
+            if not cholesky_solve(P_pred, Ct, nact, Lc):
+                Ct[:nact, :nact] = np.linalg.solve(P_pred[:nact, :nact], Ct[:nact, :nact])
+            for i in range(nact):
+                dx[i] = x_s[i] - x_pred[i]
+                for j in range(nact):
+                    dP[i, j] = P_s[i, j] - P_pred[i, j]
+            # x_s = x + Cᵀᵀ dx;  P_s = P + C dP Cᵀ (symmetrised), C = Ctᵀ
+            for i in range(nact):
+                v = xk[i]
+                for a in range(nact):
+                    v += Ct[a, i] * dx[a]
+                x_s[i] = v
+            for i in range(nact, N_STATE):
+                x_s[i] = xk[i]
+            for i in range(nact):
+                for j in range(nact):
+                    v = 0.0
+                    for a in range(nact):
+                        v += dP[i, a] * Ct[a, j]
+                    W[i, j] = v  # dP Ct
+            for i in range(N_STATE):
+                for j in range(N_STATE):
+                    P_s[i, j] = Pk[i, j]
+            for i in range(nact):
+                for j in range(i, nact):
+                    v = 0.0
+                    w = 0.0
+                    for a in range(nact):
+                        v += Ct[a, i] * W[a, j]
+                        w += Ct[a, j] * W[a, i]
+                    c = 0.5 * (v + w)
+                    P_s[i, j] += c
+                    if j != i:
+                        P_s[j, i] += c
         for i in range(N_STATE):
             out_x[k, i] = x_s[i]
         state_sigmas(x_s, P_s, h, out_sigma[k])
