@@ -19,6 +19,7 @@ and as commands in fresh processes (`python -c "read_log(DUMP)"` against `attlog
 X.parquet --no-plots`, best of --repeat): what a user waits for, start-up included.
 
     python benchmarks/bench_memory.py [--hours 24] [--repeat 3] [--keep DIR] [--skip-24h] [--csv-file]
+        [--skip-long-smooth]
 """
 from __future__ import annotations
 
@@ -120,6 +121,8 @@ def main() -> None:
     ap.add_argument("--keep", type=Path, default=None, help="make (or reuse) the dumps in this directory")
     ap.add_argument("--skip-24h", action="store_true", help="only the 1-hour dumps")
     ap.add_argument("--csv-file", action="store_true", help="write the long CSV to a file, not to stdout")
+    ap.add_argument("--skip-long-smooth", action="store_true",
+                    help="no --smooth run on the long dump (it needs 712 bytes per sample of disk: 62 GB for 24 h)")
     args = ap.parse_args()
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
@@ -156,19 +159,23 @@ def main() -> None:
 
         print("\npeak RSS and wall time of attlog run (fresh process, --no-plots unless said):")
         print(f"  {'dump':<28} {'output':<26} {'wall':>8} {'peak RSS':>10}")
-        rows = [(h1, "parquet", ()), (h1, "csv", ()), (h1, "parquet", ("--plots", str(d / "plots")))]
+        rows = [(h1, "parquet", ()), (h1, "csv", ()), (h1, "parquet", ("--plots", str(d / "plots"))),
+                (h1, "parquet", ("--smooth",))]
         if long is not None:
             rows += [(long, "parquet", ()), (long, "csv", ()), (long, "parquet", ("--plots", str(d / "plots")))]
+            if not args.skip_long_smooth:
+                rows.append((long, "parquet", ("--smooth",)))
         for dump, kind, extra in rows:
             size = f"{dump.name} ({dump.stat().st_size / 1e9:.2f} GB)"
-            no_plots = () if extra else ("--no-plots",)
+            no_plots = () if "--plots" in extra else ("--no-plots",)
             if kind == "csv" and dump is long and not args.csv_file:
                 wall, rss, nbytes = _run(dump, "-", *no_plots, pipe_to_counter=True)
                 what = f"CSV to stdout ({nbytes / 1e9:.1f} GB)"
             else:
                 target = d / f"{dump.stem}.{kind}"
                 wall, rss, _ = _run(dump, str(target), *no_plots, *extra)
-                what = f"{kind} ({target.stat().st_size / 1e9:.2f} GB)" + (" + figures" if extra else "")
+                what = f"{kind} ({target.stat().st_size / 1e9:.2f} GB)" + (" + figures" if "--plots" in extra else "") \
+                    + (" --smooth" if "--smooth" in extra else "")
                 target.unlink()
             print(f"  {size:<28} {what:<26} {wall:7.1f}s {rss:7.0f} MB", flush=True)
     finally:
@@ -177,7 +184,8 @@ def main() -> None:
     print("peak RSS: ru_maxrss of the attlog process (interpreter, numpy, numba, pyarrow and one chunk of "
           "65 536 samples in flight; matplotlib as well with the figures). A dump above 64 MiB is read three "
           "times: its first 2^21 IMU samples for the magnetometer delay, all of it for the statistics, then "
-          "chunk by chunk.")
+          "chunk by chunk. --smooth reads it twice more (the forward pass with its covariances to a temporary "
+          "file, the backward pass, the forward pass again to write), with 712 bytes per sample on disk.")
 
 
 if __name__ == "__main__":
