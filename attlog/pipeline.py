@@ -2,9 +2,10 @@
 
 A run is a stream of chunks (io.sources.LogSource → EstimateStream → EstimateChunk), each
 written (TableSink), counted (SummaryCounts) and decimated for the figures (FigureSink) as it
-comes, so that memory does not grow with the log (docs/ekf.md §Logs larger than memory). An
-estimate held in memory (estimate(), the Python API, and runs with --smooth) goes through the
-same sinks as one or a few chunks (Estimate.pieces).
+comes, so that memory does not grow with the log (docs/ekf.md §Logs larger than memory);
+--smooth streams too, in three passes (smoothed_stream). An estimate held in memory
+(estimate(), the Python API, and runs with --tune or .mcap output) goes through the same sinks
+as one or a few chunks (Estimate.pieces).
 """
 from __future__ import annotations
 
@@ -110,11 +111,10 @@ class EstimateStream:
     (estimation.stream.EkfStream), the gyro-only integration and the accel+mag attitudes, each
     carrying its state across chunks. Initialisation reads the chunks up to the end of the
     still start-up period first. Iterating gives one EstimateChunk per chunk of the source.
-    keep: the forward pass is added to this store for the smoother (estimation.smoother); smoothed:
-    a store whose backward pass has run, whose rows are attached as each chunk's smoothed rows."""
+    smoothed: a SmootherStore whose backward pass has run; its rows are attached as each chunk's
+    smoothed rows."""
 
-    def __init__(self, source: LogSource, config: EkfConfig, *, keep: SmootherStore | None = None,
-                 smoothed: SmootherStore | None = None) -> None:
+    def __init__(self, source: LogSource, config: EkfConfig, *, smoothed: SmootherStore | None = None) -> None:
         from .estimation.gyro_integration import GyroIntegrator
         from .estimation.initialisation import initialise_chunks
         from .estimation.stream import EkfStream
@@ -122,7 +122,6 @@ class EstimateStream:
         stats = source.stats
         self.source = source
         self.config = config
-        self.keep = keep
         self.smoothed = smoothed
         self.init = initialise_chunks(source.init_chunks, config, n_imu=stats.n_imu, dt_median=stats.dt_median,
                                       n_mag=stats.n_mag)
@@ -135,25 +134,11 @@ class EstimateStream:
         return self.ekf.settings.update_rate_hz
 
     def __iter__(self) -> Iterator[EstimateChunk]:
-        from .estimation.ekf import KernelOutputs
-        from .estimation.ekf_model import N_STATE
-
         for chunk in self.source.chunks():
-            m = len(chunk.imu)
-            out = KernelOutputs.allocate(m, np.empty((m, N_STATE, N_STATE))) if self.keep is not None else None
-            step = self.ekf.step(chunk, out)
-            if self.keep is not None:
-                self.keep.add(chunk.imu.omega_b, step.out)
+            step = self.ekf.step(chunk)
             am = accel_mag_track(step.measurements) if step.measurements is not None else None
             sm = self.smoothed.rows(chunk.offset, step.result) if self.smoothed is not None else None
             yield EstimateChunk(chunk.offset, step.result, self.gyro.step(chunk.imu), step.measurements, am, sm)
-
-    def smoother_store(self) -> SmootherStore:
-        """An empty SmootherStore for this log's forward pass (`keep`)."""
-        from .estimation.smoother import SmootherStore
-
-        s = self.ekf.settings
-        return SmootherStore(self.source.stats.n_imu, s.params, s.calibrate, s.world_axes)
 
 
 def estimate_stream(source: LogSource, config: EkfConfig) -> EstimateStream:
@@ -161,23 +146,29 @@ def estimate_stream(source: LogSource, config: EkfConfig) -> EstimateStream:
     return EstimateStream(source, config)
 
 
-def smoothed_stream(source: LogSource, config: EkfConfig) -> tuple[EstimateStream, SmootherStore]:
-    """The RTS-smoothed estimate of a log source, chunk by chunk, in three passes over it: the
-    forward EKF with its covariances kept on disk (estimation.smoother.SmootherStore), the
-    backward pass from the end, then the forward EKF again with the smoothed rows attached (the
-    returned stream). Memory holds a chunk; the disk holds 712 bytes per sample until the
-    store is closed (the caller's job)."""
-    first = EstimateStream(source, config)
-    store = first.smoother_store()
+def smoothed_stream(forward: EstimateStream) -> tuple[EstimateStream, SmootherStore]:
+    """The RTS-smoothed estimate of a log source, chunk by chunk, from its (not yet iterated)
+    forward stream, in three passes over the source: the forward EKF with its covariances kept
+    on disk (estimation.smoother.SmootherStore), the backward pass from the end, then the
+    forward EKF again with the smoothed rows attached (the returned stream). Memory holds a
+    chunk; the disk holds 712 bytes per sample until the store is closed (the caller's job)."""
+    from .estimation.ekf import KernelOutputs
+    from .estimation.ekf_model import N_STATE
+    from .estimation.smoother import SmootherStore
+
+    source, ekf = forward.source, forward.ekf
+    s = ekf.settings
+    store = SmootherStore(source.stats.n_imu, s.params, s.calibrate, s.world_axes)
     try:
-        first.keep = store
-        for _ in first:
-            pass
+        for chunk in source.chunks():
+            m = len(chunk.imu)
+            step = ekf.step(chunk, KernelOutputs.allocate(m, np.empty((m, N_STATE, N_STATE))))
+            store.add(chunk.imu.omega_b, step.out)
         store.backward(source.chunk_samples)
+        return EstimateStream(source, forward.config, smoothed=store), store
     except BaseException:
         store.close()
         raise
-    return EstimateStream(source, config, smoothed=store), store
 
 
 @dataclass
@@ -600,12 +591,11 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
         else:
             stage("filtering")
             store = None
+            stream = estimate_stream(source, config)
+            _check_world(world, stream.init.mode)
             if smooth:
-                stream, store = smoothed_stream(source, config)
-            else:
-                stream = estimate_stream(source, config)
+                stream, store = smoothed_stream(stream)
             try:
-                _check_world(world, stream.init.mode)
                 meta = run_metadata(label, stream.init.mode, source.meta, config, smooth, world)
                 stats = source.stats
                 counts = SummaryCounts(config.measurement_model == "quaternion")
@@ -638,7 +628,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
 def _run_whole(log: ImuLog, out: str, plots_dir: str | None, config: EkfConfig, stage: Callable[[str], None], *,
                log_path: str, label: str, name: str | None, plot_format: str, truth: Truth | None, smooth: bool,
                include_raw: bool, world: str, tune: bool, columns: Sequence[str] | None) -> RunSummary:
-    """run() with the whole estimate in memory (--smooth, --tune, .mcap output)."""
+    """run() with the whole estimate in memory (--tune, .mcap output)."""
     tune_skipped = None
     tuning = None
     if tune:

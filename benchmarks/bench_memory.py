@@ -184,8 +184,8 @@ def main() -> None:
     print("peak RSS: ru_maxrss of the attlog process (interpreter, numpy, numba, pyarrow and one chunk of "
           "65 536 samples in flight; matplotlib as well with the figures). A dump above 64 MiB is read three "
           "times: its first 2^21 IMU samples for the magnetometer delay, all of it for the statistics, then "
-          "chunk by chunk. --smooth reads it twice more (the forward pass with its covariances to a temporary "
-          "file, the backward pass, the forward pass again to write), with 712 bytes per sample on disk.")
+          "chunk by chunk. --smooth reads it once more (the forward pass with its covariances to a temporary "
+          "file, the backward pass over that file, the forward pass again to write), with 712 bytes per sample on disk.")
 
 
 if __name__ == "__main__":

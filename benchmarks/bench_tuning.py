@@ -108,7 +108,7 @@ def main() -> None:
     ap.add_argument("--params", default=",".join(DEFAULT_PARAMS), help=f"comma-separated, of: {', '.join(TUNABLE)}")
     ap.add_argument("--bounds", default=",".join(f"{b:g}" for b in DEFAULT_BOUNDS), help="factor bounds low,high")
     ap.add_argument("--max-update-hz", type=float, default=None,
-                    help="tune on the magnetometer thinned to this rate (default: tune()'s default)")
+                    help="tune with the updates capped at this rate (default: tune()'s default)")
     ap.add_argument("--seeds", type=int, default=3, help="simulated flights (0: none)")
     ap.add_argument("--no-broad", action="store_true")
     args = ap.parse_args()

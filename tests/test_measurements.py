@@ -52,3 +52,26 @@ def test_each_field_reading_describes_the_attitude_at_its_imu_instant():
     noise_deg = np.degrees(np.sqrt(2.0) * 0.08 / 23.0)  # 0.08 µT on each axis across a 23 µT field
     assert np.sqrt(np.mean(at_imu[turning] ** 2)) < 1.1 * noise_deg
     assert np.sqrt(np.mean(at_reading[turning] ** 2)) > np.sqrt(np.mean(at_imu[turning] ** 2)) + 0.05
+
+
+def test_no_carry_without_a_finite_rate_or_over_a_gap():
+    """A reading attached to a NaN gyro sample, or further than max_carry_s from its IMU instant
+    (before the first sample, across a gap), is used as read; the others are carried."""
+    from attlog.types import ImuSamples, MagSamples
+
+    t = np.array([0.0, 0.01, 0.02, 5.0])
+    w = np.tile([0.0, 0.0, 1.0], (4, 1))
+    w[2] = np.nan
+    f = np.tile([0.0, 0.0, -9.80665], (4, 1))
+    tm = np.array([-1.0, 0.005, 0.015, 4.0])  # → IMU samples 0 (τ 1 s), 1 (5 ms), 2 (NaN rate), 3 (τ 1 s)
+    m = np.tile([20.0, 0.0, 40.0], (4, 1))
+    meas = accel_mag_measurements(ImuSamples(t, w, f), MagSamples(tm, m), np.array([0.0, 0.0, 1.0]),
+                                  np.array([20.0, 0.0, 40.0]), gravity=9.80665, gate=0.5, method="improved",
+                                  max_carry_s=0.1)
+    assert list(meas.imu_index) == [0, 1, 2, 3]
+    raw = m[0] / np.linalg.norm(m[0])
+    for j in (0, 2, 3):
+        np.testing.assert_array_equal(meas.m_dir_b[j], raw)
+    np.testing.assert_allclose(meas.m_dir_b[1], carry_field(m[:1], w[1:2], np.array([0.005]))[0] / np.linalg.norm(m[0]))
+    assert abs(meas.m_dir_b[1, 1] - (-0.005 * raw[0])) < 1e-6  # turned 5 mrad: the field moves to −y
+    assert meas.valid.all()

@@ -224,7 +224,8 @@ def chunk_inputs(chunk: LogChunk, config: EkfConfig, init: EkfInit, settings: Ke
         meas = accel_mag_measurements(chunk.imu, chunk.mag_or_empty(), init.g_ref, init.m_ref,
                                       gravity=config.gravity_mps2, gate=config.accel_gate_mps2,
                                       method=config.wahba_method, field_norm=init.field_norm,
-                                      field_norm_tol=config.field_norm_tol)
+                                      field_norm_tol=config.field_norm_tol,
+                                      max_carry_s=float(settings.params[kern.P_MAX_DT]))
     meas_q, m_dir, code = measurement_inputs(chunk.imu.t, meas, settings.decoupled, rest, config.max_update_hz,
                                              next_t_imu=chunk.next_t_imu, next_t_meas=chunk.next_t_mag)
     return ChunkInputs(meas, meas_q, m_dir, code)

@@ -36,8 +36,8 @@ def attach_to_imu(t_imu: np.ndarray, t_mag: np.ndarray) -> np.ndarray:
 
 def carry_field(m_b: np.ndarray, omega_b: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """m_b(t + τ) = exp(−[ω τ]×) m_b(t): a fixed world vector seen from a body turning at ω for τ
-    (ṁ_b = −ω × m_b), rows (n, 3); Rodrigues' formula."""
-    rv = omega_b * tau[:, None]
+    (ṁ_b = −ω × m_b), rows (n, 3); Rodrigues' formula. A row whose ω is not finite stays as it is."""
+    rv = np.where(np.isfinite(omega_b).all(axis=1, keepdims=True), omega_b * tau[:, None], 0.0)
     th = np.linalg.norm(rv, axis=1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         k = np.where(th > 0, rv / th, 0.0)
@@ -79,16 +79,20 @@ def accel_mag_measurements(
     method: str,
     field_norm: float | None = None,
     field_norm_tol: float = np.inf,
+    max_carry_s: float = np.inf,
 ) -> AccelMagMeasurements:
     """Accel+mag attitude at every magnetometer sample (paper §2.2), the gate (‖f‖ − g)² > ε²
     (paper §3), and the field-norm check |‖m‖/field_norm − 1| > field_norm_tol. Each field
     reading is carried by the gyro from its own time to the IMU instant t[k] it is used at
-    (`carry_field`), so that it and the accelerometer describe the same attitude."""
+    (`carry_field`), so that it and the accelerometer describe the same attitude; not over more
+    than max_carry_s (a reading before the first IMU sample or across a gap: one gyro sample
+    does not tell the turn over that span)."""
     k = attach_to_imu(imu.t, mag.t)
     keep = k >= 0
     k = k[keep]
     f = imu.f_b[k]
-    m = carry_field(mag.m_b[keep], imu.omega_b[k], imu.t[k] - mag.t[keep])
+    tau = imu.t[k] - mag.t[keep]
+    m = carry_field(mag.m_b[keep], imu.omega_b[k], np.where(tau <= max_carry_s, tau, 0.0))
     q, valid = accel_mag_quaternion(f, m, m_ref, method=method, g_ref_n=g_ref)
     with np.errstate(invalid="ignore"):
         gated = (np.linalg.norm(f, axis=1) - gravity) ** 2 > gate**2

@@ -28,7 +28,7 @@ STORE_BYTES_PER_SAMPLE = 8 * (FORWARD_ROW + SMOOTHED_ROW)
 
 def smoothed_result(forward: EkfResult, x: np.ndarray, sigma: np.ndarray) -> EkfResult:
     """The smoothed EkfResult of the smoother's states x (n, 10) and 1σ (n, 9) on the forward
-    rows' samples; flags as the forward run's."""
+    rows' samples; flags and P_final as the forward rows', x_final the last row's state."""
     q = x[:, :4] / np.linalg.norm(x[:, :4], axis=1, keepdims=True)
     return EkfResult(
         t=forward.t, q_nb=quat_positive(q), bias_b=x[:, 4:7], scale_b=x[:, 7:10],
@@ -42,6 +42,8 @@ def smooth(imu: ImuSamples, run: EkfRun, config: EkfConfig) -> EkfResult:
     if run.P_post is None or run.x_post is None or run.prop is None:
         raise ValueError("the forward run did not store its covariances (run_ekf(..., store_covariance=True))")
     n = len(imu)
+    if run.x_post.shape[0] != n:
+        raise ValueError(f"the forward run has {run.x_post.shape[0]} samples, the IMU log {n}")
     out_x = np.empty((n, N_STATE))
     out_sigma = np.empty((n, 9))
     rts_loop(imu.omega_b, run.x_post, run.P_post, run.prop, run.params, config.online_calibration,
@@ -51,9 +53,11 @@ def smooth(imu: ImuSamples, run: EkfRun, config: EkfConfig) -> EkfResult:
 
 class SmootherStore:
     """A forward run kept on disk for the backward pass (STORE_BYTES_PER_SAMPLE = 712 bytes per
-    sample in a temporary file, deleted when the store is closed): the forward pass adds its
+    sample in two temporary files, in `directory` or the system's temporary directory (TMPDIR),
+    unlinked from the start and gone when the store is closed): the forward pass adds its
     chunks in order (add), `backward` runs the RTS pass over them from the end in chunks of
-    chunk_samples, `rows` reads the smoothed rows back. Memory holds one chunk."""
+    chunk_samples (then drops the forward file), `rows` reads the smoothed rows back. Memory
+    holds one chunk."""
 
     def __init__(self, n: int, params: np.ndarray, calibrate: bool, world_axes: np.ndarray, *,
                  directory: str | None = None) -> None:
@@ -63,7 +67,11 @@ class SmootherStore:
         self.world_axes = np.asarray(world_axes, dtype=np.float64)
         self.added = 0
         self._forward: IO[bytes] = tempfile.TemporaryFile(dir=directory, prefix="attlog-smoother-")
-        self._smoothed: IO[bytes] = tempfile.TemporaryFile(dir=directory, prefix="attlog-smoother-")
+        try:
+            self._smoothed: IO[bytes] = tempfile.TemporaryFile(dir=directory, prefix="attlog-smoother-")
+        except BaseException:
+            self._forward.close()
+            raise
         self.done = False
 
     def close(self) -> None:
@@ -117,6 +125,7 @@ class SmootherStore:
             out[:, N_STATE:] = out_sigma
             self._smoothed.seek(8 * SMOOTHED_ROW * a)
             out.tofile(self._smoothed)
+        self._forward.close()  # its 560 bytes per sample are not needed any more
         self.done = True
 
     def rows(self, a: int, forward: EkfResult) -> EkfResult:

@@ -36,7 +36,7 @@ from ..types import (
 )
 from . import _ekf_kernel as kern
 from .config import EkfConfig
-from .ekf import EkfRun, measurement_inputs, run_ekf
+from .ekf import EkfRun, magnetometer_delay, measurement_inputs, run_ekf
 
 #: Settings `tune` can scale (each by one factor; the three gyro axes together).
 TUNABLE = {
@@ -385,9 +385,11 @@ def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = Non
     lo, hi = math.log(bounds[0]), math.log(bounds[1])
     if max_update_hz is not None and not max_update_hz > 0:
         raise ValueError(f"max_update_hz must be > 0, got {max_update_hz!r}")
-    # the evaluation runs update at most max_update_hz often; the tuned config keeps its own rate
-    run_config = config if max_update_hz is None else config.updated(
-        max_update_hz=min(config.max_update_hz, max_update_hz))
+    # the evaluation runs update at most max_update_hz often and take the magnetometer delay
+    # estimated once; the tuned config keeps the config's own rate and delay setting
+    run_config = config.updated(mag_delay_s=magnetometer_delay(imu, mag, config).delay_s)
+    if max_update_hz is not None:
+        run_config = run_config.updated(max_update_hz=min(config.max_update_hz, max_update_hz))
 
     cache: dict[tuple[float, ...], tuple[float, InnovationStats]] = {}
     max_rejected = 1.0  # set from the first run
