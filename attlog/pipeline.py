@@ -146,12 +146,14 @@ def estimate_stream(source: LogSource, config: EkfConfig) -> EstimateStream:
     return EstimateStream(source, config)
 
 
-def smoothed_stream(forward: EstimateStream) -> tuple[EstimateStream, SmootherStore]:
+def smoothed_stream(forward: EstimateStream,
+                    progress: Callable[[str], None] | None = None) -> tuple[EstimateStream, SmootherStore]:
     """The RTS-smoothed estimate of a log source, chunk by chunk, from its (not yet iterated)
     forward stream, in three passes over the source: the forward EKF with its covariances kept
     on disk (estimation.smoother.SmootherStore), the backward pass from the end, then the
     forward EKF again with the smoothed rows attached (the returned stream). Memory holds a
-    chunk; the disk holds 712 bytes per sample until the store is closed (the caller's job)."""
+    chunk; the disk holds 712 bytes per sample until the store is closed (the caller's job).
+    progress, when given, is called with "smoothing" as the backward pass starts."""
     from .estimation.ekf import KernelOutputs
     from .estimation.ekf_model import N_STATE
     from .estimation.smoother import SmootherStore
@@ -164,6 +166,8 @@ def smoothed_stream(forward: EstimateStream) -> tuple[EstimateStream, SmootherSt
             m = len(chunk.imu)
             step = ekf.step(chunk, KernelOutputs.allocate(m, np.empty((m, N_STATE, N_STATE))))
             store.add(chunk.imu.omega_b, step.out)
+        if progress is not None:
+            progress("smoothing")
         store.backward(source.chunk_samples)
         return EstimateStream(source, forward.config, smoothed=store), store
     except BaseException:
@@ -533,8 +537,8 @@ def output_stem(output: str | Path) -> str:
 
 
 #: The stages pipeline.run reports to its progress callback, in order ("tuning" only with tune,
-#: "plotting" only with plots_dir).
-STAGES = ("reading", "tuning", "filtering", "writing", "plotting")
+#: "smoothing" (the backward pass) only with smooth, "plotting" only with plots_dir).
+STAGES = ("reading", "tuning", "filtering", "smoothing", "writing", "plotting")
 
 
 def run(log_path: str, output: str | None = None, plots_dir: str | None = None, *,
@@ -594,7 +598,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
             stream = estimate_stream(source, config)
             _check_world(world, stream.init.mode)
             if smooth:
-                stream, store = smoothed_stream(stream)
+                stream, store = smoothed_stream(stream, stage)
             try:
                 meta = run_metadata(label, stream.init.mode, source.meta, config, smooth, world)
                 stats = source.stats
