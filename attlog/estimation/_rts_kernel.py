@@ -129,7 +129,7 @@ def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: 
                 dx[i] = x_s[i] - x_pred[i]
                 for j in range(nact):
                     dP[i, j] = P_s[i, j] - P_pred[i, j]
-            # x_s = x + Cᵀᵀ dx;  P_s = P + C dP Cᵀ (symmetrised), C = Ctᵀ
+            # x_s = x + C dx;  P_s = P + C dP Cᵀ (symmetrised), C = Ctᵀ
             for i in range(nact):
                 v = xk[i]
                 for a in range(nact):
