@@ -346,3 +346,17 @@ def test_a_smoothed_run_in_chunks_writes_the_bytes_of_the_smoother_in_memory(dum
         for k in ("outputs", "elapsed_s"):
             d.pop(k), ref.pop(k, None)
         assert d == ref and s.smoothed
+
+
+@pytest.mark.skipif(not __import__("os").path.exists("/dev/full"), reason="needs /dev/full")
+def test_a_full_disk_under_the_smoother_is_one_clear_error(dump, tmp_path, monkeypatch):
+    """The smoother's temporary file cannot be written (a full disk: /dev/full): the run fails
+    with one line that names the file's directory and TMPDIR, and leaves no output."""
+    from attlog import pipeline
+    from attlog.estimation import smoother
+
+    monkeypatch.setattr(smoother.tempfile, "TemporaryFile", lambda **kw: open("/dev/full", "w+b"))
+    out = tmp_path / "s.parquet"
+    with pytest.raises(OSError, match="smoother's temporary file .*TMPDIR"):
+        pipeline.run(str(dump), str(out), None, smooth=True)
+    assert not out.exists() and list(tmp_path.iterdir()) == []

@@ -66,6 +66,7 @@ class SmootherStore:
         self.calibrate = bool(calibrate)
         self.world_axes = np.asarray(world_axes, dtype=np.float64)
         self.added = 0
+        self.directory = directory or tempfile.gettempdir()
         self._forward: IO[bytes] = tempfile.TemporaryFile(dir=directory, prefix="attlog-smoother-")
         try:
             self._smoothed: IO[bytes] = tempfile.TemporaryFile(dir=directory, prefix="attlog-smoother-")
@@ -96,8 +97,17 @@ class SmootherStore:
         rec[:, FORWARD_ROW - 5:FORWARD_ROW - 3] = out.prop
         rec[:, FORWARD_ROW - 3:] = omega_m
         self._forward.seek(8 * FORWARD_ROW * self.added)
-        rec.tofile(self._forward)
+        self._write(rec, self._forward)
         self.added += m
+
+    def _write(self, rows: np.ndarray, fh: IO[bytes]) -> None:
+        try:
+            rows.tofile(fh)
+        except OSError as exc:  # a full disk, most likely: say which file and how to move it
+            why = exc.strerror or "could not write all of it (disk full?)"
+            msg = (f"the smoother's temporary file in {self.directory}: {why} (it needs "
+                   f"{STORE_BYTES_PER_SAMPLE} bytes per sample; TMPDIR sets where it goes)")
+            raise (OSError(exc.errno, msg) if exc.errno else OSError(msg)) from None
 
     def _read(self, fh: IO[bytes], width: int, a: int, b: int) -> np.ndarray:
         fh.seek(8 * width * a)
@@ -124,7 +134,7 @@ class SmootherStore:
             out[:, :N_STATE] = out_x
             out[:, N_STATE:] = out_sigma
             self._smoothed.seek(8 * SMOOTHED_ROW * a)
-            out.tofile(self._smoothed)
+            self._write(out, self._smoothed)
         self._forward.close()  # its 560 bytes per sample are not needed any more
         self.done = True
 
