@@ -79,12 +79,6 @@ class SmootherStore:
         self._forward.close()
         self._smoothed.close()
 
-    def __enter__(self) -> "SmootherStore":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     def add(self, omega_m: np.ndarray, out: KernelOutputs) -> None:
         """The next chunk of the forward pass: its gyro readings and the kernel's outputs, which
         must hold the covariances (KernelOutputs.allocate(m, P))."""
