@@ -29,12 +29,39 @@ def test_delay_is_found_to_the_millisecond(flight, delay):
     log = _late(flight.log, delay)
     d = mag_delay(log.imu, log.mag)
     assert d.trusted, d.reason
-    assert abs(d.delay_s - delay) <= 0.003  # a 20 Hz magnetometer: 50 ms between samples
+    # a 20 Hz magnetometer (50 ms between samples), found to the 1 ms grid step, every quarter too
+    assert abs(d.delay_s - delay) <= 0.0011 and max(abs(q - delay) for q in d.quarters_s) <= 0.0011
 
 
 def test_no_delay_is_not_corrected(flight):
+    """The mean rate over the same interval as the field's difference: no bias from the finite
+    difference (a rate at one instant against it gave −1 to −2 ms here)."""
     d = mag_delay(flight.log.imu, flight.log.mag)
-    assert d.delay_s == 0.0 and abs(d.estimate_s) <= 0.003
+    assert d.delay_s == 0.0 and abs(d.estimate_s) <= 0.0005
+
+
+def test_compiled_cost_equals_the_formula():
+    """residual_sums against Σ‖dm + ω̄(d) × m‖² written with numpy (np.interp of the gyro angle)."""
+    import numpy as np
+
+    from attlog.calibration._timing_kernel import residual_sums
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.005, 0.015, 3000))
+    theta = np.cumsum(rng.normal(size=(3000, 3)) * 0.01, axis=0)
+    a = np.sort(rng.uniform(t[0] - 0.2, t[-1], 400))
+    b = a + rng.uniform(0.01, 0.1, 400)
+    b.sort()
+    a = np.minimum(a, b - 0.005)
+    dm, m = rng.normal(size=(400, 3)), rng.normal(size=(400, 3)) * 20
+    grid = np.arange(-0.1, 0.1001, 0.005)
+    out = np.empty(grid.shape[0])
+    residual_sums(t, theta, a, b, dm, m, grid, out)
+    for g, d in enumerate(grid):
+        th = lambda x: np.column_stack([np.interp(x - d, t, theta[:, i]) for i in range(3)])  # noqa: E731
+        w = (th(b) - th(a)) / (b - a)[:, None]
+        r = dm + np.cross(w, m)
+        assert out[g] == pytest.approx(float(np.sum(r * r)), rel=1e-10)
 
 
 def test_a_still_log_cannot_tell_and_gets_zero():

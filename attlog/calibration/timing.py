@@ -1,24 +1,30 @@
 """The magnetometer's delay behind the gyro, from the log itself (no reference needed).
 
 A field fixed in the world turns in the body as ṁ_b = −ω × m_b. A magnetometer whose reading
-at time t is the field at t − d (its own filter, or a bus read later than the gyro's)
-satisfies ṁ(t) = −ω(t − d) × m(t). So d is the lag that makes the gyro explain the
-magnetometer's rotation best:
+at time t is the field at t − d (its own filter, or a bus read later than the gyro's) turns,
+between two readings j − k and j + k, by the rotation the gyro saw over the same interval
+moved back by d. To first order in that rotation:
 
-    d̂ = argmin_d Σ ‖ṁ(t_j) + ω(t_j − d) × m(t_j)‖²   over the magnetometer samples j,
+    (m_{j+k} − m_{j−k}) / Δt_j = −ω̄_j(d) × (m_{j+k} + m_{j−k}) / 2,
 
-ṁ by central differences over ±k samples (k chosen so that the difference spans ≥ 10 ms; a
-wider difference averages the noise, the rotation within it stays small), ω interpolated
-linearly (gyro samples at the middle of their intervals) to t_j − d, d on a 5 ms grid within
-±max_delay_s refined to 1 ms. Only samples turning at ≥ 0.3 rad/s are used (the others carry
-no timing information). A hard-iron offset h adds ω × h to the residual, which shifts its
+ω̄_j(d) the gyro's mean rate over (t_{j−k} − d, t_{j+k} − d]: the difference of its integral
+Θ(t) = ∫ω, which is exact to interpolate linearly between gyro samples (each is the rate over
+its interval, docs/conventions.md). Both sides are means over the same interval, so the
+truncation error of a finite difference against a rate at one instant does not bias d. So
+
+    d̂ = argmin_d Σ_j ‖(m_{j+k} − m_{j−k})/Δt_j + ω̄_j(d) × (m_{j+k} + m_{j−k})/2‖²,
+
+k chosen so that the pair spans ≥ 10 ms (a wider pair averages the noise, the rotation within
+it stays small), d on a 5 ms grid within ±max_delay_s refined to 1 ms. Only pairs turning at
+≥ 0.3 rad/s are used (the others carry no timing information), none across a non-finite gyro
+sample or a gap of the gyro. A hard-iron offset h adds ω̄ × h to the residual, which shifts its
 level, not the minimum. The estimate is trusted only where the log says so: at least 500
-turning samples, the minimum inside the range, the estimates of the four quarters of the
-turning samples spread by at most 4 ms (standard deviation; the whole log's estimate has
-about half that), and the estimate at least twice its σ away from zero; otherwise the delay
-is 0 and the reason is reported. Measured on the BROAD recordings (285.7 Hz): 12–13 ms on
-seven dev trials, 10 ms on the one with a magnet attached; simulated logs: 0 (a 20 ms late
-simulated magnetometer: 19 ms).
+turning pairs, the minimum inside the range, the estimates of the four quarters of the
+turning pairs spread by at most 4 ms (standard deviation; the whole log's estimate has about
+half that), and the estimate at least twice its σ away from zero; otherwise the delay is 0
+and the reason is reported. Measured on the BROAD recordings (285.7 Hz): 12–13 ms on the dev
+trials; simulated logs: 0 (an hour of the paper flight: 0, quarters 0, 0, 0, 0 ms), and a
+simulated magnetometer 20 / −30 / 40 ms late: 20 / −30 / 40 ms.
 """
 from __future__ import annotations
 
@@ -27,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..types import ImuSamples, MagSamples
+from ._timing_kernel import residual_sums
 
 #: Bounds of the search and the trust tests (module docstring).
 MAX_DELAY_S = 0.1
@@ -53,65 +60,85 @@ class MagDelay:
         return not self.reason
 
 
-def _rates(t_imu: np.ndarray, omega: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """ω (n, 3) interpolated linearly to times t (held beyond the ends): one search for the three axes."""
-    i = np.clip(np.searchsorted(t_imu, t), 1, t_imu.shape[0] - 1)
-    t0, t1 = t_imu[i - 1], t_imu[i]
-    w = np.clip((t - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0, 1.0)[:, None]
-    return omega[i - 1] * (1.0 - w) + omega[i] * w
+#: A gyro step longer than this many median steps is a gap: no pair across it is used.
+GAP_FACTOR = 10.0
 
 
-def _best(t_imu: np.ndarray, omega: np.ndarray, t: np.ndarray, dm: np.ndarray, m: np.ndarray,
-          grid: np.ndarray) -> int:
-    """Index of the d in grid with the least mean ‖ṁ + ω(t − d) × m‖²."""
-    cost = np.empty(grid.shape[0])
-    for i, d in enumerate(grid):
-        r = dm + np.cross(_rates(t_imu, omega, t - d), m)
-        cost[i] = np.einsum("ij,ij->", r, r)
-    return int(np.argmin(cost))
+class _GyroAngle:
+    """Θ(t) = ∫ω dt of the gyro (ω_k constant over (t_{k−1}, t_k]), linear between samples."""
+
+    def __init__(self, imu: ImuSamples) -> None:
+        t = imu.t
+        dt = np.diff(t, prepend=t[0])
+        ok = np.all(np.isfinite(imu.omega_b), axis=1)
+        bad = ~ok | (dt > GAP_FACTOR * float(np.median(dt[1:])))
+        bad[0] = False
+        self.t = t
+        self.theta = np.cumsum(np.where(ok[:, None], imu.omega_b, 0.0) * dt[:, None], axis=0)
+        self.bad = np.cumsum(bad)  # bad steps up to and including sample k
+
+    def at(self, t: np.ndarray) -> np.ndarray:
+        """Θ at times t (n,), shape (n, 3); held beyond the ends."""
+        i = np.clip(np.searchsorted(self.t, t), 1, self.t.shape[0] - 1)
+        t0, t1 = self.t[i - 1], self.t[i]
+        w = np.clip((t - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0, 1.0)[:, None]
+        return self.theta[i - 1] * (1.0 - w) + self.theta[i] * w
+
+    def clean(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """True where (a, b] holds no bad gyro step and lies inside the gyro's time span."""
+        ia, ib = np.searchsorted(self.t, a), np.searchsorted(self.t, b)
+        inside = (a >= self.t[0]) & (b <= self.t[-1])
+        return inside & (self.bad[np.minimum(ib, self.t.shape[0] - 1)] == self.bad[np.maximum(ia - 1, 0)])
 
 
-def _search(t_imu: np.ndarray, omega: np.ndarray, t: np.ndarray, dm: np.ndarray, m: np.ndarray,
+def _costs(gyro: _GyroAngle, a: np.ndarray, b: np.ndarray, dm: np.ndarray, m: np.ndarray,
+           grid: np.ndarray) -> np.ndarray:
+    """Σ over the pairs of ‖dm + ω̄(d) × m‖² for each d in grid, ω̄(d) the mean rate over (a − d, b − d]."""
+    out = np.empty(grid.shape[0])
+    residual_sums(gyro.t, gyro.theta, np.ascontiguousarray(a), np.ascontiguousarray(b), np.ascontiguousarray(dm),
+                  np.ascontiguousarray(m), grid, out)
+    return out
+
+
+def _search(gyro: _GyroAngle, a: np.ndarray, b: np.ndarray, dm: np.ndarray, m: np.ndarray,
             max_delay_s: float) -> tuple[float, bool]:
-    """(d̂, inside): a 5 ms grid over ±max_delay_s on every 4th sample, then 1 ms around its
+    """(d̂, inside): a 5 ms grid over ±max_delay_s on every 4th pair, then 1 ms around its
     minimum on all; inside is False when the coarse minimum is at an end of the range."""
     coarse = np.arange(-max_delay_s, max_delay_s + 1e-9, 5 * STEP_S)
-    i = _best(t_imu, omega, t[::4], dm[::4], m[::4], coarse)
+    i = int(np.argmin(_costs(gyro, a[::4], b[::4], dm[::4], m[::4], coarse)))
     fine = coarse[i] + np.arange(-5, 6) * STEP_S
-    return float(fine[_best(t_imu, omega, t, dm, m, fine)]), 0 < i < coarse.shape[0] - 1
+    return float(fine[int(np.argmin(_costs(gyro, a, b, dm, m, fine)))]), 0 < i < coarse.shape[0] - 1
 
 
 def mag_delay(imu: ImuSamples, mag: MagSamples, *, max_delay_s: float = MAX_DELAY_S) -> MagDelay:
     """The magnetometer's delay behind the gyro (module docstring): positive when its readings
     are late; subtract it from the magnetometer's time stamps."""
-    ok_w = np.all(np.isfinite(imu.omega_b), axis=1)
-    # gyro sample k is the mean rate over (t[k−1], t[k]] (docs/conventions.md): it belongs to
-    # the middle of that interval
-    t_mid = imu.t - 0.5 * np.diff(imu.t, prepend=2 * imu.t[0] - imu.t[1]) if len(imu) > 1 else imu.t
-    t_imu, omega = t_mid[ok_w], imu.omega_b[ok_w]
     n = len(mag)
-    if t_imu.shape[0] < 2 or n < 3:
+    if len(imu) < 2 or n < 3:
         return MagDelay(0.0, float("nan"), (), "too few samples")
     dt = float(np.median(np.diff(mag.t)))
     k = max(1, int(np.ceil(0.005 / dt))) if dt > 0 else 1
     if n <= 2 * k:
         return MagDelay(0.0, float("nan"), (), "too few samples")
+    gyro = _GyroAngle(imu)
     m = mag.m_b
-    dm = (m[2 * k:] - m[:-2 * k]) / (mag.t[2 * k:] - mag.t[:-2 * k])[:, None]
-    t, mm = mag.t[k:-k], m[k:-k]
-    use = (np.all(np.isfinite(dm), axis=1) & np.all(np.isfinite(mm), axis=1)
-           & (np.linalg.norm(_rates(t_imu, omega, t), axis=1) >= MIN_RATE))
+    a, b = mag.t[:-2 * k], mag.t[2 * k:]
+    dm = (m[2 * k:] - m[:-2 * k]) / (b - a)[:, None]
+    mm = 0.5 * (m[2 * k:] + m[:-2 * k])
+    rate = np.linalg.norm(gyro.at(b) - gyro.at(a), axis=1) / (b - a)
+    use = (np.all(np.isfinite(dm), axis=1) & np.all(np.isfinite(mm), axis=1) & gyro.clean(a, b)
+           & (rate >= MIN_RATE))
     idx = np.flatnonzero(use)
     if idx.size < MIN_MOVING_SAMPLES:
         return MagDelay(0.0, float("nan"), (), f"too little rotation ({idx.size} samples turning ≥ "
                                                 f"{np.degrees(MIN_RATE):.0f} °/s)")
     idx = idx[np.linspace(0, idx.size - 1, min(idx.size, MAX_SAMPLES)).astype(int)]
-    t, dm, mm = t[idx], dm[idx], mm[idx]
-    est, inside = _search(t_imu, omega, t, dm, mm, max_delay_s)
+    a, b, dm, mm = a[idx], b[idx], dm[idx], mm[idx]
+    est, inside = _search(gyro, a, b, dm, mm, max_delay_s)
     # each quarter on a 1 ms grid within ±8 ms of the whole log's estimate (beyond: disagreement)
     near = est + np.arange(-8, 9) * STEP_S
-    parts = np.array_split(np.arange(t.shape[0]), 4)
-    q = tuple(float(near[_best(t_imu, omega, t[p], dm[p], mm[p], near)]) for p in parts)
+    parts = np.array_split(np.arange(a.shape[0]), 4)
+    q = tuple(float(near[int(np.argmin(_costs(gyro, a[p], b[p], dm[p], mm[p], near)))]) for p in parts)
     if not inside:
         return MagDelay(0.0, est, q, f"minimum at the edge of ±{max_delay_s * 1000:.0f} ms")
     spread = float(np.std(q))
