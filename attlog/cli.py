@@ -477,7 +477,7 @@ def _fmt3(v: list[float], sd: list[float], digits: int) -> str:
 def _print_summary(s: Any, to_stderr: bool) -> None:
     lines = [
         f"{s.input}: {s.samples} IMU samples over {s.duration_s:.1f} s ({s.imu_rate_hz:.1f} Hz), "
-        f"{s.mag_samples} magnetometer samples ({s.mag_rate_hz:.1f} Hz)",
+        f"{s.mag_samples} magnetometer samples ({s.mag_rate_hz:.1f} Hz); filter updates at {s.update_rate_hz:.1f} Hz",
         f"  still start-up {s.still_start_s:.1f} s; init {s.init}"
         + (f", inclination {s.inclination_deg:.1f}°" if s.inclination_deg is not None else ""),
         f"  magnetometer updates used {s.mag_used_pct:.1f} % (tilt {s.tilt_used_pct:.1f} %, heading "

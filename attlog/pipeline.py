@@ -177,14 +177,17 @@ def smoothed_stream(forward: EstimateStream,
 
 @dataclass
 class RunSummary:
-    """What a run did, for people (`attlog run`) and scripts (`--json`)."""
+    """What a run did, for people (`attlog run`) and scripts (`--json`). The *_pct counts are
+    percentages of the magnetometer's update instants: the IMU samples holding a magnetometer
+    sample the filter updates with (at most max_update_hz per second)."""
 
     input: str
     samples: int
     duration_s: float
     imu_rate_hz: float
     mag_samples: int
-    mag_rate_hz: float
+    mag_rate_hz: float  # the magnetometer's mean rate over the log
+    update_rate_hz: float  # the filter's measurement updates per second (at most max_update_hz)
     mag_used_pct: float
     tilt_used_pct: float
     heading_used_pct: float
@@ -239,7 +242,8 @@ class SummaryCounts:
 
     def __init__(self, quaternion_model: bool) -> None:
         self.quaternion_model = quaternion_model
-        self.rows = self.used = self.tilt_used = self.heading_used = 0
+        self.rows = 0  # the update instants (LogStats.mag_update_rows), set by summary()
+        self.used = self.tilt_used = self.heading_used = 0
         self.gated = self.tilt_rejected = self.heading_rejected = self.disturbed = 0
         self.invalid = self.skipped = self.bad_dt = 0
         self.last: EkfResult | None = None
@@ -249,14 +253,13 @@ class SummaryCounts:
         meas = piece.measurements
         if meas is not None:
             self.invalid += int(np.count_nonzero(~meas.valid))
-            # the IMU intervals that held a magnetometer sample
+            # the IMU intervals that held a magnetometer sample (flags only at the update instants)
             f = r.flags[np.unique(meas.imu_index)]
             used = f & FLAG_MAG_USED > 0
             bad_tilt = (f & (FLAG_GATED | FLAG_TILT_REJECTED | FLAG_INVALID_MEAS)) > 0
             bad_heading = (f & (FLAG_HEADING_REJECTED | FLAG_MAG_DISTURBED | FLAG_INVALID_MEAS)) > 0
             if self.quaternion_model:  # the paper's measurement: both or nothing
                 bad_tilt = bad_heading = ~used
-            self.rows += f.shape[0]
             self.used += int(np.count_nonzero(used))
             self.tilt_used += int(np.count_nonzero(used & ~bad_tilt))
             self.heading_used += int(np.count_nonzero(used & ~bad_heading))
@@ -277,10 +280,13 @@ class SummaryCounts:
         """The RunSummary of the counts, with the whole log's statistics, initialisation and the
         magnetometer delay removed (calibration.timing.MagDelay)."""
         n, n_mag = stats.n_imu, stats.n_mag
+        self.rows = stats.mag_update_rows  # flags are set at update instants only
         duration = float(stats.t_last - stats.t_first)
         warnings = []
         if n_mag == 0:
-            warnings.append("no magnetometer samples: attitude from gyro integration only (no correction)")
+            warnings.append("no magnetometer samples: attitude from gyro integration only (no correction)"
+                            if self.quaternion_model else
+                            "no magnetometer samples: heading from gyro integration only (tilt from the accelerometer)")
         if self.rows and self.disturbed > 0.5 * self.rows:
             warnings.append(f"the magnetometer disagreed with the start-up field on {self.pct(self.disturbed):.0f} % "
                             "of its samples (heading from the gyros there): calibrate it or check for magnetic disturbance")
@@ -295,7 +301,8 @@ class SummaryCounts:
             duration_s=duration,
             imu_rate_hz=(n - 1) / duration if duration > 0 else 0.0,
             mag_samples=n_mag,
-            mag_rate_hz=update_rate_hz,
+            mag_rate_hz=n_mag / duration if duration > 0 else 0.0,
+            update_rate_hz=update_rate_hz,
             mag_used_pct=self.pct(self.used),
             tilt_used_pct=self.pct(self.tilt_used),
             heading_used_pct=self.pct(self.heading_used),

@@ -3,6 +3,7 @@ reading is used at, and how it is carried there by the gyro."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from attlog.estimation.measurements import accel_mag_measurements, attach_to_imu, carry_field
 from attlog.estimation.quaternion import quat_slerp, quat_to_dcm
@@ -75,3 +76,20 @@ def test_no_carry_without_a_finite_rate_or_over_a_gap():
     np.testing.assert_allclose(meas.m_dir_b[1], carry_field(m[:1], w[1:2], np.array([0.005]))[0] / np.linalg.norm(m[0]))
     assert abs(meas.m_dir_b[1, 1] - (-0.005 * raw[0])) < 1e-6  # turned 5 mrad: the field moves to −y
     assert meas.valid.all()
+
+
+def test_summary_counts_per_update_instant_and_reports_both_rates():
+    """A 100 Hz magnetometer on a 200 Hz IMU with updates capped at 25 Hz: the summary gives the
+    magnetometer's own rate (100 Hz), the update rate (25 Hz) and the share of update instants
+    used (all of them in this clean flight, not the 25 % of samples the cap keeps)."""
+    from attlog.estimation.config import EkfConfig
+    from attlog.pipeline import estimate, summarize
+    from attlog.simulation import DEFAULT_DECLINATION_DEG
+
+    f = simulate("paper-flight", duration=60.0, rate=200.0, mag_rate=100.0, seed=1)
+    s = summarize(estimate(f.log, EkfConfig(declination_deg=DEFAULT_DECLINATION_DEG)))
+    assert abs(s.mag_rate_hz - 100.0) < 0.5 and abs(s.update_rate_hz - 25.0) < 0.5
+    assert s.mag_used_pct > 99.0
+    # every instant's tilt was used, gated or rejected: shares of the same count
+    assert s.tilt_used_pct + s.gated_pct + s.tilt_rejected_pct == pytest.approx(100.0, abs=0.2)
+    assert 0 < s.gated_pct < 30
