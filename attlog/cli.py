@@ -516,7 +516,7 @@ def info(
     profile: Annotated[Optional[Path], typer.Option("--profile", help="Device profile TOML for raw counts.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print as JSON.")] = False,
 ) -> None:
-    """What a log holds: format, streams and their rates (median, jitter), duration, gaps, damage, still periods."""
+    """What a log holds: format, streams and their rates (median, jitter), duration, gaps, damage, still periods, the magnetometer's delay behind the gyro."""
     from .info import log_info
 
     d = log_info(log, **_read_options(fmt, layout, profile, None, None, "header", None))
@@ -538,6 +538,12 @@ def info(
                + (f"; {rep['counts']}" if rep["counts"] else ""))
     spans = ", ".join(f"{s['t_start']:.1f}–{s['t_end']:.1f} s" for s in d["still_periods"]) or "none"
     typer.echo(f"  still     {spans}")
+    if d.get("mag_delay") is not None:
+        md = d["mag_delay"]
+        quarters = ", ".join(f"{q:.0f}" for q in md["quarters_ms"])
+        typer.echo(f"  timing    magnetometer {md['delay_ms']:.1f} ms behind the gyro"
+                   + (f" (quarters of the log {quarters} ms)" if not md["reason"] else
+                      f" (not corrected: {md['reason']})"))
     if "mcap" in d:
         m = d["mcap"]
         typer.echo(f"  mcap      {len(m.get('channels', []))} channels; "

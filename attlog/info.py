@@ -29,9 +29,13 @@ def stream_stats(t: np.ndarray, gap_factor: float = 5.0) -> dict[str, Any]:
 
 
 def log_info(path: str, **read_options: Any) -> dict[str, Any]:
-    """Format, streams with measured rates (median, jitter), duration, gaps, the read report and
-    the still periods of a log; MCAP files add their channels, CRC and index status."""
+    """Format, streams with measured rates (median, jitter), duration, gaps, the read report, the
+    still periods and the magnetometer's delay behind the gyro (as `attlog run` estimates it:
+    estimation.ekf.magnetometer_delay) of a log; MCAP files add their channels, CRC and index
+    status."""
     from .calibration.still_periods import detect_still_periods
+    from .estimation.config import EkfConfig
+    from .estimation.ekf import magnetometer_delay
     from .io.readers import read_log, sniff_format
 
     log: ImuLog = read_log(path, **read_options)
@@ -48,6 +52,10 @@ def log_info(path: str, **read_options: Any) -> dict[str, Any]:
     }
     stills = detect_still_periods(log.imu.t, log.imu.omega_b, log.imu.f_b)
     out["still_periods"] = [{"t_start": s.period.t_start, "t_end": s.period.t_end} for s in stills]
+    if log.mag is not None:
+        d = magnetometer_delay(log.imu, log.mag, EkfConfig())
+        out["mag_delay"] = {"delay_ms": 1000.0 * d.delay_s, "estimate_ms": 1000.0 * d.estimate_s,
+                            "quarters_ms": [1000.0 * q for q in d.quarters_s], "reason": d.reason}
     if path != "-":
         with open(path, "rb") as fh:
             head = fh.read(65536)

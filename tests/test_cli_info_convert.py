@@ -22,6 +22,8 @@ def test_info_and_convert_round_trip(tmp_path):
     assert abs(d["imu"]["rate_hz"] - 100.0) < 0.5 and abs(d["mag"]["rate_hz"] - 20.0) < 0.5
     assert d["read_report"]["skipped"]["lost frames"] > 0
     assert d["still_periods"] and d["still_periods"][0]["t_start"] < 5.0
+    assert d["mag_delay"]["delay_ms"] == 0.0 and abs(d["mag_delay"]["estimate_ms"]) <= 1.0  # on time
+    assert "timing    magnetometer 0.0 ms behind the gyro (not corrected:" in runner.invoke(app, ["info", str(dump)]).stdout
     original = read_log(str(dump))
     for suffix in (".mcap", ".parquet", ".csv.gz"):
         out = tmp_path / f"g{suffix}"
