@@ -195,6 +195,35 @@ class _TopValues(_CountTable):
         return top * (1 - 1e-6) if at_top > near else np.inf
 
 
+class _StreamClock:
+    """One stream's time stamps over the chunks: count, first and last time, the table of its steps."""
+
+    def __init__(self, cap: int) -> None:
+        self.n = 0
+        self.first = np.nan
+        self.last = np.nan
+        self.dt = _MedianTable(cap)
+
+    def add(self, t: np.ndarray) -> None:
+        if t.shape[0] == 0:
+            return
+        prev = t[:0] if self.n == 0 else np.array([self.last])
+        self.dt.add(np.diff(np.concatenate([prev, t])))
+        if self.n == 0:
+            self.first = float(t[0])
+        self.last = float(t[-1])
+        self.n += t.shape[0]
+
+    def bursty(self) -> bool:
+        """io.timebase.is_bursty's rule on the counted steps."""
+        from ..io.timebase import BURSTY_RATIO
+
+        if self.n < 10:
+            return False
+        mean = float(self.last - self.first) / (self.n - 1)
+        return mean > 0 and self.dt.median() < BURSTY_RATIO * mean
+
+
 class StatsAccumulator:
     """LogStats from a first pass over the log's chunks (add each chunk in order, then finish).
 
@@ -204,18 +233,12 @@ class StatsAccumulator:
     def __init__(self, max_update_hz: float = np.inf, cap: int = 1 << 20) -> None:
         self.max_update_hz = max_update_hz
         self.instants = 0
-        self.n = 0
-        self.t_first = np.nan
-        self.t_last = np.nan
+        self.imu = _StreamClock(cap)
         self.usable = 0
-        self.dt = _MedianTable(cap)
         self.top = [_TopValues(cap) for _ in range(3)]
-        self.n_mag = 0
+        self.mag = _StreamClock(cap)
         self.attached = 0
         self.rows = 0
-        self.mag_first = np.nan
-        self.mag_last = np.nan
-        self.mag_dt = _MedianTable(cap)
 
     def add(self, chunk: LogChunk) -> None:
         from .measurements import update_instants
@@ -224,12 +247,7 @@ class StatsAccumulator:
         t = imu.t
         self.instants += int(np.count_nonzero(update_instants(t, self.max_update_hz, chunk.next_t_imu)))
         if t.shape[0]:
-            prev = t[:0] if self.n == 0 else np.array([self.t_last])
-            self.dt.add(np.diff(np.concatenate([prev, t])))
-            if self.n == 0:
-                self.t_first = float(t[0])
-            self.t_last = float(t[-1])
-            self.n += t.shape[0]
+            self.imu.add(t)
             self.usable += int(np.count_nonzero(np.isfinite(imu.omega_b).all(axis=1) & np.isfinite(imu.f_b).all(axis=1)))
             with np.errstate(invalid="ignore"):
                 a = np.abs(imu.omega_b)
@@ -237,12 +255,7 @@ class StatsAccumulator:
                 self.top[k].add(a[:, k])
         if mag is not None and len(mag):
             tm = mag.t
-            prev = tm[:0] if self.n_mag == 0 else np.array([self.mag_last])
-            self.mag_dt.add(np.diff(np.concatenate([prev, tm])))
-            if self.n_mag == 0:
-                self.mag_first = float(tm[0])
-            self.mag_last = float(tm[-1])
-            self.n_mag += tm.shape[0]
+            self.mag.add(tm)
             k = np.searchsorted(t, tm, side="left")
             keep = k < t.shape[0]
             k = k[keep][update_instants(tm[keep], self.max_update_hz, chunk.next_t_mag)]
@@ -251,16 +264,8 @@ class StatsAccumulator:
                 self.rows += int(np.count_nonzero(np.diff(k))) + 1
 
     def finish(self) -> LogStats:
-        from ..io.timebase import BURSTY_RATIO
-
-        def bursty(n: int, first: float, last: float, table: _MedianTable) -> bool:
-            if n < 10:
-                return False
-            mean = float(last - first) / (n - 1)
-            return mean > 0 and table.median() < BURSTY_RATIO * mean
-
+        imu = self.imu
         sat = np.array([tv.level() for tv in self.top])
-        dt_median = self.dt.median() if self.n >= 2 else 1.0
-        return LogStats(self.n, self.t_first, self.t_last, dt_median, self.usable, sat, self.n_mag, self.attached,
-                        self.rows, self.instants, bursty(self.n, self.t_first, self.t_last, self.dt),
-                        bursty(self.n_mag, self.mag_first, self.mag_last, self.mag_dt))
+        dt_median = imu.dt.median() if imu.n >= 2 else 1.0
+        return LogStats(imu.n, imu.first, imu.last, dt_median, self.usable, sat, self.mag.n, self.attached,
+                        self.rows, self.instants, imu.bursty(), self.mag.bursty())
