@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..types import AttitudeTrack, ImuSamples, MagSamples
+from .quaternion import quat_conj, quat_rotate, rotvec_to_quat
 from .wahba import accel_mag_quaternion
 
 
@@ -36,14 +37,10 @@ def attach_to_imu(t_imu: np.ndarray, t_mag: np.ndarray) -> np.ndarray:
 
 def carry_field(m_b: np.ndarray, omega_b: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """m_b(t + τ) = exp(−[ω τ]×) m_b(t): a fixed world vector seen from a body turning at ω for τ
-    (ṁ_b = −ω × m_b), rows (n, 3); Rodrigues' formula. A row whose ω is not finite stays as it is."""
+    (ṁ_b = −ω × m_b; the body's step q_step = exp(ωτ/2), m ← q_step* m q_step), rows (n, 3). A
+    row whose ω is not finite stays as it is."""
     rv = np.where(np.isfinite(omega_b).all(axis=1, keepdims=True), omega_b * tau[:, None], 0.0)
-    th = np.linalg.norm(rv, axis=1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        k = np.where(th > 0, rv / th, 0.0)
-    kxm = np.cross(k, m_b)
-    return (m_b * np.cos(th) - kxm * np.sin(th)
-            + k * np.sum(k * m_b, axis=1, keepdims=True) * (1.0 - np.cos(th)))
+    return quat_rotate(quat_conj(rotvec_to_quat(rv)), m_b)
 
 
 def _unit_rows(v: np.ndarray) -> np.ndarray:
