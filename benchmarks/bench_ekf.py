@@ -37,11 +37,11 @@ def kernel_runner(imu, mag):
 
     cfg = EkfConfig()
     init = initialise(imu, mag, cfg)
-    k = kernel_inputs(imu, mag, cfg, init)
+    k, settings = kernel_inputs(imu, mag, cfg, init)
     out = KernelOutputs.allocate(len(imu))
 
     def run() -> None:
-        run_kernel(kernel_state(init.x0, init.P0), k.settings, imu.t, imu.omega_b, imu.f_b, k.meas_q, k.m_dir,
+        run_kernel(kernel_state(init.x0, init.P0), settings, imu.t, imu.omega_b, imu.f_b, k.meas_q, k.m_dir,
                    k.code, out)
 
     return run

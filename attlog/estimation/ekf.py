@@ -231,34 +231,16 @@ def chunk_inputs(chunk: LogChunk, config: EkfConfig, init: EkfInit, settings: Ke
     return ChunkInputs(meas, meas_q, m_dir, code)
 
 
-@dataclass(frozen=True)
-class KernelInputs:
-    """Everything the compiled loop needs besides the IMU arrays, state and outputs (whole log)."""
-
-    measurements: AccelMagMeasurements | None
-    meas_q: np.ndarray  # (n, 4) Wahba quaternion per IMU sample (NaN where none)
-    m_dir: np.ndarray  # (n, 3) body field direction
-    code: np.ndarray  # (n,) MC_* bits
-    settings: KernelSettings
-
-    @property
-    def params(self) -> np.ndarray:
-        return self.settings.params
-
-    @property
-    def update_rate_hz(self) -> float:
-        return self.settings.update_rate_hz
-
-
-def kernel_inputs(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig, init: EkfInit) -> KernelInputs:
+def kernel_inputs(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig,
+                  init: EkfInit) -> tuple[ChunkInputs, KernelSettings]:
     """The compiled loop's inputs for a whole log (one chunk), as run_ekf prepares them: the
     magnetometer delay removed, kernel_settings from its statistics and chunk_inputs with its
     rest mask."""
     mag, _ = remove_mag_delay(imu, mag, config)
     stats = LogStats.of(imu, mag, config.max_update_hz)
     settings = kernel_settings(config, init, stats)
-    c = chunk_inputs(LogChunk(imu, mag), config, init, settings, rest_mask(imu, init.x0[4:7], config.gravity_mps2))
-    return KernelInputs(c.measurements, c.meas_q, c.m_dir, c.code, settings)
+    return chunk_inputs(LogChunk(imu, mag), config, init, settings,
+                        rest_mask(imu, init.x0[4:7], config.gravity_mps2)), settings
 
 
 def initial_lowpass_state(x0: np.ndarray) -> np.ndarray:
