@@ -309,12 +309,19 @@ def run_kernel(state: KernelState, settings: KernelSettings, t: np.ndarray, omeg
                   out.x, out.sigma, out.flags, out.nis, out.rtilt, out.P, out.prop)
 
 
+def result_of_states(t: np.ndarray, x: np.ndarray, sigma: np.ndarray, flags: np.ndarray, x_final: np.ndarray,
+                     P_final: np.ndarray) -> EkfResult:
+    """The EkfResult of per-sample states x (n, 10, q unnormalised) and 1σ (n, 9): unit q with
+    w ≥ 0, the b and s columns, the σ split by block."""
+    q = x[:, :4] / np.linalg.norm(x[:, :4], axis=1, keepdims=True)
+    return EkfResult(t=t, q_nb=quat_positive(q), bias_b=x[:, 4:7], scale_b=x[:, 7:10],
+                     sigma_att=sigma[:, 0:3], sigma_bias=sigma[:, 3:6], sigma_scale=sigma[:, 6:9],
+                     flags=flags, x_final=x_final, P_final=P_final)
+
+
 def ekf_result(t: np.ndarray, out: KernelOutputs, state: KernelState) -> EkfResult:
-    """The EkfResult of kernel outputs (unit q with w ≥ 0); x_final, P_final from `state`."""
-    q = out.x[:, :4] / np.linalg.norm(out.x[:, :4], axis=1, keepdims=True)
-    return EkfResult(t=t, q_nb=quat_positive(q), bias_b=out.x[:, 4:7], scale_b=out.x[:, 7:10],
-                     sigma_att=out.sigma[:, 0:3], sigma_bias=out.sigma[:, 3:6], sigma_scale=out.sigma[:, 6:9],
-                     flags=out.flags, x_final=state.x.copy(), P_final=state.P.copy())
+    """The EkfResult of kernel outputs; x_final, P_final from `state`."""
+    return result_of_states(t, out.x, out.sigma, out.flags, state.x.copy(), state.P.copy())
 
 
 #: The magnetometer delay is estimated from the first this many IMU samples of a log (35 min at
@@ -390,6 +397,5 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     result = ekf_result(imu.t, out, stream.state)
     meas = concat_measurements(parts) if stream.settings.use_mag else None
     s = stream.settings
-    if not store_covariance:
-        return EkfRun(result, init, meas, out.nis, out.rtilt, s.update_rate_hz, s.params, delay)
-    return EkfRun(result, init, meas, out.nis, out.rtilt, s.update_rate_hz, s.params, delay, out.x, out.P, out.prop)
+    stored = (out.x, out.P, out.prop) if store_covariance else (None, None, None)
+    return EkfRun(result, init, meas, out.nis, out.rtilt, s.update_rate_hz, s.params, delay, *stored)

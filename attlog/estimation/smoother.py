@@ -13,9 +13,8 @@ import numpy as np
 from ..types import EkfResult, ImuSamples
 from ._rts_kernel import rts_loop
 from .config import EkfConfig
-from .ekf import EkfRun, KernelOutputs
+from .ekf import EkfRun, KernelOutputs, result_of_states
 from .ekf_model import N_STATE
-from .quaternion import quat_positive
 
 _IU = np.triu_indices(N_STATE)
 #: One forward row on disk: x⁺ (10), the upper triangle of P⁺ (55), [Δt, gap variance] (2), ω_m (3).
@@ -29,12 +28,8 @@ STORE_BYTES_PER_SAMPLE = 8 * (FORWARD_ROW + SMOOTHED_ROW)
 def smoothed_result(forward: EkfResult, x: np.ndarray, sigma: np.ndarray) -> EkfResult:
     """The smoothed EkfResult of the smoother's states x (n, 10) and 1σ (n, 9) on the forward
     rows' samples; flags and P_final as the forward rows', x_final the last row's state."""
-    q = x[:, :4] / np.linalg.norm(x[:, :4], axis=1, keepdims=True)
-    return EkfResult(
-        t=forward.t, q_nb=quat_positive(q), bias_b=x[:, 4:7], scale_b=x[:, 7:10],
-        sigma_att=sigma[:, 0:3], sigma_bias=sigma[:, 3:6], sigma_scale=sigma[:, 6:9],
-        flags=forward.flags, x_final=x[-1].copy() if len(x) else forward.x_final, P_final=forward.P_final,
-    )
+    return result_of_states(forward.t, x, sigma, forward.flags, x[-1].copy() if len(x) else forward.x_final,
+                            forward.P_final)
 
 
 def smooth(imu: ImuSamples, run: EkfRun, config: EkfConfig) -> EkfResult:
