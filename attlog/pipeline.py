@@ -90,8 +90,7 @@ class Estimate:
             am = None
             if meas is not None:
                 i, j = np.searchsorted(meas.imu_index, [a, b], side="left")
-                part = AccelMagMeasurements(meas.imu_index[i:j] - a, meas.t[i:j], meas.g_dir_b[i:j], meas.m_dir_b[i:j],
-                                            meas.q_nb[i:j], meas.valid[i:j], meas.gated[i:j], meas.mag_disturbed[i:j])
+                part = meas.rows(i, j, a)
                 if self.accel_mag is not None:
                     am = AttitudeTrack(self.accel_mag.t[i:j], self.accel_mag.q_nb[i:j], self.accel_mag.source)
             gyro = AttitudeTrack(self.gyro.t[a:b], self.gyro.q_nb[a:b], self.gyro.source)

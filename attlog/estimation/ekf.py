@@ -380,7 +380,7 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     and runs the compiled loop over that many samples at a time, everything carried across
     (estimation.stream.EkfStream, the pipeline's streaming path): the same result as one pass.
     """
-    from .stream import EkfStream, concat_measurements
+    from .stream import EkfStream
 
     config = config or EkfConfig()
     mag, delay = remove_mag_delay(imu, mag, config)
@@ -393,9 +393,10 @@ def run_ekf(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = 
     parts = []
     for chunk in log_chunks(imu, mag, chunk_size or n):
         step = stream.step(chunk, out.rows(chunk.offset, chunk.offset + len(chunk.imu)))
-        parts.append((chunk.offset, step.measurements))
+        if step.measurements is not None:
+            parts.append((chunk.offset, step.measurements))
     result = ekf_result(imu.t, out, stream.state)
-    meas = concat_measurements(parts) if stream.settings.use_mag else None
+    meas = AccelMagMeasurements.concat(parts) if stream.settings.use_mag else None
     s = stream.settings
     stored = (out.x, out.P, out.prop) if store_covariance else (None, None, None)
     return EkfRun(result, init, meas, out.nis, out.rtilt, s.update_rate_hz, s.params, delay, *stored)

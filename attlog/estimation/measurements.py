@@ -3,7 +3,7 @@ interval contains it, its directions, the Wahba quaternion, and the checks that 
 the accelerometer (gate, paper §3) and the magnetometer (field norm) can be trusted."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -27,6 +27,24 @@ class AccelMagMeasurements:
     valid: np.ndarray  # (m,) bool
     gated: np.ndarray  # (m,) bool
     mag_disturbed: np.ndarray  # (m,) bool
+
+    def rows(self, i: int, j: int, imu_offset: int = 0) -> "AccelMagMeasurements":
+        """Samples i..j−1, their imu_index less imu_offset (the piece of a log starting there)."""
+        parts = {f.name: getattr(self, f.name)[i:j] for f in fields(self)}
+        parts["imu_index"] = parts["imu_index"] - imu_offset
+        return AccelMagMeasurements(**parts)
+
+    @classmethod
+    def concat(cls, parts: list[tuple[int, "AccelMagMeasurements"]]) -> "AccelMagMeasurements":
+        """The measurements of consecutive chunks as one, each imu_index shifted by its chunk's offset."""
+        if len(parts) == 1 and parts[0][0] == 0:
+            return parts[0][1]
+        if not parts:
+            z, e = np.zeros((0, 3)), np.zeros(0, dtype=bool)
+            return cls(np.zeros(0, dtype=np.int64), np.zeros(0), z, z, np.zeros((0, 4)), e, e, e)
+        out = {f.name: np.concatenate([getattr(m, f.name) for _, m in parts]) for f in fields(cls)}
+        out["imu_index"] = np.concatenate([m.imu_index + off for off, m in parts])
+        return cls(**out)
 
 
 def attach_to_imu(t_imu: np.ndarray, t_mag: np.ndarray) -> np.ndarray:

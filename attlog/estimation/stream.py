@@ -85,20 +85,3 @@ class EkfStream:
         run_kernel(self.state, self.settings, imu.t, imu.omega_b, imu.f_b, inputs.meas_q, inputs.m_dir,
                    inputs.code, out)
         return EkfStep(ekf_result(imu.t, out, self.state), inputs.measurements, out)
-
-
-def concat_measurements(parts: list[tuple[int, AccelMagMeasurements | None]]) -> AccelMagMeasurements:
-    """The measurements of consecutive chunks as one (imu_index shifted by each chunk's offset)."""
-    got = [(off, m) for off, m in parts if m is not None]
-    if len(got) == 1 and got[0][0] == 0:
-        return got[0][1]
-    if not got:
-        z = np.zeros((0, 3))
-        e = np.zeros(0, dtype=bool)
-        return AccelMagMeasurements(np.zeros(0, dtype=np.int64), np.zeros(0), z, z, np.zeros((0, 4)), e, e, e)
-
-    def cat(name: str) -> np.ndarray:
-        return np.concatenate([getattr(m, name) for _, m in got])
-
-    return AccelMagMeasurements(np.concatenate([m.imu_index + off for off, m in got]), cat("t"), cat("g_dir_b"),
-                                cat("m_dir_b"), cat("q_nb"), cat("valid"), cat("gated"), cat("mag_disturbed"))
