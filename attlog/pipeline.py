@@ -42,6 +42,7 @@ from .types import (
 )
 
 if TYPE_CHECKING:
+    from .estimation.initialisation import EkfInit
     from .estimation.smoother import SmootherStore
     from .simulation.simulate import Truth
 
@@ -111,9 +112,10 @@ class EstimateStream:
     carrying its state across chunks. Initialisation reads the chunks up to the end of the
     still start-up period first. Iterating gives one EstimateChunk per chunk of the source.
     smoothed: a SmootherStore whose backward pass has run; its rows are attached as each chunk's
-    smoothed rows."""
+    smoothed rows. init: the initialisation already made for this source (a second pass)."""
 
-    def __init__(self, source: LogSource, config: EkfConfig, *, smoothed: SmootherStore | None = None) -> None:
+    def __init__(self, source: LogSource, config: EkfConfig, *, smoothed: SmootherStore | None = None,
+                 init: EkfInit | None = None) -> None:
         from .estimation.gyro_integration import GyroIntegrator
         from .estimation.initialisation import initialise_chunks
         from .estimation.stream import EkfStream
@@ -122,8 +124,8 @@ class EstimateStream:
         self.source = source
         self.config = config
         self.smoothed = smoothed
-        self.init = initialise_chunks(source.init_chunks, config, n_imu=stats.n_imu, dt_median=stats.dt_median,
-                                      n_mag=stats.n_mag)
+        self.init = init if init is not None else initialise_chunks(
+            source.init_chunks, config, n_imu=stats.n_imu, dt_median=stats.dt_median, n_mag=stats.n_mag)
         self.ekf = EkfStream(config, self.init, stats)
         x0 = self.init.x0
         self.gyro = GyroIntegrator(x0[:4], x0[4:7], x0[7:10], max_dt=config.max_dt_factor * stats.nominal_step)
@@ -168,7 +170,7 @@ def smoothed_stream(forward: EstimateStream,
         if progress is not None:
             progress("smoothing")
         store.backward(source.chunk_samples)
-        return EstimateStream(source, forward.config, smoothed=store), store
+        return EstimateStream(source, forward.config, smoothed=store, init=forward.init), store
     except BaseException:
         store.close()
         raise
