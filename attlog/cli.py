@@ -22,6 +22,11 @@ from typing import Annotated, Any, Callable, Optional
 import typer
 from typer.core import TyperGroup
 
+#: Click's usage and base errors, reached through typer's public ``BadParameter`` (newer typers
+#: vendor click, older ones depend on it: neither module path is public in both).
+UsageError = typer.BadParameter.__bases__[0]
+ClickException = UsageError.__bases__[0]
+
 #: Output tables `attlog run` writes, by name ending ('-' is CSV on stdout).
 RUN_OUTPUT_SUFFIXES = (".csv", ".csv.gz", ".parquet", ".mcap")
 CONVERT_OUTPUT_SUFFIXES = (".csv", ".csv.gz", ".parquet", ".mcap")
@@ -49,24 +54,19 @@ class AttlogGroup(TyperGroup):
 
     def main(self, args: Any = None, prog_name: Optional[str] = None, complete_var: Optional[str] = None,
              standalone_mode: bool = True, **extra: Any) -> Any:
-        from typer._click import exceptions as click_exc
-        from typer.exceptions import Abort
-
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        argv = list(sys.argv[1:] if args is None else args)
         try:
-            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
-        except click_exc.NoArgsIsHelpError as exc:  # bare `attlog`: the help text
-            exc.show()
-            sys.exit(exc.exit_code)
-        except click_exc.UsageError as exc:
+            rv = super().main(argv or ["--help"], prog_name, complete_var, standalone_mode=False, **extra)
+        except UsageError as exc:
             hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
             _err(f"attlog: error: {_one_line(Exception(exc.format_message()))}{hint}")
             sys.exit(exc.exit_code)
-        except click_exc.ClickException as exc:
+        except ClickException as exc:
             _err(f"attlog: error: {_one_line(Exception(exc.format_message()))}")
             sys.exit(exc.exit_code)
-        except Abort as exc:
+        except typer.Abort as exc:
             from .interrupt import exit_code, message
 
             cause = exc.__cause__ or exc.__context__ or KeyboardInterrupt()
@@ -105,14 +105,11 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        from typer._click.exceptions import ClickException
-        from typer.exceptions import Abort, Exit
-
         from .errors import AttlogError
 
         try:
             return fn(*args, **kwargs)
-        except (ClickException, Exit, Abort):
+        except (ClickException, typer.Exit, typer.Abort):
             raise
         except KeyboardInterrupt as exc:  # Ctrl-C (130) or SIGTERM (143): outputs are atomic, none is left half-written
             from .interrupt import exit_code, message
