@@ -5,7 +5,6 @@ import gzip
 import io
 import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -389,7 +388,9 @@ def test_load_mapping_toml(tmp_path: Path) -> None:
         load_mapping(tmp_path / "none.toml")
 
 
-def test_read_speed_200k_rows(tmp_path: Path) -> None:
+def test_reads_200k_rows_across_read_blocks(tmp_path: Path) -> None:
+    """A file of several of the reader's blocks (12 MB): every row, in order, with its values.
+    The read rate is a figure of benchmarks/bench_readers.py."""
     n = 200_000
     rng = np.random.default_rng(0)
     cols = {"t": np.arange(n) * 0.005}
@@ -397,12 +398,12 @@ def test_read_speed_200k_rows(tmp_path: Path) -> None:
         cols[name] = np.round(rng.normal(size=n), 6)
     path = tmp_path / "big.csv"
     pacsv.write_csv(pa.table(cols), path, pacsv.WriteOptions(quoting_header="none"))
-    read_csv_log(path)  # warm-up (thread pool, imports)
-    t0 = time.perf_counter()
+    assert path.stat().st_size > 2 * (1 << 22)
     log = read_csv_log(path)
-    elapsed = time.perf_counter() - t0
     assert len(log.imu) == n
-    assert elapsed < 0.6, f"read took {elapsed:.2f} s"
+    np.testing.assert_array_equal(log.imu.t, cols["t"])
+    np.testing.assert_array_equal(log.imu.omega_b, np.column_stack([cols[k] for k in ("gx", "gy", "gz")]))
+    np.testing.assert_array_equal(log.imu.f_b, np.column_stack([cols[k] for k in ("ax", "ay", "az")]))
 
 
 # ---------------------------------------------------------------------------------------------

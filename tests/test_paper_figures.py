@@ -11,7 +11,6 @@ ramps, none outside the two segments.
 from __future__ import annotations
 
 import struct
-import time
 
 import numpy as np
 import pytest
@@ -231,10 +230,7 @@ def _png_size(path) -> tuple[int, int]:
 
 
 def test_make_paper_figures_writes_four_pngs(tmp_path):
-    t0 = time.perf_counter()
-    paths = make_paper_figures(tmp_path / "figs")
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 20.0
+    paths = make_paper_figures(tmp_path / "figs")  # its render time: benchmarks/bench_paper.py
     assert [p.name for p in paths] == [f"{n}.png" for n in FIGURE_NAMES]
     for p in paths:
         assert p.parent == tmp_path / "figs"

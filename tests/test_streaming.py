@@ -304,28 +304,36 @@ def test_the_magnetometer_delay_is_removed_in_chunks_as_in_one_pass(late_dump, t
 
 def test_an_interrupted_background_writer_does_not_hang():
     """Ctrl-C while the writer thread is stuck (stdout piped into a reader that stopped reading):
-    the run still exits."""
+    abort returns while the write is still stuck, the rows waiting behind it are dropped, and
+    the thread ends once the stuck write does."""
     import threading
-    import time
 
     from attlog.io.csv_log import TableWriter, _Background
 
-    gate = threading.Event()
+    entered, gate = threading.Event(), threading.Event()
+    written = []
 
     class Stuck(TableWriter):
         def write(self, columns):
-            gate.wait(20)
+            written.append(columns)
+            entered.set()
+            gate.wait(120)  # released below; the bound only keeps a broken run from hanging
 
     bg = _Background(Stuck(), depth=1)
-    bg.write({})
-    time.sleep(0.1)
-    bg.write({})  # waits in the queue behind the stuck write
-    t = time.perf_counter()
-    bg.abort()
-    assert time.perf_counter() - t < 3.0 and bg.aborted
-    gate.set()
-    bg.thread.join(5)
+    try:
+        bg.write({"n": 1})
+        assert entered.wait(60)  # the thread is inside the stuck write
+        bg.write({"n": 2})  # waits in the queue behind it
+        aborter = threading.Thread(target=bg.abort, daemon=True)
+        aborter.start()
+        aborter.join(60)  # a guard against a hang, not a time bound: the outcome is asserted
+        assert not aborter.is_alive(), "abort waited for the stuck write"
+        assert bg.aborted and bg.thread.is_alive() and not gate.is_set()
+    finally:
+        gate.set()
+    bg.thread.join(60)
     assert not bg.thread.is_alive()
+    assert written == [{"n": 1}]  # the waiting rows were dropped, never written
 
 
 def test_a_smoothed_run_in_chunks_writes_the_bytes_of_the_smoother_in_memory(dump, tmp_path):

@@ -1,11 +1,10 @@
 """Text serial dumps and the layout TOML: round trips, damaged lines counted exactly, units by
-hand, layout validation, content sniffing, speed."""
+hand, layout validation, content sniffing, a long capture."""
 from __future__ import annotations
 
 import io
 import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -351,12 +350,15 @@ def test_sniffing(tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------------
-# Speed
+# Size
 # ------------------------------------------------------------------------------------------
 
 
-def test_one_hour_at_100_hz_parses_well_under_two_seconds(tmp_path: Path) -> None:
-    n = 360_000
+def test_a_long_capture_reads_back_every_sample(tmp_path: Path) -> None:
+    """Ten minutes at 100 Hz (60 000 lines, 100 junk lines among them) read back sample for
+    sample, every junk line counted. The parse rate of an hour's capture is a figure of
+    benchmarks/bench_readers.py."""
+    n = 60_000
     rng = np.random.default_rng(1)
     t = np.arange(n) * 0.01
     mt = t[::5]
@@ -364,10 +366,9 @@ def test_one_hour_at_100_hz_parses_well_under_two_seconds(tmp_path: Path) -> Non
         ImuSamples(t, np.round(rng.normal(0, 0.3, (n, 3)), 5), np.round(rng.normal(0, 3, (n, 3)), 4)),
         MagSamples(mt, np.round(rng.normal(0, 30, (mt.size, 3)), 2)),
     )
-    write_text_dump(tmp_path / "hour.txt", log, noise_lines=100)
-    read_text_dump(tmp_path / "hour.txt")  # warm up pyarrow
-    start = time.perf_counter()
-    back = read_text_dump(tmp_path / "hour.txt")
-    elapsed = time.perf_counter() - start
+    stats = write_text_dump(tmp_path / "long.txt", log, noise_lines=100)
+    back = read_text_dump(tmp_path / "long.txt")
     assert len(back.imu) == n and len(back.mag) == mt.size
-    assert elapsed < 2.0, f"{elapsed:.2f} s for {n} lines"
+    _same(back, log)
+    assert back.report.skipped == {k: v for k, v in stats.items() if k in REASONS}
+    assert back.report.rows == stats["data lines"] + 103  # the banner's three lines and the junk
