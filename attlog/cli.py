@@ -154,12 +154,6 @@ def _read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[
             "imu_topic": imu_topic, "mag_topic": mag_topic, "time": time_source, "frame": frame}
 
 
-def _load_config(path: Optional[Path], base: Any = None) -> Any:
-    from .config_file import load_config
-
-    return load_config(path, base)
-
-
 # ------------------------------------------------------------------------------------------
 # Checks done before any work, so that a bad path fails in a second, not after the EKF
 # ------------------------------------------------------------------------------------------
@@ -312,26 +306,21 @@ def run(
 
     # settings and paths (exit 1) ----------------------------------------------------------
     calib = None
-    base = None
     if calibration is not None:
         from .calibration.calfile import load_calibration
-        from .config_file import config_from_mapping
 
         calib = load_calibration(calibration)
-        base = config_from_mapping(calib.filter_settings, str(calibration))
     if preset is not None:
-        from .estimation.presets import PRESETS, preset_config
+        from .estimation.presets import PRESETS
 
         if preset not in PRESETS:
             raise typer.BadParameter(f"{preset!r} is not one of {', '.join(PRESETS)}", param_hint="'--preset'")
-        base = preset_config(preset, base)
     if world not in ("ned", "enu"):
         raise typer.BadParameter(f"{world!r} is not ned or enu", param_hint="'--world'")
-    cfg = _load_config(config, base)
-    overrides = {k: v for k, v in (("declination_deg", declination), ("inclination_deg", inclination),
-                                    ("init", init)) if v is not None}
-    if overrides:
-        cfg = cfg.updated(**overrides)
+    from .api import layered_config
+
+    cfg = layered_config(config, calibration=calib, preset=preset, declination_deg=declination,
+                         inclination_deg=inclination, init=init)
     read_options = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame)
     if batch:
         _run_batch(paths, out, jobs=jobs, out_format=out_format, strict=strict, quiet=quiet, as_json=as_json,
@@ -361,7 +350,7 @@ def run(
                                include_raw=include_raw, world=world, tune=tune, columns=columns_sel,
                                progress=bar.stage)
 
-    warning = _read_warning(summary)
+    warning = summary.read_warning()
     if warning:
         _err(warning)
     for w in summary.warnings:
@@ -448,54 +437,8 @@ def _json_safe(obj: Any) -> Any:
     return obj
 
 
-def _read_warning(s: Any) -> Optional[str]:
-    """One warning line about what the reader dropped or flagged, with counts, or None."""
-    skipped = {k: v for k, v in dict(s.read_skipped).items() if v}
-    if not skipped:
-        return None
-    truncated = skipped.pop("truncated file", 0)
-    nonfinite = skipped.pop("non-finite values", 0)
-    parts = []
-    if truncated:
-        parts.append("the file is truncated (compressed stream ends early; the rest of the log is lost)")
-    if skipped:
-        reasons = ", ".join(f"{k}: {v}" for k, v in skipped.items())
-        parts.append(f"damaged or skipped input ({reasons}; {s.input_rows} records read)")
-    if nonfinite:
-        parts.append(f"{nonfinite} samples with NaN/inf values kept but not used by the filter")
-    return (f"attlog: warning: {s.input}: " + "; ".join(parts)
-            + f"; used {s.samples} IMU samples over {s.duration_s:.1f} s")
-
-
-def _fmt3(v: list[float], sd: list[float], digits: int) -> str:
-    return "  ".join(f"{a:+.{digits}f}±{s:.{digits}f}" for a, s in zip(v, sd))
-
-
 def _print_summary(s: Any, to_stderr: bool) -> None:
-    lines = [
-        f"{s.input}: {s.samples} IMU samples over {s.duration_s:.1f} s ({s.imu_rate_hz:.1f} Hz), "
-        f"{s.mag_samples} magnetometer samples ({s.mag_rate_hz:.1f} Hz); filter updates at {s.update_rate_hz:.1f} Hz",
-        f"  still start-up {s.still_start_s:.1f} s; init {s.init}"
-        + (f", inclination {s.inclination_deg:.1f}°" if s.inclination_deg is not None else ""),
-        f"  magnetometer updates used {s.mag_used_pct:.1f} % (tilt {s.tilt_used_pct:.1f} %, heading "
-        f"{s.heading_used_pct:.1f} %); accelerometer gated {s.gated_pct:.1f} %, tilt rejected "
-        f"{s.tilt_rejected_pct:.1f} %, heading rejected {s.heading_rejected_pct:.1f} %, field disturbed "
-        f"{s.mag_disturbed_pct:.1f} %, invalid {s.invalid_accel_mag}",
-        f"  skipped samples {s.skipped_samples}, bad time steps {s.bad_time_steps}"
-        + ("; RTS-smoothed" if s.smoothed else ""),
-        f"  magnetometer delay behind the gyro {s.mag_delay_ms:.1f} ms removed"
-        + (f" (none: {s.mag_delay_note})" if s.mag_delay_note else ""),
-        f"  final gyro bias (°/s)   x y z: {_fmt3(s.bias_dps, s.bias_sigma_dps, 3)}",
-        f"  final gyro scale factor x y z: {_fmt3(s.scale, s.scale_sigma, 4)}",
-        "  wrote " + ", ".join(s.outputs),
-    ]
-    if s.tuning:
-        def fmt(v: Any) -> str:
-            return "[" + ", ".join(f"{x:.3g}" for x in v) + "]" if isinstance(v, list) else f"{v:.3g}"
-
-        vals = ", ".join(f"{k} = {fmt(p['tuned'])}" for k, p in s.tuning.get("params", {}).items())
-        lines.insert(-1, f"  tuned from the log: {vals}")
-    for line in lines:
+    for line in s.lines():
         typer.echo(line, err=to_stderr)
 
 

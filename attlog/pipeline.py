@@ -9,6 +9,7 @@ as one or a few chunks (Estimate.pieces).
 """
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -42,6 +43,9 @@ from .types import (
 )
 
 if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.figure import Figure
+
     from .estimation.initialisation import EkfInit
     from .estimation.smoother import SmootherStore
     from .simulation.simulate import Truth
@@ -74,11 +78,62 @@ class Estimate:
     gyro: AttitudeTrack
     accel_mag: AttitudeTrack | None
     smoothed: EkfResult | None = None
+    name: str = ""  # how the input is called in the summary and the outputs' metadata
 
     @property
     def result(self) -> EkfResult:
         """The estimate written out: the smoothed one when there is one, else the forward EKF's."""
         return self.smoothed if self.smoothed is not None else self.ekf.result
+
+    @functools.cached_property
+    def summary(self) -> RunSummary:
+        """What the run did (RunSummary); its str is what `attlog run` prints."""
+        return summarize(self, self.name)
+
+    def to_dataframe(self, *, world: str = "ned", columns: str | Sequence[str] | None = None) -> pd.DataFrame:
+        """The output table as a pandas DataFrame, one row per IMU sample: the columns, names and
+        units of the CSV that `attlog run` writes (attlog.schema.COLUMNS; angles in degrees, rates
+        in °/s). attrs["units"] maps each column to its unit, attrs["metadata"] holds the lines
+        the CSV carries (frames, quaternion convention, provenance). world "enu" as --world."""
+        import pandas as pd
+
+        from .schema import COLUMNS, result_columns
+
+        chosen = check_columns(columns, None)
+        _check_world(world, self.ekf.init.mode)
+        meas = self.ekf.measurements
+        cols = result_columns(self.result, self.gyro, self.accel_mag, meas.imu_index if meas is not None else None,
+                              world)
+        if chosen is not None:
+            cols = {name: cols[name] for name in chosen}
+        df = pd.DataFrame(cols, copy=False)
+        units = dict((name, unit) for name, unit, _ in COLUMNS)
+        df.attrs["units"] = {name: units[name] for name in df.columns}
+        df.attrs["metadata"] = output_metadata(self, self.name, world)
+        return df
+
+    def figures(self, *, truth: Truth | None = None) -> tuple[Figure, Figure]:
+        """The Fig. 5-style attitude comparison and the Fig. 6-style gyro calibration figures as
+        matplotlib Figures, as `attlog run --plots` draws them (truth drawn when given)."""
+        stem = output_stem(self.name) if self.name else "attlog"
+        return figure_sink(self).figures(stem, reference=self.drawn_reference, truth=truth)
+
+    def write(self, output: str | Path, *, plots: str | Path | None = None, plot_format: str = "png",
+              world: str = "ned", columns: str | Sequence[str] | None = None,
+              include_raw: bool = False) -> list[str]:
+        """Write the output table as `attlog run` does (.csv, .csv.gz, .parquet, .mcap, or '-' for
+        CSV on stdout; atomically, never over the input) and, with plots, the two figures into that
+        directory; returns the paths written."""
+        paths = [write_outputs(self, output, self.name, include_raw=include_raw, world=world,
+                               columns=check_columns(columns, output))]
+        if plots is not None:
+            paths += write_plots(self, plots, output_stem(output), plot_format)
+        return paths
+
+    @property
+    def drawn_reference(self) -> AttitudeTrack | None:
+        """The log's reference attitude when the figures can draw it (an absolute attitude, init ned)."""
+        return self.log.reference if self.ekf.init.mode == "ned" else None
 
     def pieces(self, size: int | None = None) -> Iterator[EstimateChunk]:
         """The estimate as EstimateChunks of `size` IMU samples (default: one), views of its arrays."""
@@ -219,10 +274,68 @@ class RunSummary:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    def read_warning(self) -> str | None:
+        """One warning line about what the reader dropped or flagged, with counts, or None."""
+        skipped = {k: v for k, v in self.read_skipped.items() if v}
+        if not skipped:
+            return None
+        truncated = skipped.pop("truncated file", 0)
+        nonfinite = skipped.pop("non-finite values", 0)
+        parts = []
+        if truncated:
+            parts.append("the file is truncated (compressed stream ends early; the rest of the log is lost)")
+        if skipped:
+            reasons = ", ".join(f"{k}: {v}" for k, v in skipped.items())
+            parts.append(f"damaged or skipped input ({reasons}; {self.input_rows} records read)")
+        if nonfinite:
+            parts.append(f"{nonfinite} samples with NaN/inf values kept but not used by the filter")
+        return (f"attlog: warning: {self.input}: " + "; ".join(parts)
+                + f"; used {self.samples} IMU samples over {self.duration_s:.1f} s")
 
-def estimate(log: ImuLog, config: EkfConfig | None = None, *, smooth: bool = False) -> Estimate:
+    def lines(self) -> list[str]:
+        """The summary as `attlog run` prints it, line by line."""
+        lines = [
+            f"{self.input or '<arrays>'}: {self.samples} IMU samples over {self.duration_s:.1f} s "
+            f"({self.imu_rate_hz:.1f} Hz), {self.mag_samples} magnetometer samples ({self.mag_rate_hz:.1f} Hz); "
+            f"filter updates at {self.update_rate_hz:.1f} Hz",
+            f"  still start-up {self.still_start_s:.1f} s; init {self.init}"
+            + (f", inclination {self.inclination_deg:.1f}°" if self.inclination_deg is not None else ""),
+            f"  magnetometer updates used {self.mag_used_pct:.1f} % (tilt {self.tilt_used_pct:.1f} %, heading "
+            f"{self.heading_used_pct:.1f} %); accelerometer gated {self.gated_pct:.1f} %, tilt rejected "
+            f"{self.tilt_rejected_pct:.1f} %, heading rejected {self.heading_rejected_pct:.1f} %, field disturbed "
+            f"{self.mag_disturbed_pct:.1f} %, invalid {self.invalid_accel_mag}",
+            f"  skipped samples {self.skipped_samples}, bad time steps {self.bad_time_steps}"
+            + ("; RTS-smoothed" if self.smoothed else ""),
+            f"  magnetometer delay behind the gyro {self.mag_delay_ms:.1f} ms removed"
+            + (f" (none: {self.mag_delay_note})" if self.mag_delay_note else ""),
+            f"  final gyro bias (°/s)   x y z: {_pm(self.bias_dps, self.bias_sigma_dps, 3)}",
+            f"  final gyro scale factor x y z: {_pm(self.scale, self.scale_sigma, 4)}",
+        ]
+        if self.tuning:
+            vals = ", ".join(f"{k} = {_short(p['tuned'])}" for k, p in self.tuning.get("params", {}).items())
+            lines.append(f"  tuned from the log: {vals}")
+        if self.outputs:
+            lines.append("  wrote " + ", ".join(self.outputs))
+        return lines
+
+    def __str__(self) -> str:
+        return "\n".join(self.lines())
+
+
+def _pm(values: Sequence[float], sigmas: Sequence[float], digits: int) -> str:
+    """'+1.040±0.015  +0.819±0.017 ...' for the summary's final estimates."""
+    return "  ".join(f"{a:+.{digits}f}±{s:.{digits}f}" for a, s in zip(values, sigmas))
+
+
+def _short(v: Any) -> str:
+    """A tuned setting in 3 significant digits (a list as [a, b, c])."""
+    return "[" + ", ".join(f"{x:.3g}" for x in v) + "]" if isinstance(v, list) else f"{v:.3g}"
+
+
+def estimate(log: ImuLog, config: EkfConfig | None = None, *, smooth: bool = False, name: str = "") -> Estimate:
     """Run the EKF (and, with smooth, the RTS smoother after it) and the two single-source
-    attitudes (gyro-only from the EKF's initial state, accel+mag alone) on a log."""
+    attitudes (gyro-only from the EKF's initial state, accel+mag alone) on a log held in
+    memory; name is how the summary and the outputs' metadata call the input."""
     config = config or EkfConfig()
     ekf = run_ekf(log.imu, log.mag, config, store_covariance=smooth)
     x0 = ekf.init.x0
@@ -235,7 +348,7 @@ def estimate(log: ImuLog, config: EkfConfig | None = None, *, smooth: bool = Fal
 
         smoothed = rts(log.imu, ekf, config)
         ekf = replace(ekf, x_post=None, P_post=None, prop=None)  # release the stored covariances
-    return Estimate(log, config, ekf, gyro, am, smoothed)
+    return Estimate(log, config, ekf, gyro, am, smoothed, name)
 
 
 class SummaryCounts:
@@ -495,7 +608,17 @@ class FigureSink:
     def draw(self, plots_dir: str | Path, stem: str, fmt: str = "png", *, reference: AttitudeTrack | None = None,
              truth: Truth | None = None) -> list[str]:
         """Save both figures (plot_paths); reference and truth tracks are drawn whole."""
-        from .report import figure_attitude, figure_gyro_calibration, save_figure
+        from .report import save_figure
+
+        paths = []
+        for fig, path in zip(self.figures(stem, reference=reference, truth=truth), plot_paths(plots_dir, stem, fmt)):
+            paths.append(str(save_figure(fig, path)))
+        return paths
+
+    def figures(self, stem: str, *, reference: AttitudeTrack | None = None,
+                truth: Truth | None = None) -> tuple[Figure, Figure]:
+        """The Fig. 5-style attitude and Fig. 6-style gyro calibration figures (matplotlib)."""
+        from .report import figure_attitude, figure_gyro_calibration
         from .report.streaming import CalibrationBands, DecimatedTrack
 
         tracks: list[Any] = [DecimatedTrack("gyro", self.lines["gyro"].lines())]
@@ -508,29 +631,30 @@ class FigureSink:
             tracks.append(reference)
         if truth is not None:
             tracks.append(AttitudeTrack(truth.t, truth.q_nb, "truth"))
-        path5, path6 = plot_paths(plots_dir, stem, fmt)
         fig5 = figure_attitude(tracks, title=f"{stem}: attitude by source (paper Fig. 5)",
                                gated_spans=self.gated.finish(), max_points=self.max_points)
-        paths = [str(save_figure(fig5, path5))]
         kw = {}
         if truth is not None:
             kw = dict(truth_t=truth.t, truth_bias_b=truth.bias_b, truth_scale_b=truth.scale_b)
         bands = CalibrationBands({k: e.envelope() for k, e in self.bands.items()}, self.t0 or 0.0, self.t1)
         fig6 = figure_gyro_calibration(bands, title=f"{stem}: gyro bias and scale factor (paper Fig. 6)",
                                        max_points=self.max_points, **kw)
-        paths.append(str(save_figure(fig6, path6)))
-        return paths
+        return fig5, fig6
+
+
+def figure_sink(est: Estimate) -> FigureSink:
+    """The figures' data of an estimate in memory (FigureSink), added piece by piece."""
+    n_am = len(est.accel_mag) if est.accel_mag is not None else 0
+    figs = FigureSink(len(est.ekf.result), n_am, est.smoothed is not None)
+    for piece in est.pieces(WRITE_ROWS):
+        figs.add(piece)
+    return figs
 
 
 def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png",
                 truth: Truth | None = None) -> list[str]:
     """Fig. 5-style attitude comparison and Fig. 6-style gyro calibration figures (truth drawn when given)."""
-    n_am = len(est.accel_mag) if est.accel_mag is not None else 0
-    figs = FigureSink(len(est.ekf.result), n_am, est.smoothed is not None)
-    for piece in est.pieces(WRITE_ROWS):
-        figs.add(piece)
-    reference = est.log.reference if est.log.reference is not None and est.ekf.init.mode == "ned" else None
-    return figs.draw(plots_dir, stem, fmt, reference=reference, truth=truth)
+    return figure_sink(est).draw(plots_dir, stem, fmt, reference=est.drawn_reference, truth=truth)
 
 
 def plot_paths(plots_dir: str | Path, stem: str, fmt: str = "png") -> tuple[Path, Path]:
@@ -653,7 +777,7 @@ def _run_whole(log: ImuLog, out: str, plots_dir: str | None, config: EkfConfig, 
         except ValueError as exc:  # nothing to tune against (no magnetometer updates)
             tune_skipped = f"--tune skipped: {exc}"
     stage("filtering")
-    est = estimate(log, config, smooth=smooth)
+    est = estimate(log, config, smooth=smooth, name=label)
     summary = summarize(est, label)
     summary.tuning = tuning
     if tune_skipped:
