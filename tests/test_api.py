@@ -142,3 +142,25 @@ def test_settings_layer_over_the_config():
 def test_bad_api_input_is_one_clear_error(call, error, text):
     with pytest.raises(error, match=text):
         call()
+
+
+def test_readme_python_example_runs(tmp_path, sample_frame, monkeypatch):
+    """The README's Python block, run as written from a copy of the project's sample logs."""
+    import re
+    import shutil
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"### From Python.*?```python\n(.*?)```", readme, re.S).group(1)
+    shutil.copytree(SAMPLES, tmp_path / "sample_logs")
+    shutil.copy(Path(__file__).resolve().parents[1] / "docs" / "config-example.toml", tmp_path / "my_filter.toml")
+    monkeypatch.chdir(tmp_path)
+    imu, mag = sample_frame.dropna(subset=["gx"]), sample_frame.dropna(subset=["mx"])
+    names = dict(t=imu.t.to_numpy(), gyro=np.degrees(imu[["gx", "gy", "gz"]].to_numpy()),
+                 accel=imu[["ax", "ay", "az"]].to_numpy() / 9.80665, mag=mag[["mx", "my", "mz"]].to_numpy(),
+                 mag_t=mag.t.to_numpy(), print=lambda *a: None)
+    exec(compile(block, "README.md", "exec"), names)
+    assert list(names["df"].columns) == list(COLUMN_NAMES)
+    assert (tmp_path / "out" / "flight.parquet").stat().st_size > 0
+    assert (tmp_path / "out" / "flight_attitude.png").stat().st_size > 0
+    est = names["est"]
+    assert est.config.measurement_model == "decoupled" and len(est.result) == 12001
