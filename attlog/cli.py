@@ -645,9 +645,10 @@ def compare(
     mask: Annotated[Optional[str], typer.Option("--mask", help="Score only these spans of EST time: START:END[,START:END...] (s).")] = None,
     plots: Annotated[Optional[Path], typer.Option("--plots", help="Directory for a plot of the errors over time.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+    no_declination_correction: Annotated[bool, typer.Option("--no-declination-correction", help="Score EST as it is even when it was made with another declination than REF's world records (default: turned into REF's world, and said so).")] = False,
 ) -> None:
     """Time-align two attitude logs and report total / heading / inclination error (BROAD's metric)."""
-    from .compare import compare_tracks, load_attitude
+    from .compare import compare_tracks, declination_correction, declination_note, load_attitude_declination, turn_world
 
     for name, w in (("'--world-est'", world_est), ("'--world-ref'", world_ref)):
         if w is not None and w not in ("ned", "enu"):
@@ -655,8 +656,12 @@ def compare(
     if not (max_offset >= 0 and math.isfinite(max_offset)):
         raise typer.BadParameter("must be a finite number >= 0", param_hint="'--max-offset'")
     spans = _parse_spans(mask) if mask else None
-    e = load_attitude(est, world_est)
-    r = load_attitude(ref, world_ref)
+    e, d_est = load_attitude_declination(est, world_est)
+    r, d_ref = load_attitude_declination(ref, world_ref)
+    turn = 0.0 if no_declination_correction else declination_correction(d_est, d_ref)
+    if turn:
+        e = turn_world(e, turn)
+    note = declination_note(d_est, d_ref, corrected=not no_declination_correction)
     rows = None
     if spans:
         import numpy as np
@@ -665,7 +670,8 @@ def compare(
         for lo, hi in spans:
             rows |= (e.t >= lo) & (e.t <= hi)
     c = compare_tracks(e, r, align_heading=align_heading, max_time_offset_s=max_offset, mask=rows)
-    out = {"est": est, "ref": ref, **c.to_dict()}
+    out = {"est": est, "ref": ref, **c.to_dict(), "declination_est_deg": d_est, "declination_ref_deg": d_ref,
+           "declination_correction_deg": turn}
     if plots is not None:
         from .report import figure_errors, save_figure
         import numpy as np
@@ -680,6 +686,8 @@ def compare(
         return
     typer.echo(f"{est} against {ref}: {out['rows_scored']} rows scored, time offset {c.time_offset_s:+.3f} s"
                + (f", heading offset {c.heading_offset_deg:+.2f}°" if align_heading else ""))
+    if note:
+        typer.echo(f"  {note}")
     for k in ("total", "heading", "inclination"):
         st = c.stats[k]
         typer.echo(f"  {k:<12} RMSE {st.rmse:7.3f}°   median {st.median:7.3f}°   max {st.max:7.3f}°")

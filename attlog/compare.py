@@ -2,6 +2,11 @@
 
 Both tracks are brought into NED; the error quaternion q_err = q_est ⊗ q_ref* (world frame) is
 split into total 2·acos|w|, heading 2·atan|z/w| and inclination 2·acos√(w² + z²) (attlog.metrics).
+
+World frames: a north is only north for a declination. Truth files record their world's
+(attlog.world), attlog outputs the one the filter used; when both tracks record one and they
+differ, the estimate is turned about the vertical by the difference before scoring
+(declination_correction; docs/output.md, "attlog compare").
 """
 from __future__ import annotations
 
@@ -65,7 +70,14 @@ def to_ned(track: AttitudeTrack) -> AttitudeTrack:
 def load_attitude(path: str, world: str | None = None) -> AttitudeTrack:
     """An attitude track from an attlog output table (q_w..q_z, world from its metadata), a
     simulator truth file, or a sensor log with qw..qz reference columns. `world` overrides."""
+    return load_attitude_declination(path, world)[0]
+
+
+def load_attitude_declination(path: str, world: str | None = None) -> tuple[AttitudeTrack, float | None]:
+    """load_attitude's track and the declination (°) its north refers to, None when the file
+    does not record one (attlog.world.table_declination; a sensor log's world metadata)."""
     from .io.csv_log import read_attitude_table, read_csv_log
+    from .world import table_declination, world_of
 
     cols, meta = read_attitude_table(path)
     if all(c in cols for c in ("t", "q_w", "q_x", "q_y", "q_z")):
@@ -78,12 +90,44 @@ def load_attitude(path: str, world: str | None = None) -> AttitudeTrack:
             world = wf
         t = np.asarray(cols["t"], dtype=float)
         ok = np.all(np.isfinite(q), axis=1) & np.isfinite(t)
-        return AttitudeTrack(t[ok], quat_normalize(q[ok]), "estimate", world)
+        try:
+            declination = table_declination(meta)
+        except ValueError as exc:
+            raise LogFormatError(f"{path}: {exc}") from None
+        return AttitudeTrack(t[ok], quat_normalize(q[ok]), "estimate", world), declination
     log = read_csv_log(path)
     if log.reference is None:
         raise LogFormatError(f"{path}: no attitude columns (q_w..q_z or qw..qz) found")
     ref = log.reference
-    return AttitudeTrack(ref.t, ref.q_nb, "reference", world or ref.world)
+    w = world_of(log.meta)
+    return AttitudeTrack(ref.t, ref.q_nb, "reference", world or ref.world), (w.declination_deg if w else None)
+
+
+def declination_correction(est_deg: float | None, ref_deg: float | None) -> float:
+    """The turn (°, about NED down) that brings an estimate made with declination est_deg into
+    the world of a reference with declination ref_deg: ref − est wrapped to (−180, 180]; 0 when
+    either is unknown."""
+    if est_deg is None or ref_deg is None:
+        return 0.0
+    d = (float(ref_deg) - float(est_deg)) % 360.0
+    return d - 360.0 if d > 180.0 else d
+
+
+def turn_world(track: AttitudeTrack, yaw_deg: float) -> AttitudeTrack:
+    """The track in a world frame turned by yaw_deg about its down axis (yaw + yaw_deg)."""
+    ned = to_ned(track)
+    return AttitudeTrack(ned.t, quat_multiply(yaw_quaternion(np.radians(yaw_deg)), ned.q_nb), ned.source, "ned")
+
+
+def declination_note(est_deg: float | None, ref_deg: float | None, corrected: bool) -> str | None:
+    """One line on how the two declinations were reconciled, or None when they agree or one is unknown."""
+    turn = declination_correction(est_deg, ref_deg)
+    if abs(turn) < 1e-9:
+        return None
+    what = (f"EST turned by {turn:+.2f}° about the vertical into REF's world before scoring "
+            "(--no-declination-correction scores it as it is)" if corrected else
+            f"scored as it is: the heading error includes the {turn:+.2f}° between the two")
+    return f"world: EST was made with declination {est_deg:+.2f}°, REF's world has {ref_deg:+.2f}°; {what}"
 
 
 def yaw_quaternion(angle_rad: float) -> np.ndarray:

@@ -41,6 +41,7 @@ from .types import (
     LogMeta,
     ReadReport,
 )
+from .world import declination_text, resolve_declination
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -270,6 +271,8 @@ class RunSummary:
     outputs: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
+    declination_deg: float | None = None  # the filter's (world.resolve_declination)
+    declination_source: str = ""  # "given", "log" (the log's metadata) or "default" (0)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -299,7 +302,8 @@ class RunSummary:
             f"({self.imu_rate_hz:.1f} Hz), {self.mag_samples} magnetometer samples ({self.mag_rate_hz:.1f} Hz); "
             f"filter updates at {self.update_rate_hz:.1f} Hz",
             f"  still start-up {self.still_start_s:.1f} s; init {self.init}"
-            + (f", inclination {self.inclination_deg:.1f}°" if self.inclination_deg is not None else ""),
+            + (f", inclination {self.inclination_deg:.1f}°" if self.inclination_deg is not None else "")
+            + (f", {declination_text(self.declination_deg, self.declination_source)}" if self.init == "ned" else ""),
             f"  magnetometer updates used {self.mag_used_pct:.1f} % (tilt {self.tilt_used_pct:.1f} %, heading "
             f"{self.heading_used_pct:.1f} %); accelerometer gated {self.gated_pct:.1f} %, tilt rejected "
             f"{self.tilt_rejected_pct:.1f} %, heading rejected {self.heading_rejected_pct:.1f} %, field disturbed "
@@ -450,8 +454,11 @@ def summarize(est: Estimate, input_name: str = "") -> RunSummary:
     for piece in est.pieces():
         counts.add(piece)
     stats = LogStats.of(est.log.imu, est.log.mag, est.config.max_update_hz)
-    return counts.summary(input_name, stats, est.ekf.init, est.ekf.update_rate_hz, est.log.report,
-                          est.smoothed is not None, est.ekf.mag_delay)
+    summary = counts.summary(input_name, stats, est.ekf.init, est.ekf.update_rate_hz, est.log.report,
+                             est.smoothed is not None, est.ekf.mag_delay)
+    decl = est.config.declination_deg
+    summary.declination_deg, summary.declination_source = decl or 0.0, "default" if decl is None else "given"
+    return summary
 
 
 def run_metadata(input_name: str, init_mode: str, meta: LogMeta, config: EkfConfig, smoothed: bool,
@@ -472,7 +479,8 @@ def run_metadata(input_name: str, init_mode: str, meta: LogMeta, config: EkfConf
         "estimate": "RTS-smoothed EKF (uses the whole log)" if smoothed else "forward EKF (causal)",
         "config": repr(config),
     } | {k: str(v) for k, v in (("t0_utc_ns", meta.t0_utc_ns),
-                                ("t_first_s", meta.extra.get("t_first_s"))) if v is not None}
+                                ("t_first_s", meta.extra.get("t_first_s"))) if v is not None} | (
+        {"declination_deg": repr(float(config.declination_deg or 0.0))} if init_mode == "ned" else {})
 
 
 def output_metadata(est: Estimate, input_name: str, world: str = "ned") -> dict[str, str]:
@@ -719,6 +727,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
                          in_memory_bytes=1 << 62 if whole else (IN_MEMORY_BYTES if in_memory_bytes is None
                                                                 else in_memory_bytes))
     try:
+        config, declination_source = resolve_declination(config, source.meta)
         if whole:
             assert source.log is not None
             summary = _run_whole(source.log, out, plots_dir, config, stage, log_path=log_path, label=label,
@@ -757,6 +766,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
                 summary.outputs.extend(figs.draw(plots_dir, output_stem(out), plot_format, reference=ref, truth=truth))
     finally:
         source.close()
+    summary.declination_deg, summary.declination_source = config.declination_deg, declination_source
     summary.elapsed_s = time.perf_counter() - start
     return summary
 

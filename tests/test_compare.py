@@ -84,7 +84,7 @@ def test_cli_compare_on_a_simulated_run(tmp_path):
     runner = CliRunner()
     log, truth, out = tmp_path / "f.csv", tmp_path / "t.csv", tmp_path / "o.csv"
     assert runner.invoke(app, ["simulate", "-o", str(log), "--truth", str(truth), "--duration", "60"]).exit_code == 0
-    assert runner.invoke(app, ["run", str(log), "-o", str(out), "--no-plots", "--declination", "-21"]).exit_code == 0
+    assert runner.invoke(app, ["run", str(log), "-o", str(out), "--no-plots"]).exit_code == 0
     res = runner.invoke(app, ["compare", str(out), str(truth), "--json", "--mask", "25:60", "--plots", str(tmp_path)])
     assert res.exit_code == 0, res.output
     d = json.loads(res.stdout)

@@ -38,6 +38,8 @@ class EkfConfig:
     mag_delay_s: how late the magnetometer's readings are behind the gyro's (s); its time stamps
     are moved back by it. None: estimated from the log (attlog.calibration.timing), 0 where the
     log cannot tell.
+    declination_deg: magnetic declination (°, + east) for true-north heading. None: the one the
+    log's metadata records when attlog.pipeline.run reads it (attlog.world), else 0 (magnetic north).
     Measurement model: "quaternion" (paper: the Wahba quaternion as a whole) or "decoupled"
     (tilt from the accelerometer, heading from the magnetometer about the vertical only).
     Innovation gates: a tilt / heading correction larger than tilt_gate_deg / heading_gate_deg
@@ -61,7 +63,7 @@ class EkfConfig:
     online_calibration: bool = True
     init: str = "ned"
     inclination_deg: float | None = None
-    declination_deg: float = 0.0
+    declination_deg: float | None = None
     wahba_method: str = DEFAULT_ACCEL_MAG_METHOD
     init_tilt_sigma_deg: float = 2.0
     init_heading_sigma_deg: float = 5.0

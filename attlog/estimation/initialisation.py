@@ -137,7 +137,7 @@ def _initial_state(config: EkfConfig, still: StillPeriod | None, bias0: np.ndarr
             else:
                 m_dir = m0 / np.linalg.norm(m0)
                 inclination = float(np.degrees(np.arcsin(np.clip(np.dot(m_dir, g_dir0), -1.0, 1.0))))
-            m_ref = magnetic_reference_ned(inclination, config.declination_deg)
+            m_ref = magnetic_reference_ned(inclination, config.declination_deg or 0.0)
             q, ok = accel_mag_quaternion(f0[None], m0[None], m_ref, method=config.wahba_method, g_ref_n=g_ref)
             q0 = q[0] if ok[0] else tilt_quaternion(g_dir0)
             sig = np.radians([config.init_tilt_sigma_deg, config.init_tilt_sigma_deg,

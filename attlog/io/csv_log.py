@@ -43,6 +43,7 @@ from attlog.conventions import C_FRD_FLU, STANDARD_GRAVITY
 from attlog.errors import AttlogError, ConfigError, LogFormatError
 from attlog.io.atomic import atomic_output, check_not_input
 from attlog.types import AttitudeTrack, ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
+from attlog.world import World, world_of
 
 __all__ = [
     "BROAD_HEADER",
@@ -487,8 +488,12 @@ def read_csv_log(path: PathLike, mapping: ColumnMapping | None = None) -> ImuLog
     carry a ``# t_first_s: <s>`` comment (as :func:`write_log_csv` writes): their times are
     already relative and are kept as they are.
 
+    World metadata lines (``# declination_deg: -21.0``, ``inclination_deg``, ``field_ut``,
+    ``gravity_mps2``; attlog.world) become ``meta.extra["world"]``, a World.
+
     Raises LogFormatError (one line, naming the path) for a missing or empty file, a header
-    lacking required columns, or fewer than two IMU samples.
+    lacking required columns, a world metadata value that is not a number in its range, or
+    fewer than two IMU samples.
     """
     data, label, was_gzip, truncated = _read_source(path)
     comments, header, offset = _split_preamble(data)
@@ -619,6 +624,10 @@ def read_csv_log(path: PathLike, mapping: ColumnMapping | None = None) -> ImuLog
     except ValueError as exc:  # e.g. two raw times that round to one after scaling
         raise LogFormatError(f"{label}: {exc}") from None
 
+    try:
+        world = World.from_metadata(comments)
+    except ValueError as exc:
+        raise LogFormatError(f"{label}: {exc}") from None
     meta = LogMeta(
         source=label,
         format="csv.gz" if was_gzip else "csv",
@@ -630,7 +639,7 @@ def read_csv_log(path: PathLike, mapping: ColumnMapping | None = None) -> ImuLog
             "reference_world": mapping.reference_world,
             "comments": comments,
             "truncated": truncated,
-        },
+        } | ({"world": world} if world is not None else {}),
     )
     return ImuLog(imu=imu, mag=mag, reference=reference, meta=meta, report=report)
 
@@ -1024,7 +1033,13 @@ def log_table(log: ImuLog) -> tuple[dict[str, pa.Array], dict[str, str]]:
         metadata["t0_utc_ns"] = str(int(meta.t0_utc_ns))
     if meta.source:
         metadata["source"] = meta.source
-    return columns, metadata
+    return columns, metadata | world_metadata(meta)
+
+
+def world_metadata(meta: LogMeta) -> dict[str, str]:
+    """The metadata lines of the world a log records (attlog.world: declination, field, gravity)."""
+    w = world_of(meta)
+    return w.metadata() if w is not None else {}
 
 
 def write_log_csv(path: PathLike, log: ImuLog, *, protect: Sequence[PathLike] = ()) -> Path | None:

@@ -9,8 +9,9 @@ from .simulate import SimulatedFlight, Truth, simulate, truth_to_frame
 
 
 def write_truth(truth_path: str | Path, flight: SimulatedFlight, scenario: str, seed: int) -> Path:
-    """Write a flight's truth (t, q_nb, biases in °/s, scale factors; segments in the metadata)."""
-    from ..io.csv_log import write_attitude_csv
+    """Write a flight's truth (t, q_nb, biases in °/s, scale factors; its world and segments in
+    the metadata)."""
+    from ..io.csv_log import world_metadata, write_attitude_csv
 
     meta = {
         "scenario": scenario,
@@ -18,7 +19,7 @@ def write_truth(truth_path: str | Path, flight: SimulatedFlight, scenario: str, 
         "world_frame": "NED",
         "quaternion": "q_nb, Hamilton, scalar first, body->NED",
         "m_ref_n_ut": " ".join(f"{v:.6f}" for v in np.asarray(flight.m_ref_n)),
-    }
+    } | world_metadata(flight.log.meta)
     meta |= {f"segment_{k}": f"{a:.3f} {b:.3f}" for k, (a, b) in flight.truth.segments.items()}
     return Path(write_attitude_csv(truth_path, truth_to_frame(flight.truth), meta))
 

@@ -46,6 +46,7 @@ from attlog.estimation.quaternion import (
     rotvec_to_quat,
 )
 from attlog.types import ImuLog, ImuSamples, LogMeta, MagSamples
+from attlog.world import World
 
 from .sensors import (
     PAPER_SENSORS,
@@ -247,6 +248,7 @@ def simulate(
         "sensors": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(spec).items()},
         "segments": {k: list(v) for k, v in segments.items()},
         "gyro_sample": "constant rate carrying q(t[k-1]) to q(t[k]) (mean rate over (t[k-1], t[k]])",
+        "world": World(float(declination_deg), float(inclination_deg), field_ut, float(gravity)),
     }
     if spec.accel_matrix is not None or any(spec.accel_bias_ms2):
         t_acc = np.eye(3) if spec.accel_matrix is None else np.asarray(spec.accel_matrix, dtype=float)
