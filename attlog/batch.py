@@ -130,9 +130,10 @@ def _run_pool(tasks: list[tuple[str, str]], workers: int, plots_dir: str | None,
               run_kwargs: dict[str, Any]) -> Iterator[FileOutcome]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    from .interrupt import ignore_in_worker
+    from .interrupt import start_worker
 
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=ignore_in_worker)
+    # the workers die with this process (and, on Linux, with the thread that starts them: this one)
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=start_worker, initargs=(os.getpid(),))
     try:
         futures = {pool.submit(run_file, p, out, plots_dir, run_kwargs): p for p, out in tasks}
         for fut in as_completed(futures):

@@ -111,10 +111,13 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
             return fn(*args, **kwargs)
         except (ClickException, typer.Exit, typer.Abort):
             raise
-        except KeyboardInterrupt as exc:  # Ctrl-C (130) or SIGTERM (143): outputs are atomic, none is left half-written
+        except KeyboardInterrupt as exc:  # Ctrl-C (130), SIGTERM (143), SIGHUP (129): outputs are atomic, none is left half-written
             from .interrupt import exit_code, message
 
-            _err(message(exc))
+            try:
+                _err(message(exc))
+            except OSError:  # the terminal that hung up takes no more lines
+                pass
             raise typer.Exit(exit_code(exc)) from None
         except BrokenPipeError:
             _silence_stdout()  # the reader went away (`attlog run x -o - | head`)

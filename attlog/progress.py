@@ -81,8 +81,15 @@ def progress_bar(enabled: bool, *, total: int, what: str = "", name: str = "") -
     from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
     console = Console(file=sys.stderr)
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
-                  console=console, transient=True, redirect_stdout=False, redirect_stderr=False) as p:
+    p = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                 console=console, transient=True, redirect_stdout=False, redirect_stderr=False)
+    p.start()
+    try:
         first = f"0 of {total} {what}" if what else f"{name}: starting"
         task = p.add_task(first, total=total)
         yield _RichReporter(p, task, what, total, name)
+    finally:
+        try:
+            p.stop()
+        except OSError:  # the terminal hung up (SIGHUP): the run's own outcome goes on
+            pass

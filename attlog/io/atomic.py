@@ -5,6 +5,11 @@ partial write: the data goes to a hidden temporary file in the target's own dire
 that the final ``os.replace`` is a same-filesystem rename) and the temporary file is removed
 on *any* exception, KeyboardInterrupt included. Parent directories are created.
 
+Temporary files are named ``.NAME.HOST-PID.RANDOM.tmp``: the machine and process writing them.
+What a killed process (SIGKILL, a crash, a power cut) left behind is removed by the next write
+of the same NAME in that directory, once no process of that PID runs on this machine
+(:func:`remove_temporaries`); a live writer's temporary file is never touched.
+
 ``protect`` lists input paths that must not be overwritten (``attlog run in.csv -o in.csv``):
 writing onto one of them raises :class:`~attlog.errors.AttlogError` before anything is touched.
 OS failures (permission denied, disk full, ...) are re-raised as ``AttlogError`` naming the path.
@@ -13,33 +18,64 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
+import socket
 import tempfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
 from attlog.errors import AttlogError
 
-__all__ = ["atomic_output", "atomic_write", "check_not_input", "remove_temporaries", "temporary_prefix"]
+__all__ = ["atomic_output", "atomic_write", "check_not_input", "check_not_inputs", "new_temporary",
+           "pid_running", "release_temporary", "remove_own_temporaries", "remove_temporaries",
+           "temporary_prefix"]
+
+#: The temporary files this process is writing (path → PID of the process that created it).
+_LIVE: dict[str, int] = {}
 
 
-def _same_file(a: Path, b: Path) -> bool:
+def _resolved(p: Path) -> Path:
     try:
-        if a.exists() and b.exists():
-            return os.path.samefile(a, b)  # also catches hard links and symlinks
-    except OSError:
-        pass
-    return a.resolve() == b.resolve()
+        return p.resolve()
+    except (OSError, RuntimeError):  # a symlink loop
+        return p.absolute()
+
+
+def _file_id(p: Path) -> tuple[int, int] | None:
+    try:
+        st = p.stat()
+    except (OSError, ValueError):
+        return None
+    return st.st_dev, st.st_ino
+
+
+def check_not_inputs(paths: Iterable[str | os.PathLike[str]], protect: Sequence[str | os.PathLike[str]] = ()) -> None:
+    """Raise AttlogError naming the input if one of ``paths`` is (the same file as) one of ``protect``."""
+    by_name: dict[Path, str | os.PathLike[str]] = {}
+    by_id: dict[tuple[int, int], str | os.PathLike[str]] = {}
+    for p in protect:
+        if str(p) == "-":
+            continue
+        by_name.setdefault(_resolved(Path(p)), p)
+        fid = _file_id(Path(p))
+        if fid is not None:
+            by_id.setdefault(fid, p)  # also catches hard links and symlinks
+    if not by_name:
+        return
+    for path in paths:
+        target = Path(path)
+        hit = by_name.get(_resolved(target))
+        if hit is None and by_id:
+            fid = _file_id(target)
+            hit = by_id.get(fid) if fid is not None else None
+        if hit is not None:
+            raise AttlogError(f"refusing to overwrite the input {hit} (choose another output path)")
 
 
 def check_not_input(path: str | os.PathLike[str], protect: Sequence[str | os.PathLike[str]] = ()) -> None:
     """Raise AttlogError if ``path`` is (the same file as) one of the ``protect`` paths."""
-    target = Path(path)
-    for p in protect:
-        if str(p) == "-":
-            continue
-        if _same_file(target, Path(p)):
-            raise AttlogError(f"refusing to overwrite the input {p} (choose another output path)")
+    check_not_inputs([path], protect)
 
 
 def temporary_prefix(path: str | os.PathLike[str]) -> str:
@@ -47,24 +83,90 @@ def temporary_prefix(path: str | os.PathLike[str]) -> str:
     return f".{Path(path).name}."
 
 
+def _host() -> str:
+    """This machine's name as temporary file names carry it (letters, digits, '-'; at most 16)."""
+    name = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname().split(".")[0])[:16]
+    return name or "host"
+
+
+def _owner(name: str, prefix: str) -> tuple[str, int] | None:
+    """(host, PID) of the writer of the temporary file ``name`` (PREFIX + HOST-PID.RANDOM.tmp), else None."""
+    if not (name.startswith(prefix) and name.endswith(".tmp")):
+        return None
+    owner, dot, rand = name[len(prefix):-len(".tmp")].partition(".")
+    host, dash, pid = owner.rpartition("-")
+    if not (dot and dash and host and rand) or "." in rand or not (pid.isascii() and pid.isdigit()):
+        return None
+    return host, int(pid)
+
+
+def pid_running(pid: int) -> bool:
+    """True unless no process ``pid`` runs here (a zombie counts as gone; unsure means running)."""
+    if pid <= 0:
+        return False
+    if os.name == "nt":  # os.kill would terminate the process there
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # EPERM: another user's process
+        return True
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return fh.read().rpartition(b")")[2].split()[:1] != [b"Z"]
+    except OSError:  # no /proc (macOS): alive as far as we can tell
+        return True
+
+
 def remove_temporaries(path: str | os.PathLike[str]) -> list[Path]:
-    """Remove the temporary files an atomic write of ``path`` left behind when its process was
-    killed before its own cleanup could run (a batch worker stopped by the parent). Only for
-    writers known to be dead: a live writer's temporary file would vanish under it. Returns
-    the files removed; ``path`` itself is never touched."""
+    """Remove the temporary files of earlier writes of ``path`` whose writer no longer runs on
+    this machine (killed before its own cleanup could run). A running writer's file, another
+    machine's, and ``path`` itself are never touched. Returns the files removed."""
     target = Path(path)
-    removed = []
-    prefix = temporary_prefix(target)
+    prefix, host = temporary_prefix(target), _host()
     try:
         names = os.listdir(target.parent)
     except OSError:
-        return removed
+        return []
+    removed = []
     for name in names:
-        if name.startswith(prefix) and name.endswith(".tmp") and "." not in name[len(prefix):-4]:
-            p = target.parent / name
+        owner = _owner(name, prefix)
+        if owner is None or owner[0] != host or owner[1] == os.getpid() or pid_running(owner[1]):
+            continue
+        p = target.parent / name
+        with contextlib.suppress(OSError):
+            p.unlink()
+            removed.append(p)
+    return removed
+
+
+def new_temporary(path: str | os.PathLike[str]) -> Path:
+    """A new empty temporary file beside ``path``, named for this process, after removing the
+    stale ones of ``path`` (:func:`remove_temporaries`); hand it to :func:`release_temporary` when done."""
+    target = Path(path)
+    remove_temporaries(target)
+    fd, name = tempfile.mkstemp(prefix=f"{temporary_prefix(target)}{_host()}-{os.getpid()}.", suffix=".tmp",
+                                dir=target.parent)
+    os.close(fd)
+    _LIVE[name] = os.getpid()
+    return Path(name)
+
+
+def release_temporary(tmp: str | os.PathLike[str]) -> None:
+    """Forget a temporary file of :func:`new_temporary` (renamed into place or removed)."""
+    _LIVE.pop(str(tmp), None)
+
+
+def remove_own_temporaries() -> list[Path]:
+    """Remove the temporary files this process is writing (on the way out of a killed worker)."""
+    removed = []
+    for name, pid in list(_LIVE.items()):
+        if pid == os.getpid():
             with contextlib.suppress(OSError):
-                p.unlink()
-                removed.append(p)
+                os.unlink(name)
+                removed.append(Path(name))
+            _LIVE.pop(name, None)
     return removed
 
 
@@ -88,11 +190,9 @@ def atomic_output(
     check_not_input(target, protect)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(prefix=temporary_prefix(target), suffix=".tmp", dir=target.parent)
-        os.close(fd)
+        tmp = new_temporary(target)
     except OSError as exc:
         raise AttlogError(f"cannot write {target}: {exc.strerror or exc}") from exc
-    tmp = Path(tmp_name)
     try:
         yield tmp
         if fsync:
@@ -106,6 +206,8 @@ def atomic_output(
         if isinstance(exc, OSError):
             raise AttlogError(f"cannot write {target}: {exc.strerror or exc}") from exc
         raise
+    finally:
+        release_temporary(tmp)
 
 
 def atomic_write(

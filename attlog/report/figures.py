@@ -12,7 +12,6 @@ Angles are drawn in degrees, rates in °/s, time in s (docs/conventions.md).
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -20,6 +19,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..conventions import Q_ENU_NED
+from ..io.atomic import new_temporary, release_temporary
 from ..estimation.euler import quat_to_euler
 from ..estimation.quaternion import quat_conj, quat_multiply, quat_normalize
 from ..types import AttitudeTrack, EkfResult
@@ -305,9 +305,9 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, fmt: str | None = 
         mode = path.stat().st_mode & 0o777
     except FileNotFoundError:
         mode = 0o644
-    fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = new_temporary(path)  # .NAME.HOST-PID.RANDOM.tmp: a killed run's is removed by the next
     try:
-        with os.fdopen(fd, "wb") as fh:
+        with open(tmp, "wb") as fh:
             fig.savefig(fh, format=fmt, dpi=dpi if dpi is not None else fig.dpi)
             fh.flush()
             os.fsync(fh.fileno())
@@ -319,4 +319,6 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, fmt: str | None = 
         except FileNotFoundError:
             pass
         raise
+    finally:
+        release_temporary(tmp)
     return path
