@@ -4,11 +4,14 @@ every file on its own (a failing file does not stop the others), one outcome per
 The same job, :func:`run_file`, runs everywhere: in this process (``jobs=1``), in a local
 process pool (``jobs=N``) or on a dask.distributed cluster (``scheduler="tcp://host:8786"``,
 the ``attlog[dask]`` extra; docs/batch.md). Outcomes and output bytes are the same whichever
-executor ran them. Ctrl-C or SIGTERM stops the local workers at once and removes the
-temporary files they left (attlog.interrupt); a Dask run cancels what has not started.
+executor ran them. Outputs never replace an input and never each other (plan_outputs,
+check_outputs). Ctrl-C, SIGTERM or SIGHUP stops the local workers at once and removes the
+temporary files they left; a worker whose parent is killed ends too (attlog.interrupt); a Dask
+run cancels what has not started.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
@@ -33,6 +36,7 @@ class FileOutcome:
     outputs: tuple[str, ...] = ()
     error: str = ""
     summary: dict[str, Any] | None = None
+    note: str = ""  # why the output is not named after the input alone (plan_outputs)
 
     @property
     def data_lost(self) -> bool:
@@ -44,22 +48,76 @@ class FileOutcome:
 
 
 def output_path(log_path: str, out_dir: str | Path, suffix: str) -> Path:
-    """OUT_DIR/<log name without its extensions>.attlog<suffix>."""
-    name = Path(log_path).name
-    stem = name.split(".")[0] or name
-    return Path(out_dir) / f"{stem}.attlog{suffix}"
+    """OUT_DIR/<log name without its known endings>.attlog<suffix> (pipeline.output_stem)."""
+    from .pipeline import output_stem
+
+    return Path(out_dir) / f"{output_stem(Path(log_path).name)}.attlog{suffix}"
 
 
-def colliding_outputs(paths: Sequence[str], out_dir: str | Path, suffix: str) -> list[str]:
-    """Inputs whose output name another input already takes (e.g. a/f.bin and b/f.csv)."""
-    seen: dict[Path, str] = {}
-    clash = []
+@dataclass(frozen=True)
+class Task:
+    """One file of a batch: its input, its output, and why the output's name is not the input's."""
+
+    input: str
+    output: str
+    note: str = ""
+
+
+def plan_outputs(paths: Sequence[str], out_dir: str | Path, suffix: str) -> list[Task]:
+    """Every input's output, unique whatever the file system's case rule: an input whose name
+    another input already takes (a/f.bin and b/f.csv both make `f`) gets `f-2` (then `f-3`, ...),
+    in the order given, never the name of another input; its task says so."""
+    from .pipeline import output_stem
+
+    stems = [output_stem(Path(p).name) for p in paths]
+    taken = {s.casefold() for s in stems}
+    first: dict[str, str] = {}
+    tasks = []
+    for p, stem in zip(paths, stems):
+        name, note = stem, ""
+        if stem.casefold() in first:
+            k = 2
+            while f"{stem}-{k}".casefold() in taken:
+                k += 1
+            name, note = f"{stem}-{k}", f"named {stem}-{k}, as {first[stem.casefold()]} takes {stem}"
+            taken.add(name.casefold())
+        first.setdefault(name.casefold(), p)
+        tasks.append(Task(p, str(Path(out_dir) / f"{name}.attlog{suffix}"), note))
+    return tasks
+
+
+def repeated_inputs(paths: Sequence[str]) -> list[str]:
+    """Inputs given more than once, under the same or another name (a.csv and ./a.csv)."""
+    seen: dict[Any, str] = {}
+    repeats = []
     for p in paths:
-        o = output_path(p, out_dir, suffix)
-        if o in seen:
-            clash.append(f"{seen[o]} and {p} -> {o}")
-        seen[o] = p
-    return clash
+        try:
+            st = os.stat(p)
+            key: Any = (st.st_dev, st.st_ino)
+        except (OSError, ValueError):
+            key = os.path.abspath(p)
+        if key in seen:
+            repeats.append(f"{seen[key]} and {p}")
+        seen.setdefault(key, p)
+    return repeats
+
+
+def batch_inputs(paths: Sequence[str], run_kwargs: dict[str, Any]) -> list[str]:
+    """Every file a batch reads: the logs, and the truth, layout and profile files of run_kwargs."""
+    options = run_kwargs.get("read_options") or {}
+    extra = [run_kwargs.get("truth_path"), options.get("layout"), options.get("profile")]
+    return [*paths, *(str(x) for x in extra if x is not None)]
+
+
+def check_outputs(tasks: Sequence[Task], plots_dir: str | None, plot_format: str, inputs: Sequence[str]) -> None:
+    """AttlogError naming the input if a table or a figure of the tasks would overwrite one of inputs."""
+    from .io.atomic import check_not_inputs
+    from .pipeline import output_stem, plot_paths
+
+    outputs: list[str | Path] = [t.output for t in tasks]
+    if plots_dir is not None:
+        outputs += [f for t in tasks for f in plot_paths(plots_dir, output_stem(t.output), plot_format)]
+    check_not_inputs(outputs, inputs)
 
 
 def _first_line(exc: BaseException) -> str:
@@ -84,14 +142,28 @@ def run_file(log_path: str, out: str, plots_dir: str | None, kwargs: dict[str, A
 
 
 def run_batch(paths: Sequence[str], out_dir: str | Path, *, jobs: int = 1, suffix: str = ".csv",
-              plots_dir: str | None = None, scheduler: str | None = None, **run_kwargs: Any) -> Iterator[FileOutcome]:
+              plots_dir: str | None = None, scheduler: str | None = None, protect: Sequence[str] = (),
+              **run_kwargs: Any) -> Iterator[FileOutcome]:
     """Run the pipeline on every path (attlog.pipeline.run with run_kwargs), writing
-    OUT_DIR/<name>.attlog<suffix> (and figures per file into plots_dir when given); outcomes
-    are yielded as files finish. jobs > 1 uses that many worker processes; scheduler (the
-    address of a dask.distributed scheduler, e.g. "tcp://host:8786") sends every file to that
-    cluster instead (its workers need attlog installed and the same paths)."""
+    OUT_DIR/<name>.attlog<suffix> (names made unique: plan_outputs) and figures per file into
+    plots_dir when given; outcomes are yielded as files finish. No table or figure may replace
+    an input (the paths, the truth, layout and profile files, protect): AttlogError before any
+    work. jobs > 1 uses that many worker processes; scheduler (the address of a
+    dask.distributed scheduler, e.g. "tcp://host:8786") sends every file to that cluster
+    instead (its workers need attlog installed and the same paths)."""
+    plan = plan_outputs(paths, out_dir, suffix)
+    check_outputs(plan, plots_dir, run_kwargs.get("plot_format", "png"), [*batch_inputs(paths, run_kwargs), *protect])
     Path(out_dir).mkdir(parents=True, exist_ok=True)
-    tasks = [(p, str(output_path(p, out_dir, suffix))) for p in paths]
+    notes = {t.input: t.note for t in plan}
+    with contextlib.closing(_outcomes([(t.input, t.output) for t in plan], jobs, plots_dir, scheduler,
+                                      run_kwargs)) as outcomes:
+        for o in outcomes:
+            yield replace(o, note=notes.get(o.input, ""))
+
+
+def _outcomes(tasks: list[tuple[str, str]], jobs: int, plots_dir: str | None, scheduler: str | None,
+              run_kwargs: dict[str, Any]) -> Iterator[FileOutcome]:
+    """The outcome of every (input, output) task, on the executor that run_batch chose."""
     if scheduler is not None:
         yield from _run_dask(tasks, scheduler, plots_dir, run_kwargs)
         return

@@ -253,8 +253,8 @@ def run(
     columns: Annotated[Optional[str], typer.Option("--columns", help="Write only these output columns, in this order: a comma list of names from docs/output.md, e.g. t,q_w,q_x,q_y,q_z,roll_deg,pitch_deg,yaw_deg (.csv, .csv.gz, .parquet, stdout).")] = None,
 ) -> None:
     """Estimate attitude from LOG with the EKF; write the filtered log and the figures."""
-    from .io.atomic import check_not_input
-    from .pipeline import default_output_path, run as run_pipeline
+    from .io.atomic import check_not_input, check_not_inputs
+    from .pipeline import default_output_path, output_stem, plot_paths, run as run_pipeline
 
     paths = list(logs or [])
     if from_list is not None:
@@ -325,9 +325,10 @@ def run(
     cfg = layered_config(config, calibration=calib, preset=preset, declination_deg=declination,
                          inclination_deg=inclination, init=init)
     read_options = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame)
+    inputs = [str(p) for p in (log, truth, config, calibration, layout, profile) if p is not None]
     if batch:
         _run_batch(paths, out, jobs=jobs, out_format=out_format, strict=strict, quiet=quiet, as_json=as_json,
-                   plots_dir=None if no_plots or plots is None else str(plots),
+                   plots_dir=None if no_plots or plots is None else str(plots), protect=tuple(inputs[1:]),
                    run_kwargs=dict(config=cfg, plot_format=plot_format, truth_path=truth, smooth=smooth,
                                    calibration=calib, read_options=read_options, include_raw=include_raw,
                                    world=world, tune=tune, columns=columns_sel), scheduler=scheduler)
@@ -336,10 +337,11 @@ def run(
     if not no_plots:
         plots_dir = str(plots) if plots is not None else (str(Path(out).parent) if out != "-" else None)
     if out != "-":
-        check_not_input(out, [p for p in (log, truth) if p is not None])
+        check_not_input(out, inputs)
         _check_can_create(Path(out))
     if plots_dir is not None:
         _check_plot_dir(Path(plots_dir))
+        check_not_inputs(plot_paths(plots_dir, output_stem(out), plot_format), inputs)  # before any work
 
     if include_raw and not out.endswith(".mcap"):
         raise typer.BadParameter("needs a .mcap output", param_hint="'--include-raw'")
@@ -382,15 +384,15 @@ def _quiet_dask_logging() -> None:
 
 def _run_batch(paths: list[str], out_dir: str, *, jobs: int, out_format: str, strict: bool, quiet: bool,
                as_json: bool, plots_dir: Optional[str], run_kwargs: dict[str, Any],
-               scheduler: Optional[str] = None) -> None:
+               scheduler: Optional[str] = None, protect: tuple[str, ...] = ()) -> None:
     """Run every log (local processes, or the Dask cluster at scheduler), one line (or JSON
     object) per file, a final summary; exit 0 all ok, 1 some failed, 3 with --strict when
     outputs were written but input data was lost. A progress bar on stderr when it is a terminal."""
-    from .batch import colliding_outputs, run_batch
+    from .batch import repeated_inputs, run_batch
 
-    clash = colliding_outputs(paths, out_dir, out_format)
-    if clash:
-        raise typer.BadParameter("two inputs would write the same output: " + "; ".join(clash), param_hint="'LOGS'")
+    repeats = repeated_inputs(paths)
+    if repeats:
+        raise typer.BadParameter("the same log is given twice: " + "; ".join(repeats), param_hint="'LOGS'")
     from .progress import is_terminal, progress_bar
 
     if scheduler is not None:
@@ -404,7 +406,7 @@ def _run_batch(paths: list[str], out_dir: str, *, jobs: int, out_format: str, st
     outcomes = []
     with progress_bar(is_terminal() and not quiet, total=len(paths), what="files") as bar:
         for o in run_batch(paths, out_dir, jobs=jobs, suffix=out_format, plots_dir=plots_dir, scheduler=scheduler,
-                           **run_kwargs):
+                           protect=protect, **run_kwargs):
             outcomes.append(o)
             bar.advance(Path(o.input).name)
             if as_json:
@@ -417,7 +419,7 @@ def _run_batch(paths: list[str], out_dir: str, *, jobs: int, out_format: str, st
                 s = o.summary or {}
                 lost = " (input data lost: see attlog info)" if o.data_lost else ""
                 bar.out(f"{o.input}: ok, {s.get('samples', 0)} samples, {s.get('duration_s', 0):.1f} s -> "
-                        f"{', '.join(o.outputs)}{lost}")
+                        f"{', '.join(o.outputs)}{lost}" + (f" ({o.note})" if o.note else ""))
     failed = sum(not o.ok for o in outcomes)
     lost = sum(o.data_lost for o in outcomes)
     if not quiet:

@@ -671,9 +671,21 @@ def plot_paths(plots_dir: str | Path, stem: str, fmt: str = "png") -> tuple[Path
     return d / f"{stem}_attitude.{fmt}", d / f"{stem}_gyro_calibration.{fmt}"
 
 
+#: Name endings output_stem removes: those of the logs attlog reads and writes, and `.attlog`.
+STEM_SUFFIXES = (".gz", ".csv", ".bin", ".txt", ".mcap", ".parquet", ".attlog")
+
+
 def output_stem(output: str | Path) -> str:
-    """The figures' name stem of an output: `out/f.attlog.csv` → `f` ('-' → `attlog`)."""
-    return Path(output).name.split(".")[0] if str(output) != "-" else "attlog"
+    """The figures' name stem of an output (or input): its name without the known endings, any
+    case (`out/f.attlog.csv` → `f`, `f.v2.bin` → `f.v2`, `.a.bin` → `.a`; '-' → `attlog`)."""
+    if str(output) == "-":
+        return "attlog"
+    stem = Path(output).name
+    while True:
+        end = next((s for s in STEM_SUFFIXES if stem.lower().endswith(s) and len(stem) > len(s)), None)
+        if end is None:
+            return stem
+        stem = stem[: -len(end)]
 
 
 #: The stages pipeline.run reports to its progress callback, in order ("tuning" only with tune,
