@@ -35,6 +35,7 @@ import json
 import os
 import struct
 import zlib
+from array import array
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -47,6 +48,7 @@ import numpy as np
 from attlog.conventions import C_FRD_FLU, Q_ENU_NED, Q_FRD_FLU
 from attlog.errors import LogFormatError
 from attlog.io import ros_cdr
+from attlog.io.text import printable
 from attlog.types import AttitudeTrack, ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
 
 __all__ = [
@@ -124,10 +126,23 @@ _Q_NED_ENU = Q_ENU_NED * np.array([1.0, -1.0, -1.0, -1.0])
 _Q_FLU_FRD = Q_FRD_FLU * np.array([1.0, -1.0, -1.0, -1.0])
 _TESLA_TO_UT = 1e6
 _NS = 1_000_000_000
+_INT64_MAX = 2**63 - 1
+_PATH_CHARS = 1000  # longest path (or reason) printed whole in a message
+
+#: Expansion limits, checked before anything is allocated: no chunk may declare more than
+#: MAX_CHUNK_BYTES uncompressed, nor (above SMALL_CHUNK_BYTES) more than MAX_CHUNK_RATIO times its
+#: compressed size. Sensor data compress 3–50×; zeros 250× (lz4) to 30,000× (zstd); a chunk
+#: with one black camera frame and a few IMU messages can exceed 1000× and stays below 16 MiB.
+MAX_CHUNK_BYTES = 256 << 20
+MAX_CHUNK_RATIO = 1000
+SMALL_CHUNK_BYTES = 16 << 20
 
 _OPNAMES = {1: "Header", 2: "Footer", 3: "Schema", 4: "Channel", 5: "Message", 6: "Chunk",
             7: "MessageIndex", 8: "ChunkIndex", 9: "Attachment", 10: "AttachmentIndex",
             11: "Statistics", 12: "Metadata", 13: "MetadataIndex", 14: "SummaryOffset", 15: "DataEnd"}
+
+#: Per-message losses counted by the decoders (report.skipped; each is one message).
+_MESSAGE_LOSSES = ("undecodable message", "invalid time stamp")
 
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 _REC_HEAD = struct.Struct("<BQ")
@@ -160,8 +175,10 @@ class ChannelInfo:
     metadata: dict[str, str] = field(default_factory=dict)
 
     def describe(self) -> str:
-        schema = self.schema_name or "no schema"
-        return f"{self.topic} ({schema}, {self.message_encoding or 'no encoding'}, {self.messages} msgs)"
+        """'topic (schema, encoding, N msgs)', with the file's text escaped for printing."""
+        schema = printable(self.schema_name) if self.schema_name else "no schema"
+        enc = printable(self.message_encoding) if self.message_encoding else "no encoding"
+        return f"{printable(self.topic)} ({schema}, {enc}, {self.messages} msgs)"
 
 
 def _proto_role(schema_name: str, data: bytes) -> str | None:
@@ -225,10 +242,17 @@ class _Columns:
         self.counts: Counter[str] = Counter()
 
     def add(self, t_ns: np.ndarray | None, log_ns: np.ndarray, vals: np.ndarray, quat: np.ndarray | None) -> None:
-        n = log_ns.shape[0]
+        """Append a batch; rows whose time (t_ns, else log_ns) is negative, i.e. invalid, are counted and dropped."""
+        t = log_ns if t_ns is None else t_ns
+        bad = t < 0
+        if bad.any():
+            self.counts["invalid time stamp"] += int(np.count_nonzero(bad))
+            ok = ~bad
+            t, vals, quat = t[ok], vals[ok], None if quat is None else quat[ok]
+        n = t.shape[0]
         if n == 0:
             return
-        self.t_ns.append(log_ns if t_ns is None else t_ns)
+        self.t_ns.append(t)
         self.vals.append(vals)
         if quat is not None:
             valid = np.isfinite(quat).all(axis=1) & (np.abs(quat).sum(axis=1) > 0)
@@ -246,7 +270,31 @@ class _Columns:
 
 
 def _stamp_ns(sec: Any, nanosec: Any) -> int:
-    return int(sec) * _NS + int(nanosec)
+    """A (sec, nanosec) stamp in integer ns, or −1 if it is no valid time (negative, nanosec ≥ 1e9, ≥ 2**63 ns)."""
+    try:
+        s, n = int(sec), int(nanosec)
+    except (TypeError, ValueError, OverflowError):
+        return -1
+    if s < 0 or not 0 <= n < _NS:
+        return -1
+    t = s * _NS + n
+    return t if t <= _INT64_MAX else -1
+
+
+def _stamps_ns(sec: np.ndarray, nanosec: np.ndarray) -> np.ndarray:
+    """_stamp_ns on int64 arrays of 32-bit fields (no overflow possible): −1 where invalid."""
+    t = sec * _NS + nanosec
+    bad = (sec < 0) | (nanosec >= _NS)
+    if bad.any():
+        t[bad] = -1
+    return t
+
+
+def _log_ns(values: Any) -> np.ndarray:
+    """MCAP log times (uint64) as int64; times ≥ 2**63, which no clock gives, become negative (invalid)."""
+    if isinstance(values, np.ndarray):
+        return values
+    return np.array(values, np.uint64).view(np.int64)
 
 
 def _xyz(v: Any) -> tuple[float, float, float]:
@@ -362,7 +410,7 @@ class _FastRosDecoder(_RosDecoder):
         if k == 0:
             return ~ok
         self.fast += k
-        stamps = f["sec"] * _NS + f["nanosec"] if self.use_header else None
+        stamps = _stamps_ns(f["sec"], f["nanosec"]) if self.use_header else None
         codes = np.bincount(f["frame_id_code"], minlength=len(ids))
         for i, c in enumerate(codes):
             if c:
@@ -458,37 +506,40 @@ class _ProtoDecoder(_Decoder):
 
 
 def _make_decoder(info: ChannelInfo, schema: Any, kind: str, use_header: bool) -> _Decoder:
+    """The decoder of a sensor channel; LogFormatError (file text escaped) when it has none."""
     enc = info.message_encoding
+    topic = f"topic {printable(info.topic)}"
+    name = printable(repr(schema.name)) if schema is not None else ""
     if enc == "json":
         return _JsonDecoder(kind, use_header)
     if enc == "cdr":
         if schema is None or schema.encoding != "ros2msg":
-            raise LogFormatError(f"topic {info.topic}: CDR channel without a ros2msg schema cannot be decoded")
+            raise LogFormatError(f"{topic}: CDR channel without a ros2msg schema cannot be decoded")
         from mcap_ros2.decoder import DecoderFactory
 
         try:
             fn = DecoderFactory().decoder_for("cdr", schema)
         except Exception as exc:  # noqa: BLE001 - mcap_ros2 raises several types for bad text
-            raise LogFormatError(f"topic {info.topic}: cannot parse its ros2msg schema {schema.name!r}: {exc}") from None
+            raise LogFormatError(f"{topic}: cannot parse its ros2msg schema {name}: {printable(exc)}") from None
         if fn is None:
-            raise LogFormatError(f"topic {info.topic}: no ROS 2 decoder for schema {schema.name!r}")
+            raise LogFormatError(f"{topic}: no ROS 2 decoder for schema {name}")
         layout = ros_cdr.fast_layout(schema.name, schema.data.decode("utf-8", "replace"))
         if layout is not None and layout.kind == kind:
             return _FastRosDecoder(kind, use_header, fn, layout)
         return _RosDecoder(kind, use_header, fn)
     if enc == "protobuf":
         if schema is None or schema.encoding != "protobuf":
-            raise LogFormatError(f"topic {info.topic}: protobuf channel without a protobuf schema")
+            raise LogFormatError(f"{topic}: protobuf channel without a protobuf schema")
         from mcap_protobuf.decoder import DecoderFactory as ProtoFactory
 
         try:
             fn = ProtoFactory().decoder_for("protobuf", schema)
         except Exception as exc:  # noqa: BLE001
-            raise LogFormatError(f"topic {info.topic}: cannot load protobuf schema {schema.name!r}: {exc}") from None
+            raise LogFormatError(f"{topic}: cannot load protobuf schema {name}: {printable(exc)}") from None
         if fn is None:
-            raise LogFormatError(f"topic {info.topic}: no protobuf decoder for schema {schema.name!r}")
+            raise LogFormatError(f"{topic}: no protobuf decoder for schema {name}")
         return _ProtoDecoder(kind, use_header, fn)
-    raise LogFormatError(f"topic {info.topic}: message encoding {enc!r} is not read by attlog (cdr, json, protobuf)")
+    raise LogFormatError(f"{topic}: message encoding {printable(repr(enc))} is not read by attlog (cdr, json, protobuf)")
 
 
 class _Sink:
@@ -500,15 +551,16 @@ class _Sink:
         self.pending: list[bytes] = []
         self.pending_log: list[int] = []
 
-    def take_chunk(self, buf: bytes, log_ns: list[int], offsets: list[int], lengths: list[int]) -> None:
+    def take_chunk(self, buf: bytes, log_ns: Any, offsets: Any, lengths: Any) -> None:
+        """Decode the messages at `offsets` / `lengths` of `buf` (log times uint64, or int64 with −1 invalid)."""
         n = len(offsets)
         if n == 0:
             return
-        lt = np.array(log_ns, np.int64)
+        lt = _log_ns(log_ns)
         dec = self.decoder
         if isinstance(dec, _FastRosDecoder):
-            offs = np.array(offsets, np.int64)
-            lens = np.array(lengths, np.int64)
+            offs = np.asarray(offsets, np.int64)
+            lens = np.asarray(lengths, np.int64)
             arr = np.frombuffer(buf, np.uint8)
             rest = np.zeros(n, bool)
             for length in np.unique(lens):
@@ -529,6 +581,7 @@ class _Sink:
                 idx = np.flatnonzero(rest)
                 dec.batch([bytes(buf[offsets[i]:offsets[i] + lengths[i]]) for i in idx], lt[idx], self.cols)
             return
+        offsets, lengths = np.asarray(offsets).tolist(), np.asarray(lengths).tolist()
         dec.batch([bytes(buf[o:o + k]) for o, k in zip(offsets, lengths)], lt, self.cols)
 
     def take_message(self, data: bytes, log_ns: int, publish_ns: int = 0, sequence: int = 0) -> None:
@@ -567,9 +620,11 @@ class WalkResult:
     chunk_compression: Counter = field(default_factory=Counter)
     chunk_crc: Counter = field(default_factory=Counter)  # "ok", "not recorded", "mismatch", "bad data"
     corrupt_chunks: list[tuple[int, str]] = field(default_factory=list)
+    oversized_chunks: int = 0  # of corrupt_chunks: refused by the expansion limits
     messages_in_corrupt_chunks: int = 0
     messages_outside_chunks: int = 0
     unknown_channel_messages: int = 0
+    invalid_log_times: int = 0  # messages whose log_time is ≥ 2**63 ns
     message_indexes: int = 0
     data_end: bool = False
     data_crc: str = "not reached"  # "ok", "not recorded", "mismatch", "not reached"
@@ -590,28 +645,85 @@ class WalkResult:
             out.append(f"chunk at byte {off} skipped: {why}")
         if self.data_crc == "mismatch":
             out.append("data section CRC mismatch")
+        if self.invalid_log_times:
+            out.append(f"{self.invalid_log_times} messages with a log time beyond 2**63 ns (year 2262)")
         if self.unknown_channel_messages:
             out.append(f"{self.unknown_channel_messages} messages on channels never defined (lost with a damaged chunk?)")
         return out
 
 
 class _BadChunk(Exception):
-    pass
+    """A chunk that cannot be read; `limit` marks one refused for its size, not for damage."""
+
+    def __init__(self, reason: str, limit: bool = False) -> None:
+        super().__init__(printable(reason))
+        self.limit = limit
+
+
+def chunk_limit(compressed: int) -> int:
+    """Most bytes a chunk of `compressed` bytes may expand to."""
+    return min(MAX_CHUNK_BYTES, max(SMALL_CHUNK_BYTES, MAX_CHUNK_RATIO * compressed))
+
+
+def _check_size(declared: int, compressed: int) -> None:
+    """Refuse (before allocating anything) a chunk whose declared size is beyond the limits."""
+    if declared <= chunk_limit(compressed):
+        return
+    if declared > MAX_CHUNK_BYTES:
+        why = f"above the {MAX_CHUNK_BYTES >> 20} MiB limit per chunk"
+    else:
+        why = f"{declared / max(compressed, 1):.0f} times its {compressed} compressed bytes (limit {MAX_CHUNK_RATIO})"
+    raise _BadChunk(f"declares {declared} bytes uncompressed, {why}", limit=True)
+
+
+def _zstd(data: bytes, size: int) -> bytes:
+    """zstd data expanded to at most size + 1 bytes (one more than declared shows a lie)."""
+    import zstandard
+
+    frame = zstandard.frame_content_size(data)
+    if frame > size:
+        raise _BadChunk(f"zstd frame declares {frame} bytes, the chunk header {size}")
+    dctx = zstandard.ZstdDecompressor()
+    if frame == size:
+        return dctx.decompress(data, max_output_size=size)
+    with dctx.stream_reader(data, read_across_frames=True) as reader:
+        return reader.read(size + 1)
+
+
+def _lz4(data: bytes, size: int) -> bytes:
+    """lz4 frames expanded to at most size + 1 bytes."""
+    try:
+        import lz4.frame
+    except ImportError:
+        raise _BadChunk("lz4-compressed, and the lz4 package is not installed") from None
+    out: list[bytes] = [b""]
+    got = 0
+    rest: bytes | None = data
+    while rest and got <= size:
+        dec = lz4.frame.LZ4FrameDecompressor()
+        part = dec.decompress(rest, max_length=size + 1 - got)
+        out.append(part)
+        got += len(part)
+        if not dec.eof:
+            if got <= size:
+                raise _BadChunk("lz4 data end inside a frame")
+            break
+        rest = dec.unused_data
+    return out[1] if len(out) == 2 else b"".join(out)
 
 
 def _decompress(chunk: Any) -> bytes:
+    """The chunk's records, bounded: refused when the declared size is beyond the limits, or
+    when the data expand to more or fewer bytes than declared, or fail their CRC."""
     comp = chunk.compression
+    size = chunk.uncompressed_size
+    if comp != "":
+        _check_size(size, len(chunk.data))
     try:
         if comp == "zstd":
-            import zstandard
-
-            data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+            data = _zstd(chunk.data, size)
         elif comp == "lz4":
-            try:
-                import lz4.frame
-            except ImportError:
-                raise _BadChunk("lz4-compressed, and the lz4 package is not installed") from None
-            data = lz4.frame.decompress(chunk.data)
+            data = _lz4(chunk.data, size)
         elif comp == "":
             data = chunk.data
         else:
@@ -620,8 +732,10 @@ def _decompress(chunk: Any) -> bytes:
         raise
     except Exception as exc:  # noqa: BLE001 - zstd / lz4 raise their own error types
         raise _BadChunk(f"{comp} decompression failed ({exc})") from None
-    if len(data) != chunk.uncompressed_size:
-        raise _BadChunk(f"decompressed to {len(data)} bytes, header says {chunk.uncompressed_size}")
+    if len(data) > size:
+        raise _BadChunk(f"decompresses to more than the {size} bytes its header declares")
+    if len(data) != size:
+        raise _BadChunk(f"decompressed to {len(data)} bytes, header says {size}")
     if chunk.uncompressed_crc != 0:
         crc = zlib.crc32(data)
         if crc != chunk.uncompressed_crc:
@@ -629,12 +743,60 @@ def _decompress(chunk: Any) -> bytes:
     return data
 
 
-def _read_small(cls: Any, body: bytes) -> Any:
+def _max_records(compressed: int) -> int:
+    """Most records a chunk of `compressed` bytes may hold (real data take 5+ bytes a record)."""
+    return 100_000 + compressed
+
+
+def _split_chunk(buf: bytes, max_records: int) -> tuple[dict[int, tuple[array, array, array]], list[tuple[int, int, bytes]]]:
+    """The records of a decompressed chunk: per channel, the messages' log times, payload offsets
+    and lengths; and the Schema / Channel records in order (opcode, position, body)."""
+    pos, end, n = 0, len(buf), 0
+    per: dict[int, tuple[array, array, array]] = {}
+    defs: list[tuple[int, int, bytes]] = []
+    unpack_msg = _MSG_HEAD.unpack_from
+    unpack_rec = _REC_HEAD.unpack_from
+    while pos < end:
+        n += 1
+        if n > max_records:
+            raise _BadChunk(f"holds more than {max_records} records for its size", limit=True)
+        if end - pos < 9:
+            raise _BadChunk(f"record header cut at byte {pos} of the chunk")
+        op, length = unpack_rec(buf, pos)
+        body = pos + 9
+        nxt = body + length
+        if nxt > end:
+            raise _BadChunk(f"record at byte {pos} of the chunk runs past its end")
+        if op == 5:
+            if length < 22:
+                raise _BadChunk(f"message record at byte {pos} of the chunk too short")
+            _, _, ch, _, lt, _ = unpack_msg(buf, pos)
+            g = per.get(ch)
+            if g is None:
+                g = per[ch] = (array("Q"), array("q"), array("q"))
+            g[0].append(lt)
+            g[1].append(body + 22)
+            g[2].append(length - 22)
+        elif op == 3 or op == 4:
+            defs.append((op, pos, buf[body:nxt]))
+        elif op < 0x10:
+            raise _BadChunk(f"{_OPNAMES.get(op, f'opcode {op:#04x}')} record at byte {pos} of the chunk "
+                            "(a chunk holds Schema, Channel and Message records only)")
+        pos = nxt
+    return per, defs
+
+
+def _read_small(cls: Any, body: bytes, pos: int) -> Any:
+    """A Schema or Channel record inside a chunk; _BadChunk when it does not parse."""
     import io
 
     from mcap.data_stream import ReadDataStream
+    from mcap.exceptions import McapError
 
-    return cls.read(ReadDataStream(io.BytesIO(body)))
+    try:
+        return cls.read(ReadDataStream(io.BytesIO(body)))
+    except (McapError, struct.error, UnicodeDecodeError, ValueError, EOFError) as exc:
+        raise _BadChunk(f"damaged {cls.__name__} record at byte {pos} of the chunk ({type(exc).__name__})") from None
 
 
 def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any], _Sink | None] | None = None) -> WalkResult:
@@ -651,14 +813,14 @@ def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any],
     )
     from mcap.stream_reader import CRCValidationError, StreamReader
 
-    label = str(path)
+    label = printable(path, _PATH_CHARS)
     p = Path(path)
     try:
         fh: IO[bytes] = open(p, "rb")
     except FileNotFoundError:
         raise LogFormatError(f"{label}: no such file") from None
     except OSError as exc:
-        raise LogFormatError(f"{label}: cannot read: {exc.strerror or exc}") from None
+        raise LogFormatError(f"{label}: cannot read: {printable(exc.strerror or exc)}") from None
     res = WalkResult()
     sinks: dict[int, _Sink | None] = {}
     with fh:
@@ -684,50 +846,36 @@ def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any],
             res.channels[ch.id] = info
             sinks[ch.id] = select(info, schema) if select is not None else None
 
-        def note(info: ChannelInfo, lo: int, hi: int, n: int) -> None:
-            info.messages += n
+        def note(info: ChannelInfo, lt: np.ndarray) -> None:
+            """Count a channel's messages and widen its log-time span (times ≥ 2**63, negative here, left out)."""
+            info.messages += lt.size
+            ok = lt[lt >= 0]
+            res.invalid_log_times += lt.size - ok.size
+            if ok.size == 0:
+                return
+            lo, hi = int(ok.min()), int(ok.max())
             info.first_log_ns = lo if info.first_log_ns is None else min(info.first_log_ns, lo)
             info.last_log_ns = hi if info.last_log_ns is None else max(info.last_log_ns, hi)
 
-        def walk_chunk(buf: bytes) -> None:
-            """Records inside a decompressed chunk; messages grouped per channel."""
-            pos, end = 0, len(buf)
-            per: dict[int, tuple[list[int], list[int], list[int]]] = {}
-            unpack_msg = _MSG_HEAD.unpack_from
-            unpack_rec = _REC_HEAD.unpack_from
-            while pos < end:
-                if end - pos < 9:
-                    raise _BadChunk(f"record header cut at byte {pos} of the chunk")
-                op, length = unpack_rec(buf, pos)
-                body = pos + 9
-                nxt = body + length
-                if nxt > end:
-                    raise _BadChunk(f"record at byte {pos} of the chunk runs past its end")
-                if op == 5:
-                    if length < 22:
-                        raise _BadChunk(f"message record at byte {pos} of the chunk too short")
-                    _, _, ch, _, lt, _ = unpack_msg(buf, pos)
-                    g = per.get(ch)
-                    if g is None:
-                        g = per[ch] = ([], [], [])
-                    g[0].append(lt)
-                    g[1].append(body + 22)
-                    g[2].append(length - 22)
-                elif op == 3:
-                    s = _read_small(Schema, buf[body:nxt])
+        def walk_chunk(buf: bytes, compressed: int) -> None:
+            """Records inside a decompressed chunk; messages handed over per channel."""
+            per, defs = _split_chunk(buf, _max_records(compressed) if compressed else len(buf))
+            for op, pos, body in defs:
+                if op == 3:
+                    s = _read_small(Schema, body, pos)
                     res.schemas.setdefault(s.id, s)
-                elif op == 4:
-                    register_channel(_read_small(Channel, buf[body:nxt]))
-                pos = nxt
+                else:
+                    register_channel(_read_small(Channel, body, pos))
             for ch, (lts, offs, lens) in per.items():
                 info = res.channels.get(ch)
                 if info is None:
                     res.unknown_channel_messages += len(lts)
                     continue
-                note(info, min(lts), max(lts), len(lts))
+                lt = np.frombuffer(lts, np.uint64).view(np.int64)
+                note(info, lt)
                 sink = sinks.get(ch)
                 if sink is not None:
-                    sink.take_chunk(buf, lts, offs, lens)
+                    sink.take_chunk(buf, lt, np.frombuffer(offs, np.int64), np.frombuffer(lens, np.int64))
 
         while True:
             pos = fh.tell()
@@ -748,12 +896,12 @@ def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any],
                 res.data_crc = "mismatch"
                 res.data_end = True
                 res.stopped_at = pos
-                res.stop_reason = f"data section CRC mismatch ({exc}); summary section not read"
+                res.stop_reason = f"data section CRC mismatch ({printable(exc)}); summary section not read"
                 break
             except (EndOfFile, struct.error, RecordLengthLimitExceeded, McapError, UnicodeDecodeError,
                     ValueError, KeyError, OverflowError, MemoryError) as exc:
                 res.stopped_at = pos
-                res.stop_reason = _diagnose(fh, pos, res.size, exc, res.footer)
+                res.stop_reason = printable(_diagnose(fh, pos, res.size, exc, res.footer), _PATH_CHARS)
                 break
             if isinstance(rec, Chunk):
                 res.chunks += 1
@@ -761,12 +909,14 @@ def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any],
                 try:
                     buf = _decompress(rec)
                     res.chunk_crc["ok" if rec.uncompressed_crc else "not recorded"] += 1
-                    walk_chunk(buf)
+                    walk_chunk(buf, len(rec.data) if rec.compression else 0)
                     pending_bad_index = False
                 except _BadChunk as exc:
-                    res.chunk_crc["mismatch" if "CRC" in str(exc) else "bad data"] += 1
+                    res.chunk_crc["too large" if exc.limit else "mismatch" if "CRC" in str(exc) else "bad data"] += 1
                     res.corrupt_chunks.append((pos, str(exc)))
+                    res.oversized_chunks += exc.limit
                     pending_bad_index = True
+                buf = b""
             elif isinstance(rec, MessageIndex):
                 res.message_indexes += 1
                 if pending_bad_index:
@@ -777,7 +927,7 @@ def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any],
                 if info is None:
                     res.unknown_channel_messages += 1
                     continue
-                note(info, rec.log_time, rec.log_time, 1)
+                note(info, _log_ns([rec.log_time]))
                 sink = sinks.get(rec.channel_id)
                 if sink is not None:
                     sink.take_message(rec.data, rec.log_time, rec.publish_time, rec.sequence)
@@ -869,7 +1019,7 @@ def _sorted_stream(cols: _Columns, label: str, topic: str, counts: Counter, skip
         zero = t == 0
         if zero.all() and n > 1:
             raise LogFormatError(
-                f"{label}: header.stamp is zero in all {n} messages of {topic}; read with time='log' (--time log)"
+                f"{label}: header.stamp is zero in all {n} messages of {printable(topic)}; read with time='log' (--time log)"
             )
         if zero.any() and t.max() > 10**15:  # wall-clock stamps with a few left unset
             skipped["zero header stamp"] += int(np.count_nonzero(zero))
@@ -920,10 +1070,10 @@ def _time_base(t0: int, att: dict[str, str]) -> tuple[int | None, float]:
         tfs = float(att["t_first_s"])
         known = bool(att.get("t0_utc_ns"))
         base = int(att["t0_utc_ns"]) if known else int(round(Fraction(tfs) * _NS))
-    except (KeyError, ValueError, OverflowError):
+        if t0 != base:  # the streams do not start at t = 0 of the original log
+            tfs = float(Fraction(tfs) + Fraction(t0 - base, _NS))
+    except (KeyError, ValueError, OverflowError, TypeError):  # a damaged record: plain MCAP time base
         return t0, t0 / 1e9
-    if t0 != base:  # the streams do not start at t = 0 of the original log
-        tfs = float(Fraction(tfs) + Fraction(t0 - base, _NS))
     return (t0 if known else None), tfs
 
 
@@ -931,12 +1081,12 @@ def _choose(res: WalkResult, role: str, topic: str | None, label: str) -> Channe
     if topic is not None:
         found = [c for c in res.channels.values() if c.topic == topic]
         if not found:
-            raise LogFormatError(f"{label}: no topic {topic!r}; {_topics_line(res.channels)}")
+            raise LogFormatError(f"{label}: no topic {printable(repr(topic))}; {_topics_line(res.channels)}")
         return found[0]
     cands = [c for c in res.channels.values() if c.role == role]
     with_msgs = [c for c in cands if c.messages]
     if len(with_msgs) > 1:
-        names = ", ".join(sorted(c.topic for c in with_msgs))
+        names = ", ".join(sorted(printable(c.topic) for c in with_msgs))
         opt = "imu_topic (--imu-topic)" if role == "imu" else "mag_topic (--mag-topic)"
         raise LogFormatError(
             f"{label}: several {'IMU' if role == 'imu' else 'magnetometer'} channels ({names}): choose one with {opt}; "
@@ -959,7 +1109,7 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
     Raises LogFormatError (one line, naming the path and listing the topics found) when no IMU
     channel or several fit, the topic asked for is missing or not an IMU, or fewer than two IMU
     samples could be read."""
-    label = str(path)
+    label = printable(path, _PATH_CHARS)
     if time not in ("header", "log"):
         raise LogFormatError(f"{label}: time must be 'header' or 'log', got {time!r}")
     frame = "flu" if frame is None else str(frame).lower()
@@ -973,11 +1123,13 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
         if imu_topic is not None and info.topic == imu_topic:
             kind = "imu"
             if info.role == "mag":
-                raise LogFormatError(f"{label}: topic {imu_topic} carries {info.schema_name}, not IMU messages")
+                raise LogFormatError(f"{label}: topic {printable(imu_topic)} carries {printable(info.schema_name)}, "
+                                     "not IMU messages")
         elif mag_topic and info.topic == mag_topic:
             kind = "mag"
             if info.role == "imu":
-                raise LogFormatError(f"{label}: topic {mag_topic} carries {info.schema_name}, not magnetometer messages")
+                raise LogFormatError(f"{label}: topic {printable(mag_topic)} carries {printable(info.schema_name)}, "
+                                     "not magnetometer messages")
         elif info.role == "imu" and imu_topic is None:
             kind = "imu"
         elif info.role == "mag" and mag_topic is None:
@@ -988,7 +1140,7 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
             return _Sink(_make_decoder(info, schema, kind, use_header), kind)
         except LogFormatError as exc:
             if info.topic in (imu_topic, mag_topic):
-                raise
+                raise LogFormatError(f"{label}: {exc}") from None
             schema_problems.append(str(exc))
             return None
 
@@ -1013,7 +1165,8 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
     mag_ch = None if mag_topic == "" else _choose(res, "mag", mag_topic, label)
     imu_sink = sinks.get(imu_ch.id)
     if imu_sink is None:
-        raise LogFormatError(f"{label}: topic {imu_ch.topic} ({imu_ch.schema_name or 'no schema'}) cannot be read as IMU messages")
+        raise LogFormatError(f"{label}: topic {printable(imu_ch.topic)} ({printable(imu_ch.schema_name or 'no schema')}) "
+                             "cannot be read as IMU messages")
     mag_sink = sinks.get(mag_ch.id) if mag_ch is not None else None
 
     counts: Counter[str] = Counter()
@@ -1022,13 +1175,14 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
         if s is None:
             continue
         for k, v in s.cols.counts.items():
-            (skipped if k == "undecodable message" else counts)[k] += v
+            (skipped if k in _MESSAGE_LOSSES else counts)[k] += v
         counts[f"{s.cols.kind} messages (fast CDR path)"] += s.decoder.fast
         counts[f"{s.cols.kind} messages (generic decoder)"] += s.decoder.generic
     if res.stop_reason:
         skipped["truncated" if "truncated" in res.stop_reason or "ends" in res.stop_reason else "damaged record"] += 1
     if res.corrupt_chunks:
-        skipped["corrupt chunk"] += len(res.corrupt_chunks)
+        skipped["corrupt chunk"] += len(res.corrupt_chunks) - res.oversized_chunks
+        skipped["chunk beyond the expansion limit"] += res.oversized_chunks
         if res.messages_in_corrupt_chunks:
             counts["messages in corrupt chunks (all topics)"] += res.messages_in_corrupt_chunks
     if res.unknown_channel_messages:
@@ -1039,7 +1193,9 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
 
     t_imu, (omega, f), q_imu = _sorted_stream(imu_sink.cols, label, imu_ch.topic, counts, skipped, use_header)
     if t_imu.size < 2:
-        raise LogFormatError(f"{label}: {t_imu.size} IMU samples on {imu_ch.topic}; at least 2 are needed{why}")
+        lost = ", ".join(f"{k}: {v}" for k, v in skipped.items() if v)
+        raise LogFormatError(f"{label}: {t_imu.size} IMU samples on {printable(imu_ch.topic)}"
+                             f"{f' ({lost})' if lost else ''}; at least 2 are needed{why}")
     t_mag = m_b = None
     if mag_sink is not None:
         t_mag, (m_b,), _ = _sorted_stream(mag_sink.cols, label, mag_ch.topic, counts, skipped, use_header)
@@ -1090,8 +1246,8 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
         extra["mag_frame_id"] = mag_sink.cols.frame_ids.most_common(1)[0][0]
     if res.metadata:
         extra["metadata"] = res.metadata
-    meta = LogMeta(source=label, format="mcap", t0_utc_ns=t0_utc, body_frame="FRD", world_frame="NED", extra=extra)
-    rows = imu_sink.cols.n + (mag_sink.cols.n if mag_sink is not None else 0) + int(skipped.get("undecodable message", 0))
+    meta = LogMeta(source=str(path), format="mcap", t0_utc_ns=t0_utc, body_frame="FRD", world_frame="NED", extra=extra)
+    rows = imu_sink.cols.n + (mag_sink.cols.n if mag_sink is not None else 0) + sum(skipped[k] for k in _MESSAGE_LOSSES)
     report = ReadReport(rows=rows, skipped={k: int(v) for k, v in skipped.items() if v},
                         counts={k: int(v) for k, v in counts.items() if v})
     return ImuLog(imu=imu, mag=mag, reference=reference, meta=meta, report=report)
