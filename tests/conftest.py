@@ -1,4 +1,7 @@
-"""Shared test fixtures.
+"""Shared test fixtures and settings.
+
+Property tests (hypothesis) run the same examples every time, with no deadline or speed health
+check (a loaded machine must not fail them) and no example database written to the checkout.
 
 The real recordings are read from ../shared/data next to the repository, or from the folder
 named by the environment variable ATTLOG_SHARED_DATA; tests that need them skip when the folder
@@ -10,6 +13,15 @@ import os
 from pathlib import Path
 
 import pytest
+
+try:
+    from hypothesis import HealthCheck, settings
+except ImportError:  # the property tests skip themselves
+    pass
+else:
+    settings.register_profile("attlog", deadline=None, derandomize=True, database=None,
+                              suppress_health_check=[HealthCheck.too_slow])
+    settings.load_profile("attlog")
 
 _SHARED_DATA = Path(os.environ.get("ATTLOG_SHARED_DATA") or Path(__file__).resolve().parents[2] / "shared" / "data")
 

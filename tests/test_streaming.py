@@ -147,6 +147,17 @@ def dump(tmp_path_factory):
     return p
 
 
+@pytest.fixture(scope="module")
+def short_dump(tmp_path_factory):
+    """The shortest paper flight (60 s) as a serial dump with the same kinds of faults, denser:
+    for runs in chunks so small that their cost is per chunk."""
+    from attlog.simulation.dump import write_simulation_dump
+
+    p = tmp_path_factory.mktemp("pipe") / "short.bin"
+    write_simulation_dump(p, duration=60.0, seed=3, faults="loss=3e-3,flips=3e-5,dups=3e-3,truncate")
+    return p
+
+
 @pytest.mark.parametrize("byte_chunk", [4096, 100_003])
 def test_serial_dump_streamed_in_chunks_is_the_dump_read_whole(dump, byte_chunk):
     from attlog.io.readers import read_log
@@ -173,6 +184,13 @@ def test_serial_dump_streamed_in_chunks_is_the_dump_read_whole(dump, byte_chunk)
         assert (a.offset, a.next_t_imu, a.next_t_mag) == (b.offset, b.next_t_imu, b.next_t_mag)
 
 
+def _same_run(one, s) -> None:
+    d1, d2 = one.to_dict(), s.to_dict()
+    for k in ("outputs", "elapsed_s"):
+        d1.pop(k), d2.pop(k)
+    assert d1 == d2
+
+
 @pytest.mark.parametrize("suffix", [".parquet", ".csv", ".csv.gz"])
 def test_run_in_chunks_writes_the_bytes_of_one_pass(dump, tmp_path, suffix):
     """Chunked and one-pass outputs are the same bytes
@@ -180,19 +198,25 @@ def test_run_in_chunks_writes_the_bytes_of_one_pass(dump, tmp_path, suffix):
     from attlog import pipeline
 
     one = pipeline.run(str(dump), str(tmp_path / f"one{suffix}"), None, chunk_samples=1 << 30)
-    outs = {}
-    for name, kw in {"c777": dict(chunk_samples=777), "stream": dict(chunk_samples=5000, in_memory_bytes=0),
-                     "stream3": dict(chunk_samples=3, in_memory_bytes=0)}.items():
-        if name == "stream3" and suffix != ".parquet":
-            continue
+    for name, kw in {"c777": dict(chunk_samples=777), "stream": dict(chunk_samples=5000, in_memory_bytes=0)}.items():
         s = pipeline.run(str(dump), str(tmp_path / f"{name}{suffix}"), None, **kw)
-        outs[name] = s
         assert (tmp_path / f"{name}{suffix}").read_bytes() == (tmp_path / f"one{suffix}").read_bytes(), name
-        d1, d2 = one.to_dict(), s.to_dict()
-        for k in ("outputs", "elapsed_s"):
-            d1.pop(k), d2.pop(k)
-        assert d1 == d2
+        _same_run(one, s)
     assert one.samples > 10_000 and one.read_skipped["lost frames"] > 0
+
+
+def test_run_streamed_in_three_sample_chunks_writes_the_bytes_of_one_pass(short_dump, tmp_path):
+    """Chunks shorter than the magnetometer's period (5 IMU samples), streamed from the file:
+    still the bytes of one pass."""
+    from attlog import pipeline
+
+    one = pipeline.run(str(short_dump), str(tmp_path / "one.parquet"), None, chunk_samples=1 << 30)
+    s = pipeline.run(str(short_dump), str(tmp_path / "stream3.parquet"), None, chunk_samples=3, in_memory_bytes=0)
+    assert (tmp_path / "stream3.parquet").read_bytes() == (tmp_path / "one.parquet").read_bytes()
+    _same_run(one, s)
+    assert one.samples > 5_000
+    assert all(one.read_skipped[k] > 0 for k in ("lost frames", "duplicates", "crc failures", "truncated frame")), \
+        one.read_skipped
 
 
 def test_large_serial_dumps_are_streamed_others_read_whole(dump, tmp_path):
