@@ -379,3 +379,130 @@ def test_damage_reasons_are_escaped(tmp_path):
     assert log.report.skipped == {"corrupt chunk": 1}
     finding = log.meta.extra["findings"][0]
     assert finding.isprintable() and "unknown compression" in finding and "\\x1b[2J" in finding
+
+
+# --------------------------------------------------------------------------------------------
+# Random damage (hypothesis): what is kept is what was written, and every loss is counted
+# --------------------------------------------------------------------------------------------
+
+hypothesis = pytest.importorskip("hypothesis")
+st = hypothesis.strategies
+
+
+def _mag_json(i: int) -> dict:
+    t = T0 + 5_000_000 + 4 * i * DT
+    return {"header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}},
+            "magnetic_field": {"x": 2e-5 + 1e-7 * i, "y": -1e-6, "z": -4e-5}}
+
+
+def _with_mag(w) -> None:
+    sid = w.register_schema("sensor_msgs/msg/MagneticField", "jsonschema", b"{}")
+    c = w.register_channel("/mag", "json", sid)
+    for i in range(8):
+        t = T0 + 5_000_000 + 4 * i * DT
+        w.add_message(c, t, json.dumps(_mag_json(i)).encode(), t, i)
+
+
+_BASES = {
+    "cdr, no compression": lambda: cdr_mcap(30, chunk_size=1500),
+    "json + mag, no compression": lambda: json_mcap(30, chunk_size=1200, extra=_with_mag),
+    "json, zstd": lambda: json_mcap(30, chunk_size=1200, compression=CompressionType.ZSTD),
+    "json, lz4": lambda: json_mcap(30, chunk_size=1200, compression=CompressionType.LZ4),
+}
+
+
+@pytest.fixture(scope="module")
+def intact(tmp_path_factory) -> dict[str, tuple[bytes, dict[int, np.ndarray], dict[int, np.ndarray]]]:
+    """Each base file with its intact samples: absolute time (ns) → values, for the IMU and the magnetometer."""
+    out = {}
+    for name, make in _BASES.items():
+        data = make()
+        p = tmp_path_factory.mktemp("intact") / "f.mcap"
+        p.write_bytes(data)
+        log = read_mcap_log(str(p))
+        assert not log.report.skipped and mcap_info(str(p))["chunks"] >= 3
+        out[name] = (data, *_samples(log))
+    return out
+
+
+def _samples(log) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """(IMU, magnetometer) samples of a log as absolute time (ns) → value row."""
+    t0 = log.meta.t0_utc_ns
+
+    def table(t, vals):
+        return {t0 + int(round(x * 1e9)): v for x, v in zip(t, vals)}
+
+    imu = table(log.imu.t, np.hstack([log.imu.omega_b, log.imu.f_b]))
+    mag = table(log.mag.t, log.mag.m_b) if log.mag is not None else {}
+    return imu, mag
+
+
+_DAMAGE = st.one_of(
+    st.tuples(st.just("flip"), st.floats(0, 1, exclude_max=True), st.integers(0, 7)),
+    st.tuples(st.just("truncate"), st.floats(0, 1, exclude_max=True)),
+    st.tuples(st.just("garbage"), st.floats(0, 1), st.binary(min_size=1, max_size=48)),
+    st.tuples(st.just("cut"), st.floats(0, 1, exclude_max=True), st.integers(1, 300)),
+    st.tuples(st.just("duplicate chunk"), st.integers(0, 50), st.integers(0, 50)),
+)
+
+
+def _damage(data: bytes, op: tuple) -> bytes:
+    """`data` with one damage applied (positions given as fractions of the length)."""
+    kind, *args = op
+    at = int(args[0] * len(data)) if kind != "duplicate chunk" else 0
+    if kind == "flip":
+        if not data:
+            return data
+        b = bytearray(data)
+        b[at] ^= 1 << args[1]
+        return bytes(b)
+    if kind == "truncate":
+        return data[:at]
+    if kind == "garbage":
+        return data[:at] + args[1] + data[at:]
+    if kind == "cut":
+        return data[:at] + data[at + args[1]:]
+    recs = records(data)
+    chunks = [r for op_, r in recs if op_ == 6]
+    if not chunks:
+        return data
+    starts = np.cumsum([8] + [len(r) for _, r in recs])
+    pos = int(starts[args[1] % len(starts)])
+    return data[:pos] + chunks[args[0] % len(chunks)] + data[pos:]
+
+
+def _check_subset(kept: dict[int, np.ndarray], whole: dict[int, np.ndarray]) -> int:
+    """Every kept sample is an intact sample with the same values; returns how many intact ones are missing."""
+    for t, v in kept.items():
+        assert t in whole, f"sample at {t} ns was never written"
+        assert np.array_equal(v, whole[t], equal_nan=True), f"values at {t} ns differ"
+    return len(set(whole) - set(kept))
+
+
+@hypothesis.settings(max_examples=250, deadline=None, derandomize=True, database=None,
+                     suppress_health_check=list(hypothesis.HealthCheck))
+@hypothesis.given(base=st.sampled_from(sorted(_BASES)), damage=st.lists(_DAMAGE, min_size=1, max_size=4))
+def test_random_damage_keeps_only_written_samples_and_counts_losses(tmp_path_factory, intact, base, damage):
+    data, imu0, mag0 = intact[base]
+    for op in damage:
+        data = _damage(data, op)
+    p = tmp_path_factory.getbasetemp() / "fuzz.mcap"
+    p.write_bytes(data)
+    try:
+        info = mcap_info(str(p))
+    except LogFormatError as exc:
+        assert "\n" not in str(exc)
+        return
+    assert all(f.isprintable() for f in info["findings"])
+    try:
+        log = read_mcap_log(str(p))
+    except LogFormatError as exc:
+        assert "\n" not in str(exc) and str(exc).isprintable()
+        return
+    for t in (log.imu.t, log.mag.t if log.mag is not None else np.zeros(0)):
+        assert np.isfinite(t).all() and np.all(np.diff(t) > 0)
+    imu, mag = _samples(log)
+    missing = _check_subset(imu, imu0) + _check_subset(mag, mag0)
+    if missing:
+        assert log.report.total_skipped > 0, (missing, log.report)
+    assert log.report.rows >= len(imu) + len(mag)
