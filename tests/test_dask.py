@@ -23,15 +23,21 @@ def cluster():
         yield c.scheduler_address
 
 
-@pytest.fixture
-def logs(tmp_path, monkeypatch):
-    """Relative paths, as a user gives them (the cluster gets them absolute and gives them back)."""
-    monkeypatch.chdir(tmp_path)
-    d = tmp_path / "logs"
-    d.mkdir()
+@pytest.fixture(scope="module")
+def sources(tmp_path_factory):
+    d = tmp_path_factory.mktemp("dask_logs")
     write_simulation(d / "a.csv", duration=60.0, seed=1)
     write_simulation_dump(d / "c.bin", duration=60.0, seed=3, faults="loss=1e-3,flips=1e-4")
     (d / "bad.bin").write_bytes(b"\x00\x01garbage" * 10)
+    return d
+
+
+@pytest.fixture
+def logs(sources, tmp_path, monkeypatch):
+    """Relative paths, as a user gives them (the cluster gets them absolute and gives them back),
+    in a fresh directory: a copy of the module's logs."""
+    monkeypatch.chdir(tmp_path)
+    shutil.copytree(sources, tmp_path / "logs")
     return tmp_path
 
 

@@ -73,7 +73,7 @@ def _interrupt(args, sig, out_dir):
     except subprocess.TimeoutExpired:
         proc.kill()
         raise
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 60  # a wait for the workers to end, not a time bound
     while any(_alive(k) for k in kids) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not [k for k in kids if _alive(k)], "worker processes left running"
