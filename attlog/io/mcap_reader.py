@@ -25,9 +25,13 @@ Times: ``time="header"`` (default) uses header.stamp, ``time="log"`` the record'
 stream is sorted (out-of-order messages are counted), duplicate stamps dropped (counted), and
 t = (stamp − t0) / 1e9 s with t0 the first stamp of either stream, kept in meta.t0_utc_ns.
 
-Damage: a truncated or unindexed file is read up to its last intact record; a chunk whose CRC
-or decompression fails is skipped; both are reported in ``log.report.skipped`` ("truncated",
-"corrupt chunk") and ``log.meta.extra`` ("stopped_at" byte offset, "stop_reason", "findings").
+Damage (docs/mcap.md, "What each kind of damage does"): a truncated or unindexed file is read up
+to its last intact record; a chunk whose CRC or decompression fails is skipped; a chunk that
+would expand beyond the limits (MAX_CHUNK_BYTES, MAX_CHUNK_RATIO) is refused before anything is
+allocated; a message whose time is no valid time is dropped. All are counted in
+``log.report.skipped`` ("truncated", "corrupt chunk", "chunk beyond the expansion limit",
+"invalid time stamp") and described in ``log.meta.extra`` ("stopped_at" byte offset,
+"stop_reason", "findings"); text from the file in these messages is escaped (attlog.io.text).
 """
 from __future__ import annotations
 
@@ -242,7 +246,7 @@ class _Columns:
         self.counts: Counter[str] = Counter()
 
     def add(self, t_ns: np.ndarray | None, log_ns: np.ndarray, vals: np.ndarray, quat: np.ndarray | None) -> None:
-        """Append a batch; rows whose time (t_ns, else log_ns) is negative, i.e. invalid, are counted and dropped."""
+        """Append a batch; rows whose time (t_ns, else log_ns) is negative (invalid) are counted and dropped."""
         t = log_ns if t_ns is None else t_ns
         bad = t < 0
         if bad.any():
@@ -270,7 +274,7 @@ class _Columns:
 
 
 def _stamp_ns(sec: Any, nanosec: Any) -> int:
-    """A (sec, nanosec) stamp in integer ns, or −1 if it is no valid time (negative, nanosec ≥ 1e9, ≥ 2**63 ns)."""
+    """A (sec, nanosec) stamp in integer ns; −1 for no valid time (negative, nanosec ≥ 1e9, ≥ 2**63 ns)."""
     try:
         s, n = int(sec), int(nanosec)
     except (TypeError, ValueError, OverflowError):
@@ -539,7 +543,8 @@ def _make_decoder(info: ChannelInfo, schema: Any, kind: str, use_header: bool) -
         if fn is None:
             raise LogFormatError(f"{topic}: no protobuf decoder for schema {name}")
         return _ProtoDecoder(kind, use_header, fn)
-    raise LogFormatError(f"{topic}: message encoding {printable(repr(enc))} is not read by attlog (cdr, json, protobuf)")
+    raise LogFormatError(f"{topic}: message encoding {printable(repr(enc))} is not read by attlog "
+                         "(cdr, json, protobuf)")
 
 
 class _Sink:
@@ -672,7 +677,8 @@ def _check_size(declared: int, compressed: int) -> None:
     if declared > MAX_CHUNK_BYTES:
         why = f"above the {MAX_CHUNK_BYTES >> 20} MiB limit per chunk"
     else:
-        why = f"{declared / max(compressed, 1):.0f} times its {compressed} compressed bytes (limit {MAX_CHUNK_RATIO})"
+        ratio = declared / max(compressed, 1)
+        why = f"{ratio:.0f} times its {compressed} compressed bytes (limit {MAX_CHUNK_RATIO})"
     raise _BadChunk(f"declares {declared} bytes uncompressed, {why}", limit=True)
 
 
@@ -748,11 +754,14 @@ def _max_records(compressed: int) -> int:
     return 100_000 + compressed
 
 
-def _split_chunk(buf: bytes, max_records: int) -> tuple[dict[int, tuple[array, array, array]], list[tuple[int, int, bytes]]]:
+_Messages = dict[int, tuple[array, array, array]]  # channel id → (log times, payload offsets, payload lengths)
+
+
+def _split_chunk(buf: bytes, max_records: int) -> tuple[_Messages, list[tuple[int, int, bytes]]]:
     """The records of a decompressed chunk: per channel, the messages' log times, payload offsets
     and lengths; and the Schema / Channel records in order (opcode, position, body)."""
     pos, end, n = 0, len(buf), 0
-    per: dict[int, tuple[array, array, array]] = {}
+    per: _Messages = {}
     defs: list[tuple[int, int, bytes]] = []
     unpack_msg = _MSG_HEAD.unpack_from
     unpack_rec = _REC_HEAD.unpack_from
@@ -796,7 +805,8 @@ def _read_small(cls: Any, body: bytes, pos: int) -> Any:
     try:
         return cls.read(ReadDataStream(io.BytesIO(body)))
     except (McapError, struct.error, UnicodeDecodeError, ValueError, EOFError) as exc:
-        raise _BadChunk(f"damaged {cls.__name__} record at byte {pos} of the chunk ({type(exc).__name__})") from None
+        why = type(exc).__name__
+        raise _BadChunk(f"damaged {cls.__name__} record at byte {pos} of the chunk ({why})") from None
 
 
 def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any], _Sink | None] | None = None) -> WalkResult:
@@ -847,7 +857,7 @@ def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any],
             sinks[ch.id] = select(info, schema) if select is not None else None
 
         def note(info: ChannelInfo, lt: np.ndarray) -> None:
-            """Count a channel's messages and widen its log-time span (times ≥ 2**63, negative here, left out)."""
+            """Count a channel's messages, widen its log-time span (times ≥ 2**63, negative here, left out)."""
             info.messages += lt.size
             ok = lt[lt >= 0]
             res.invalid_log_times += lt.size - ok.size
@@ -912,7 +922,8 @@ def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any],
                     walk_chunk(buf, len(rec.data) if rec.compression else 0)
                     pending_bad_index = False
                 except _BadChunk as exc:
-                    res.chunk_crc["too large" if exc.limit else "mismatch" if "CRC" in str(exc) else "bad data"] += 1
+                    kind = "too large" if exc.limit else "mismatch" if "CRC" in str(exc) else "bad data"
+                    res.chunk_crc[kind] += 1
                     res.corrupt_chunks.append((pos, str(exc)))
                     res.oversized_chunks += exc.limit
                     pending_bad_index = True
@@ -1019,7 +1030,8 @@ def _sorted_stream(cols: _Columns, label: str, topic: str, counts: Counter, skip
         zero = t == 0
         if zero.all() and n > 1:
             raise LogFormatError(
-                f"{label}: header.stamp is zero in all {n} messages of {printable(topic)}; read with time='log' (--time log)"
+                f"{label}: header.stamp is zero in all {n} messages of {printable(topic)}; "
+                "read with time='log' (--time log)"
             )
         if zero.any() and t.max() > 10**15:  # wall-clock stamps with a few left unset
             skipped["zero header stamp"] += int(np.count_nonzero(zero))
@@ -1165,8 +1177,8 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
     mag_ch = None if mag_topic == "" else _choose(res, "mag", mag_topic, label)
     imu_sink = sinks.get(imu_ch.id)
     if imu_sink is None:
-        raise LogFormatError(f"{label}: topic {printable(imu_ch.topic)} ({printable(imu_ch.schema_name or 'no schema')}) "
-                             "cannot be read as IMU messages")
+        schema = printable(imu_ch.schema_name or "no schema")
+        raise LogFormatError(f"{label}: topic {printable(imu_ch.topic)} ({schema}) cannot be read as IMU messages")
     mag_sink = sinks.get(mag_ch.id) if mag_ch is not None else None
 
     counts: Counter[str] = Counter()
@@ -1246,8 +1258,10 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
         extra["mag_frame_id"] = mag_sink.cols.frame_ids.most_common(1)[0][0]
     if res.metadata:
         extra["metadata"] = res.metadata
-    meta = LogMeta(source=str(path), format="mcap", t0_utc_ns=t0_utc, body_frame="FRD", world_frame="NED", extra=extra)
-    rows = imu_sink.cols.n + (mag_sink.cols.n if mag_sink is not None else 0) + sum(skipped[k] for k in _MESSAGE_LOSSES)
+    meta = LogMeta(source=str(path), format="mcap", t0_utc_ns=t0_utc, body_frame="FRD", world_frame="NED",
+                   extra=extra)
+    rows = (imu_sink.cols.n + (mag_sink.cols.n if mag_sink is not None else 0)
+            + sum(skipped[k] for k in _MESSAGE_LOSSES))
     report = ReadReport(rows=rows, skipped={k: int(v) for k, v in skipped.items() if v},
                         counts={k: int(v) for k, v in counts.items() if v})
     return ImuLog(imu=imu, mag=mag, reference=reference, meta=meta, report=report)
