@@ -242,6 +242,31 @@ def test_legit_chunks_are_not_refused(tmp_path):
     assert len(log.imu) == 40 and not log.report.skipped
 
 
+def test_records_too_large_to_load_are_stepped_over(tmp_path, monkeypatch):
+    from attlog.io import mcap_reader
+
+    monkeypatch.setattr(mcap_reader, "MAX_RECORD_BYTES", 20_000)
+
+    def attachment(w):
+        w.add_attachment(T0, T0, "video.bin", "application/octet-stream", bytes(50_000))
+
+    p = tmp_path / "att.mcap"
+    p.write_bytes(json_mcap(200, chunk_size=4096, extra=attachment))
+    log = read_mcap_log(str(p))
+    assert len(log.imu) == 200 and not log.report.skipped
+    info = mcap_info(str(p))
+    assert info["attachments"] == 1 and info["data_section_crc"] == "not checked" and info["complete"]
+    assert info["findings"][0].startswith("Attachment record of 500") and "larger than 20000" in info["findings"][0]
+    # uncompressed chunks of ~30 kB are each beyond the 20 kB limit: skipped, counted, the rest read
+    recs = records(json_mcap(400, chunk_size=4096))
+    big = records(json_mcap(400, chunk_size=30_000))
+    first = next(r for op, r in big if op == 6)
+    at = [i for i, (op, _) in enumerate(recs) if op == 6]
+    p.write_bytes(assemble(recs[:at[0]] + [(6, first)] + recs[at[0]:]))
+    log = read_mcap_log(str(p))
+    assert log.report.skipped == {"chunk beyond the expansion limit": 1} and len(log.imu) == 400
+
+
 # --------------------------------------------------------------------------------------------
 # Time stamps beyond int64, negative, or with nanosec ≥ 1e9
 # --------------------------------------------------------------------------------------------

@@ -138,6 +138,9 @@ _PATH_CHARS = 1000  # longest path (or reason) printed whole in a message
 #: compressed size. Sensor data compress 3–50×; zeros 250× (lz4) to 30,000× (zstd); a chunk
 #: with one black camera frame and a few IMU messages can exceed 1000× and stays below 16 MiB.
 MAX_CHUNK_BYTES = 256 << 20
+#: Largest record loaded into memory (a chunk of MAX_CHUNK_BYTES that does not compress, plus its
+#: header); a larger one (an attachment, or a damaged length) is stepped over and counted.
+MAX_RECORD_BYTES = MAX_CHUNK_BYTES + (1 << 20)
 MAX_CHUNK_RATIO = 1000
 SMALL_CHUNK_BYTES = 16 << 20
 
@@ -632,7 +635,8 @@ class WalkResult:
     invalid_log_times: int = 0  # messages whose log_time is ≥ 2**63 ns
     message_indexes: int = 0
     data_end: bool = False
-    data_crc: str = "not reached"  # "ok", "not recorded", "mismatch", "not reached"
+    data_crc: str = "not reached"  # "ok", "not recorded", "mismatch", "not reached", "not checked"
+    big_records: list[tuple[int, str, int]] = field(default_factory=list)  # (offset, record type, bytes) not loaded
     summary: bool = False
     chunk_indexes: int = 0
     statistics: Any = None
@@ -648,6 +652,9 @@ class WalkResult:
             out.append(f"reading stopped at byte {self.stopped_at} of {self.size}: {self.stop_reason}")
         for off, why in self.corrupt_chunks:
             out.append(f"chunk at byte {off} skipped: {why}")
+        for off, name, length in self.big_records:
+            if name != "Chunk":
+                out.append(f"{name} record of {length} bytes at byte {off} skipped (larger than {MAX_RECORD_BYTES})")
         if self.data_crc == "mismatch":
             out.append("data section CRC mismatch")
         if self.invalid_log_times:
@@ -841,9 +848,10 @@ def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any],
         if not looks_like_mcap(head):
             raise LogFormatError(f"{label}: not an MCAP file (no MCAP magic)")
         fh.seek(0)
-        reader = StreamReader(fh, emit_chunks=True, validate_crcs=True, record_size_limit=max(res.size, 1))
-        records = reader.records
+        records = StreamReader(fh, emit_chunks=True, validate_crcs=True,
+                               record_size_limit=max(min(res.size, MAX_RECORD_BYTES), 1)).records
         pending_bad_index = False
+        restarted = False  # after a record too large to load was stepped over (no data-section CRC then)
 
         def register_channel(ch: Any) -> None:
             if ch.id in res.channels:
@@ -908,7 +916,19 @@ def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any],
                 res.stopped_at = pos
                 res.stop_reason = f"data section CRC mismatch ({printable(exc)}); summary section not read"
                 break
-            except (EndOfFile, struct.error, RecordLengthLimitExceeded, McapError, UnicodeDecodeError,
+            except RecordLengthLimitExceeded as exc:
+                big = _step_over(fh, pos, res.size)
+                if big is None:
+                    res.stopped_at = pos
+                    res.stop_reason = printable(_diagnose(fh, pos, res.size, exc, res.footer), _PATH_CHARS)
+                    break
+                _note_big_record(res, pos, *big)
+                pending_bad_index = big[0] == 6
+                records = StreamReader(fh, skip_magic=True, emit_chunks=True, validate_crcs=True,
+                                       record_size_limit=MAX_RECORD_BYTES).records
+                restarted = True
+                continue
+            except (EndOfFile, struct.error, McapError, UnicodeDecodeError,
                     ValueError, KeyError, OverflowError, MemoryError) as exc:
                 res.stopped_at = pos
                 res.stop_reason = printable(_diagnose(fh, pos, res.size, exc, res.footer), _PATH_CHARS)
@@ -954,7 +974,7 @@ def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any],
                 res.attachments += 1
             elif isinstance(rec, DataEnd):
                 res.data_end = True
-                res.data_crc = "ok" if rec.data_section_crc else "not recorded"
+                res.data_crc = "not checked" if restarted else "ok" if rec.data_section_crc else "not recorded"
                 res.summary = True  # provisional: the footer says whether a summary exists
             elif isinstance(rec, ChunkIndex):
                 res.chunk_indexes += 1
@@ -971,6 +991,32 @@ def walk_mcap(path: str | os.PathLike[str], select: Callable[[ChannelInfo, Any],
     if not res.footer:
         res.summary = False
     return res
+
+
+def _step_over(fh: IO[bytes], pos: int, size: int) -> tuple[int, int] | None:
+    """(opcode, length) of the record at `pos`, with the file moved past it; None if it runs past the end."""
+    fh.seek(pos)
+    head = fh.read(9)
+    if len(head) < 9:
+        return None
+    op, length = _REC_HEAD.unpack(head)
+    if pos + 9 + length > size:
+        return None
+    fh.seek(pos + 9 + length)
+    return op, length
+
+
+def _note_big_record(res: WalkResult, pos: int, op: int, length: int) -> None:
+    """Count a record that was stepped over for its size (a chunk is counted as refused)."""
+    name = _OPNAMES.get(op, f"opcode {op:#04x}")
+    res.big_records.append((pos, name, length))
+    if op == 6:
+        res.chunks += 1
+        res.chunk_crc["too large"] += 1
+        res.corrupt_chunks.append((pos, f"record of {length} bytes, larger than {MAX_RECORD_BYTES}"))
+        res.oversized_chunks += 1
+    elif op == 9:
+        res.attachments += 1
 
 
 def _diagnose(fh: IO[bytes], pos: int, size: int, exc: BaseException, after_footer: bool) -> str:
