@@ -173,21 +173,22 @@ out["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 print(json.dumps(out))
 """
 
-#: name → (chunk record, skipped reason, words in the finding)
 _UNKNOWN_RECORD = b"\x80" + bytes(8)  # an empty record of a private opcode, 9 bytes
 
 
 @pytest.fixture(scope="module")
 def bombs() -> dict[str, tuple[bytes, str, str]]:
+    """name → (chunk record, the one reason it is counted under, words in its finding)."""
     zeros = bytes(1)
     limit, corrupt = "chunk beyond the expansion limit", "corrupt chunk"
+    zstd_gib, lz4_gib = zstd_of(zeros, GIB), lz4_of(zeros, GIB)  # 33 kB and 4.4 MB
     return {
-        "zstd declares 1 GiB": (chunk("zstd", zstd_of(zeros, GIB), GIB), limit, "256 MiB limit"),
-        "lz4 declares 1 GiB": (chunk("lz4", lz4_of(zeros, GIB), GIB), limit, "256 MiB limit"),
-        "zstd frame of 1 GiB, chunk says 1 MiB": (chunk("zstd", zstd_of(zeros, GIB), MIB), corrupt, "zstd frame declares"),
+        "zstd declares 1 GiB": (chunk("zstd", zstd_gib, GIB), limit, "256 MiB limit"),
+        "lz4 declares 1 GiB": (chunk("lz4", lz4_gib, GIB), limit, "256 MiB limit"),
+        "zstd frame of 1 GiB, chunk says 1 MiB": (chunk("zstd", zstd_gib, MIB), corrupt, "zstd frame declares"),
         "zstd 1 GiB without size, chunk says 1 MiB": (chunk("zstd", zstd_of(zeros, GIB, False), MIB), corrupt,
                                                       "more than the 1048576 bytes"),
-        "lz4 of 1 GiB, chunk says 1 MiB": (chunk("lz4", lz4_of(zeros, GIB), MIB), corrupt, "more than the 1048576 bytes"),
+        "lz4 of 1 GiB, chunk says 1 MiB": (chunk("lz4", lz4_gib, MIB), corrupt, "more than the 1048576 bytes"),
         "zstd 200 MiB at 30000:1": (chunk("zstd", zstd_of(zeros, 200 * MIB), 200 * MIB), limit, "times its"),
         "lz4 64 MiB of zeros": (chunk("lz4", lz4_of(zeros, 64 * MIB), 64 * MIB), corrupt, "opcode 0x00"),
         "lz4 16 MiB of empty records": (chunk("lz4", lz4_of(_UNKNOWN_RECORD, 16 * MIB), 16 * MIB), limit, "records"),
