@@ -22,6 +22,7 @@ import numpy as np
 from .errors import ConfigError, LogFormatError
 from .estimation.config import EkfConfig
 from .io.csv_log import ACCEL_UNITS, GYRO_UNITS, MAG_UNITS
+from .io.units import check_units
 from .io.validity import invalid_readings
 from .pipeline import Estimate, estimate
 from .types import ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
@@ -81,9 +82,9 @@ def from_arrays(t: Any, gyro: Any, accel: Any, mag: Any = None, mag_t: Any = Non
     try:
         imu = ImuSamples(t - t0, gyro, accel)
         magnetometer = MagSamples(mt - t0, mag) if mt is not None and len(mt) else None
-        return invalid_readings(ImuLog(imu, magnetometer, meta=LogMeta(source=name, format="arrays",
+        return invalid_readings(check_units(ImuLog(imu, magnetometer, meta=LogMeta(source=name, format="arrays",
                                                                        extra={"t_first_s": t0}),
-                                       report=ReadReport(rows=len(imu))))
+                                       report=ReadReport(rows=len(imu)))))
     except ValueError as exc:
         raise LogFormatError(f"{label}: {exc}") from None
 

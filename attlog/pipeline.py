@@ -80,6 +80,7 @@ class Estimate:
     accel_mag: AttitudeTrack | None
     smoothed: EkfResult | None = None
     name: str = ""  # how the input is called in the summary and the outputs' metadata
+    declination_source: str = "default"  # of config.declination_deg: "given", "log" or "default" (world)
 
     @property
     def result(self) -> EkfResult:
@@ -126,7 +127,7 @@ class Estimate:
         CSV on stdout; atomically, never over the input) and, with plots, the two figures into that
         directory; returns the paths written."""
         paths = [write_outputs(self, output, self.name, include_raw=include_raw, world=world,
-                               columns=check_columns(columns, output))]
+                               columns=columns)]
         if plots is not None:
             paths += write_plots(self, plots, output_stem(output), plot_format)
         return paths
@@ -271,7 +272,7 @@ class RunSummary:
     outputs: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
-    declination_deg: float | None = None  # the filter's (world.resolve_declination)
+    declination_deg: float | None = None  # the filter's, ° (world.resolve_declination)
     declination_source: str = ""  # "given", "log" (the log's metadata) or "default" (0)
 
     def to_dict(self) -> dict[str, Any]:
@@ -340,7 +341,7 @@ def estimate(log: ImuLog, config: EkfConfig | None = None, *, smooth: bool = Fal
     """Run the EKF (and, with smooth, the RTS smoother after it) and the two single-source
     attitudes (gyro-only from the EKF's initial state, accel+mag alone) on a log held in
     memory; name is how the summary and the outputs' metadata call the input."""
-    config = config or EkfConfig()
+    config, declination_source = resolve_declination(config or EkfConfig(), log.meta)
     ekf = run_ekf(log.imu, log.mag, config, store_covariance=smooth)
     x0 = ekf.init.x0
     gyro = integrate_gyro(log.imu, x0[:4], x0[4:7], x0[7:10],
@@ -352,7 +353,7 @@ def estimate(log: ImuLog, config: EkfConfig | None = None, *, smooth: bool = Fal
 
         smoothed = rts(log.imu, ekf, config)
         ekf = replace(ekf, x_post=None, P_post=None, prop=None)  # release the stored covariances
-    return Estimate(log, config, ekf, gyro, am, smoothed, name)
+    return Estimate(log, config, ekf, gyro, am, smoothed, name, declination_source)
 
 
 class SummaryCounts:
@@ -456,8 +457,8 @@ def summarize(est: Estimate, input_name: str = "") -> RunSummary:
     stats = LogStats.of(est.log.imu, est.log.mag, est.config.max_update_hz)
     summary = counts.summary(input_name, stats, est.ekf.init, est.ekf.update_rate_hz, est.log.report,
                              est.smoothed is not None, est.ekf.mag_delay)
-    decl = est.config.declination_deg
-    summary.declination_deg, summary.declination_source = decl or 0.0, "default" if decl is None else "given"
+    summary.declination_deg, summary.declination_source = est.config.declination_deg or 0.0, est.declination_source
+    summary.warnings[:0] = est.log.meta.extra.get("warnings", [])
     return summary
 
 
@@ -771,6 +772,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
                     store.close()
             summary = counts.summary(label, stats, stream.init, stream.update_rate_hz, source.report, smooth,
                                      source.mag_delay)
+            summary.warnings[:0] = source.meta.extra.get("warnings", [])
             summary.outputs.append(out)
             if figs is not None and plots_dir is not None:
                 stage("plotting")
@@ -778,7 +780,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
                 summary.outputs.extend(figs.draw(plots_dir, output_stem(out), plot_format, reference=ref, truth=truth))
     finally:
         source.close()
-    summary.declination_deg, summary.declination_source = config.declination_deg, declination_source
+    summary.declination_deg, summary.declination_source = config.declination_deg or 0.0, declination_source
     summary.elapsed_s = time.perf_counter() - start
     return summary
 

@@ -907,9 +907,12 @@ def test_simulated_flight_same_attitude_from_csv_and_mcap(tmp_path):
                 w.add_message(ch, t, json.dumps(h).encode(), t)
         w.finish()
     js = read_mcap_log(str(js_path))
-    q_csv = estimate(from_csv).ekf.result.q_nb
+    from attlog.estimation.config import EkfConfig
+
+    same_world = EkfConfig(declination_deg=0.0)  # the CSV records the simulated world's declination
+    q_csv = estimate(from_csv, same_world).ekf.result.q_nb
     for lg in (ros, js):
-        q = estimate(lg).ekf.result.q_nb
+        q = estimate(lg, same_world).ekf.result.q_nb
         assert np.array_equal(lg.imu.t, from_csv.imu.t) and np.array_equal(lg.mag.t, from_csv.mag.t)
         assert np.max(np.abs(q - q_csv)) < 1e-12
 

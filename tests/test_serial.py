@@ -539,9 +539,12 @@ def test_ekf_on_the_serial_dump_matches_the_csv_path(tmp_path):
 
     write_simulation(tmp_path / "f.csv", duration=120.0, seed=0)
     write_simulation_dump(tmp_path / "f.bin", duration=120.0, seed=0, faults="loss=1e-5,flips=1e-6")
-    from_csv = estimate(read_csv_log(tmp_path / "f.csv")).ekf.result.q_nb
+    from attlog.estimation.config import EkfConfig
+
+    same_world = EkfConfig(declination_deg=0.0)  # the CSV records the simulated world's declination
+    from_csv = estimate(read_csv_log(tmp_path / "f.csv"), same_world).ekf.result.q_nb
     bin_log = read_serial_log(str(tmp_path / "f.bin"))
-    from_bin = estimate(bin_log).ekf.result.q_nb
+    from_bin = estimate(bin_log, same_world).ekf.result.q_nb
     t_csv = read_csv_log(tmp_path / "f.csv").imu.t
     idx = np.searchsorted(t_csv, bin_log.imu.t - 1e-9)  # the same samples (a damaged frame is missing)
     assert np.allclose(t_csv[idx], bin_log.imu.t, atol=1e-9, rtol=0)
