@@ -76,7 +76,8 @@ def load_attitude(path: str, world: str | None = None) -> AttitudeTrack:
 def load_attitude_declination(path: str, world: str | None = None) -> tuple[AttitudeTrack, float | None]:
     """load_attitude's track and the declination (°) its north refers to, None when the file
     does not record one (attlog.world.table_declination; a sensor log's world metadata)."""
-    from .io.csv_log import read_attitude_table, read_csv_log
+    from .io.csv_log import read_attitude_table
+    from .io.readers import read_log
     from .world import table_declination, world_of
 
     cols, meta = read_attitude_table(path)
@@ -95,7 +96,7 @@ def load_attitude_declination(path: str, world: str | None = None) -> tuple[Atti
         except ValueError as exc:
             raise LogFormatError(f"{path}: {exc}") from None
         return AttitudeTrack(t[ok], quat_normalize(q[ok]), "estimate", world), declination
-    log = read_csv_log(path)
+    log = read_log(path, "csv")  # the reference's world told by gravity (io.reference_frame)
     if log.reference is None:
         raise LogFormatError(f"{path}: no attitude columns (q_w..q_z or qw..qz) found")
     ref = log.reference

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import LogFormatError
 from ..types import ImuLog, RawImuLog
+from .reference_frame import check_reference_world
 from .units import check_units
 from .validity import invalid_readings
 
@@ -183,7 +184,8 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
         raise LogFormatError(f"{label}: options {', '.join(mcap_only)} apply to MCAP input only (this is {fmt})")
     log = _read_as(source, label, fmt, mapping=mapping, layout=layout, profile=profile,
                    imu_topic=imu_topic, mag_topic=mag_topic, time=time, frame=frame)
-    return _check_usable(invalid_readings(check_units(_steady_time(log) if retime else log)), label)
+    log = check_units(_steady_time(log) if retime else log)
+    return _check_usable(check_reference_world(invalid_readings(log)), label)
 
 
 def _steady_time(log: ImuLog) -> ImuLog:
