@@ -34,8 +34,6 @@ CONVERT_OUTPUT_SUFFIXES = (".csv", ".csv.gz", ".parquet", ".mcap")
 SIM_OUTPUT_SUFFIXES = (".csv", ".csv.gz")
 PLOT_FORMATS = ("png", "svg", "pdf")
 INIT_MODES = ("ned", "relative")
-#: `attlog simulate` keeps the whole flight in memory (~0.5 kB per sample).
-MAX_SIM_SAMPLES = 2_000_000
 
 
 def _err(msg: str) -> None:
@@ -708,18 +706,18 @@ def compare(
 @app.command()
 @error_boundary
 def simulate(
-    output: Annotated[Path, typer.Option("-o", "--output", help="Simulated log (.csv or .csv.gz).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Simulated log (.csv or .csv.gz; any name with --format bin or txt). csv and bin are written as they are generated, in bounded memory, for any duration.")],
     scenario: Annotated[str, typer.Option("--scenario", help="Scenario: paper-flight, static, six-position, mag-sweep, wrong-bias or inertial-accel.")] = "paper-flight",
     duration: Annotated[float, typer.Option("--duration", help="Length in seconds.")] = 300.0,
     rate: Annotated[float, typer.Option("--rate", help="IMU rate (Hz).")] = 100.0,
     mag_rate: Annotated[float, typer.Option("--mag-rate", help="Magnetometer rate (Hz).")] = 20.0,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed (same seed, same bytes).")] = 0,
-    truth: Annotated[Optional[Path], typer.Option("--truth", help="Truth file (.csv or .csv.gz): t, q_nb, true biases and scales.")] = None,
+    truth: Annotated[Optional[Path], typer.Option("--truth", help="Truth file (.csv or .csv.gz): t, q_nb, true biases and scales; its metadata records the simulated world (declination, field, gravity).")] = None,
     fmt: Annotated[str, typer.Option("--format", help="csv (default), bin (attlog serial protocol, raw ADC counts of the paper's board) or txt (text serial dump).")] = "csv",
     faults: Annotated[Optional[str], typer.Option("--faults", help="bin only: damage to inject, e.g. 'loss=1e-4,flips=1e-5,truncate' (docs/serial-protocol.md).")] = None,
 ) -> None:
-    """Simulate the paper's device (gyros, accelerometer, slower magnetometer) with known truth."""
-    from .simulation.files import write_simulation
+    """Simulate the paper's device (gyros, accelerometer, slower magnetometer) with known truth; the log and the truth record the simulated world (declination, field, gravity)."""
+    from .simulation.files import MAX_TEXT_SAMPLES, write_simulation
 
     if str(output) == "-":
         raise typer.BadParameter("simulate writes a file; '-' (stdout) is not supported", param_hint="'-o' / '--output'")
@@ -732,14 +730,16 @@ def simulate(
     if truth is not None:
         _check_suffix(str(truth), SIM_OUTPUT_SUFFIXES, "'--truth'")
     n = duration * max(rate, mag_rate)
-    if math.isfinite(n) and n > MAX_SIM_SAMPLES:
-        raise typer.BadParameter(f"{duration:g} s at {max(rate, mag_rate):g} Hz is {n:.3g} samples; "
-                                 f"at most {MAX_SIM_SAMPLES:,} fit in memory", param_hint="'--duration'")
+    if fmt == "txt" and math.isfinite(n) and n > MAX_TEXT_SAMPLES:
+        raise typer.BadParameter(f"{duration:g} s at {max(rate, mag_rate):g} Hz is {n:.3g} samples; a text dump "
+                                 f"is made in memory, at most {MAX_TEXT_SAMPLES:,} (csv and bin stream any length)",
+                                 param_hint="'--duration'")
     if truth is not None:
         if _same_path(truth, output):
             raise typer.BadParameter("the truth file must not be the log file (-o)", param_hint="'--truth'")
         _check_can_create(truth)
     _check_can_create(output)
+    _check_sim_space(output, truth, fmt, duration, rate, mag_rate)
 
     if fmt == "bin":
         from .simulation.dump import write_simulation_dump
@@ -753,6 +753,31 @@ def simulate(
         written = write_simulation(output, truth, scenario=scenario, duration=duration, rate=rate,
                                    mag_rate=mag_rate, seed=seed, fmt=fmt)
     typer.echo("wrote " + ", ".join(str(p) for p in written))
+
+
+def _check_sim_space(output: Path, truth: Optional[Path], fmt: str, duration: float, rate: float,
+                     mag_rate: float) -> None:
+    """Usage error (exit 2) when the simulated files would not fit on their file systems."""
+    import shutil
+
+    from .simulation.files import estimated_bytes
+
+    if not all(math.isfinite(v) and v > 0 for v in (duration, rate, mag_rate)):
+        return  # refused with its own message by the simulator
+    need: dict[int, list[Any]] = {}
+    for path, kind in ((output, "bin" if fmt == "bin" else "csv"), (truth, "truth")):
+        if path is None:
+            continue
+        anc = path.absolute().parent
+        while not anc.exists() and anc != anc.parent:
+            anc = anc.parent
+        entry = need.setdefault(anc.stat().st_dev, [anc, 0])
+        entry[1] += estimated_bytes(kind, path, duration, rate, mag_rate)
+    for anc, size in need.values():
+        free = shutil.disk_usage(anc).free
+        if size > free:
+            raise typer.BadParameter(f"{duration:g} s at {rate:g} Hz would write about {size / 1e9:.3g} GB; "
+                                     f"{free / 1e9:.3g} GB are free in {anc}", param_hint="'--duration'")
 
 
 def _version(value: bool) -> None:

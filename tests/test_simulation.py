@@ -339,3 +339,56 @@ def test_meta_and_truth_frame(flight):
     np.testing.assert_allclose(frame["bias_z_dps"], np.degrees(flight.truth.bias_b[:, 2]))
     np.testing.assert_array_equal(frame["q_x"], flight.truth.q_nb[:, 1])
     np.testing.assert_array_equal(frame["scale_y"], flight.truth.scale_b[:, 1])
+
+
+# ---------------------------------------------------------------- streamed generation
+
+
+def _flight_arrays(f):
+    return {"imu.t": f.log.imu.t, "omega_b": f.log.imu.omega_b, "f_b": f.log.imu.f_b, "mag.t": f.log.mag.t,
+            "m_b": f.log.mag.m_b, "q_nb": f.truth.q_nb, "bias_b": f.truth.bias_b, "scale_b": f.truth.scale_b,
+            "accel_b": f.truth.accel_b}
+
+
+@pytest.mark.parametrize("scenario, kw", [("paper-flight", {}), ("mag-sweep", {"rate": 50.0, "mag_rate": 50.0})])
+def test_a_flight_in_chunks_is_the_flight_in_one_pass(scenario, kw):
+    from attlog.simulation.simulate import FlightStream
+
+    whole = FlightStream(scenario, 61.0, seed=4, chunk_samples=10**7, **kw).collect()
+    for size in (2, 7, 1001):
+        stream = FlightStream(scenario, 61.0, seed=4, chunk_samples=size, **kw)
+        bounds = stream.bounds()
+        assert bounds[0][0] == 0 and bounds[-1][1] == stream.n_imu and all(b - a >= 2 for a, b in bounds)
+        parts = _flight_arrays(stream.collect())
+        for name, ref in _flight_arrays(whole).items():
+            assert np.array_equal(parts[name], ref), (size, name)  # bit for bit
+    assert len(whole.log.mag) == FlightStream(scenario, 61.0, seed=4, **kw).n_mag
+
+
+def test_simulated_files_in_chunks_are_the_bytes_of_one_pass(tmp_path):
+    from attlog.simulation.dump import write_simulation_dump
+    from attlog.simulation.files import write_simulation
+
+    def files(size):
+        d = tmp_path / str(size)
+        dump = write_simulation_dump(d / "f.bin", duration=65.0, seed=3, truth_path=d / "tb.csv.gz",
+                                     faults="loss=1e-3,flips=1e-4,dups=1e-2,truncate", chunk_samples=size)
+        write_simulation(d / "f.csv.gz", d / "t.csv", duration=65.0, seed=3, chunk_samples=size)
+        return {p.name: p.read_bytes() for p in sorted(d.iterdir())}, dump
+
+    one, dump1 = files(10**7)
+    for size in (5, 333):
+        parts, dump = files(size)
+        assert parts == one, size
+        assert dump.faults.summary() == dump1.faults.summary() and dump.bytes == dump1.bytes
+    assert one["f.bin"][:1] != b"\xa5" and dump1.faults.truncated  # garbage in front, last frame cut
+
+
+def test_only_text_dumps_are_limited_in_length(tmp_path):
+    from typer.testing import CliRunner
+
+    from attlog.cli import app
+
+    r = CliRunner().invoke(app, ["simulate", "-o", str(tmp_path / "f.txt"), "--format", "txt",
+                                 "--duration", "3600", "--rate", "1000"])
+    assert r.exit_code == 2 and "text dump" in r.output and not (tmp_path / "f.txt").exists()

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..conventions import STANDARD_GRAVITY
 from ..errors import ConfigError
-from .models import DeviceModel, LinearSensorModel
+from .models import DeviceModel, LinearSensorModel, rows_times
 from ..toml_file import parse_toml, read_toml
 
 
@@ -247,8 +247,9 @@ def load_device_profile(path: str | Path | None = None) -> DeviceModel:
 # ---------------------------------------------------------------- counts <-> SI
 
 def _inverse(model: LinearSensorModel, si: np.ndarray) -> np.ndarray:
-    """raw with model.apply(raw) == si: raw = M⁻¹ si + offset."""
-    return np.linalg.solve(model.matrix, np.asarray(si, dtype=np.float64).T).T + model.offset
+    """raw with model.apply(raw) == si: raw = M⁻¹ si + offset, row by row (the same bits for a
+    row whatever the other rows: a dump converted in pieces gives the counts of one pass)."""
+    return rows_times(si, np.linalg.inv(np.asarray(model.matrix, dtype=np.float64))) + model.offset
 
 
 def device_model_to_counts(
@@ -276,7 +277,7 @@ def device_model_to_counts(
     r_inv = np.linalg.inv(np.asarray(model.body_from_sensor, dtype=np.float64))
 
     def counts(lin: LinearSensorModel, body: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, int]:
-        raw = np.rint(_inverse(lin, np.asarray(body, dtype=np.float64) @ r_inv.T))
+        raw = np.rint(_inverse(lin, rows_times(body, r_inv)))
         bad = ~np.isfinite(raw)
         raw[bad] = lo
         clipped = int(np.count_nonzero((raw < lo) | (raw > hi))) + int(np.count_nonzero(bad))

@@ -1024,16 +1024,22 @@ def log_table(log: ImuLog) -> tuple[dict[str, pa.Array], dict[str, str]]:
             col = np.zeros(t.shape[0])
             col[idx] = vals[:, j]
             columns[name] = pa.array(col, mask=absent)
-    meta = log.meta
+    has_reference = log.reference is not None and len(log.reference) > 0
+    return columns, log_metadata(log.meta, log.reference.world if has_reference else None)
+
+
+def log_metadata(meta: LogMeta, reference_world: str | None = None) -> dict[str, str]:
+    """The leading metadata of a log in the default schema (log_table): format, frames, time
+    origin, source and world; reference_world when the log has reference columns."""
     metadata: dict[str, str] = {"format": "attlog-imu-csv 1", "body_frame": meta.body_frame}
-    if log.reference is not None and len(log.reference):
-        metadata["reference_world"] = log.reference.world
+    if reference_world is not None:
+        metadata["reference_world"] = reference_world
     metadata["t_first_s"] = repr(float(meta.extra.get("t_first_s", 0.0) or 0.0))
     if meta.t0_utc_ns is not None:
         metadata["t0_utc_ns"] = str(int(meta.t0_utc_ns))
     if meta.source:
         metadata["source"] = meta.source
-    return columns, metadata | world_metadata(meta)
+    return metadata | world_metadata(meta)
 
 
 def world_metadata(meta: LogMeta) -> dict[str, str]:

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from attlog.calibration.models import rows_times
 from attlog.conventions import STANDARD_GRAVITY
 from attlog.estimation.quaternion import quat_to_dcm
 
@@ -92,9 +93,21 @@ def random_walk(
 ) -> np.ndarray:
     """(n, d) random walk starting at x0 (d,): x[0] = x0, x[k] = x[k−1] + σ·√dt·N(0, 1)."""
     x0 = np.asarray(x0, dtype=float)
-    steps = rng.standard_normal((n, x0.shape[0])) * (sigma_per_rts * np.sqrt(dt))
-    steps[0] = 0.0
-    return x0 + np.cumsum(steps, axis=0)
+    return x0 + walk_rows(rng, sigma_per_rts, dt, n, np.zeros(x0.shape[0]), first=True)
+
+
+def walk_rows(rng: np.random.Generator, sigma_per_rts: float, dt: float, n: int, running: np.ndarray, *,
+              first: bool) -> np.ndarray:
+    """The next n rows of a random walk's running sum (row 0 of the walk is 0 when `first`),
+    continued from `running` (d,), which is updated in place: the same bits however the walk
+    is cut into calls."""
+    steps = rng.standard_normal((n, running.shape[0])) * (sigma_per_rts * np.sqrt(dt))
+    if first:
+        steps[0] = 0.0
+    steps[0] += running
+    out = np.cumsum(steps, axis=0)
+    running[:] = out[-1]
+    return out
 
 
 def gyro_measure(
@@ -125,7 +138,8 @@ def specific_force(
 def mag_model(q_nb: np.ndarray, m_n: np.ndarray) -> np.ndarray:
     """Error-free magnetometer output m_b = C_bn m_n (Earth field m_n in NED, any unit)."""
     c_nb = quat_to_dcm(q_nb)
-    return np.einsum("...ji,j->...i", c_nb, np.asarray(m_n, dtype=float))
+    m = np.asarray(m_n, dtype=float)
+    return (c_nb[..., 0, :] * m[0] + c_nb[..., 1, :] * m[1]) + c_nb[..., 2, :] * m[2]
 
 
 def add_white_noise(
@@ -139,4 +153,4 @@ def distort(x: np.ndarray, matrix: np.ndarray | None) -> np.ndarray:
     """Rows of x (n, 3) mapped through a sensor's 3×3 error matrix (raw = matrix · x); None: x itself."""
     if matrix is None:
         return x
-    return np.asarray(x, dtype=float) @ np.asarray(matrix, dtype=float).T
+    return rows_times(x, np.asarray(matrix, dtype=float))

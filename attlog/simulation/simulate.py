@@ -2,13 +2,23 @@
 
 How the truth attitude is made
 ------------------------------
-IMU times are t[k] = k/rate, k = 0 … n−1 (n = ⌊duration·rate⌋ + 1). Each IMU period
+IMU times are t[k] = k·(1/rate), k = 0 … n−1 (n = ⌊duration·rate⌋ + 1). Each IMU period
 (t[k−1], t[k]] is split into `substeps` equal sub-intervals of length h; on each the body rate
 is held at the profile's value at the sub-interval's midpoint (midpoint rule) and the
 quaternion is advanced by the exact step q ⊗ exp(ω h / 2). Composing the substeps gives the
-period's increment δq_k; the truth is q[0] = profile.q0, q[k] = q[k−1] ⊗ δq_k, evaluated for
-all k at once by a log-depth prefix product (no Python loop over samples). Truth between IMU
-times (at magnetometer times) is advanced from q[k−1] with the same substeps, cut at t.
+period's increment δq_k; the truth is q[0] = profile.q0, q[k] = normalise(q[k−1] ⊗ δq_k), a
+compiled sequential loop (attlog.simulation._truth_kernel). Truth between IMU times (at
+magnetometer times) is advanced from the IMU sample before (the last t[k] ≤ t, never the last
+sample) with the same substeps, cut at t.
+
+Chunks and memory
+-----------------
+`FlightStream` generates the flight `chunk_samples` IMU samples at a time (the magnetometer
+samples before the next chunk's first IMU time go with a chunk), carrying the truth's last
+quaternion, the random walks' sums and the random streams from chunk to chunk; every
+computation is per sample or sequential, so the arrays are the same bits for any chunk size,
+and `attlog simulate` writes a flight of any length in bounded memory. `simulate()` joins the
+chunks.
 
 What gyro sample k is
 ---------------------
@@ -28,23 +38,22 @@ S·m_b + h + η; the calibration that undoes them is recorded in `meta.extra["ac
 `["mag_truth"]` as {"offset", "matrix"} of si = matrix · (raw − offset).
 
 Random numbers: `np.random.SeedSequence(seed)` spawns one independent stream per error source
-(gyro parameters, bias/scale walks, gyro noise, accel noise, mag noise), so the drawn bias and
-scale of a seed do not depend on the duration or rates, and `noise` only scales the draws.
+(gyro parameters, bias walk, gyro noise, accel noise, mag noise, scale walk), each drawn
+sample after sample, so the drawn bias and scale of a seed do not depend on the duration or
+rates, a chunk draws what the one-pass flight draws for its samples, and `noise` only scales
+the draws.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, replace
+from typing import Any
 
 import numpy as np
 
 from attlog.conventions import STANDARD_GRAVITY, magnetic_reference_ned
-from attlog.estimation.quaternion import (
-    quat_multiply,
-    quat_normalize,
-    quat_to_rotvec,
-    rotvec_to_quat,
-)
+from attlog.estimation.quaternion import quat_normalize, quat_to_rotvec
 from attlog.types import ImuLog, ImuSamples, LogMeta, MagSamples
 from attlog.world import World
 
@@ -56,11 +65,12 @@ from .sensors import (
     draw_gyro_parameters,
     gyro_measure,
     mag_model,
-    random_walk,
     specific_force,
+    walk_rows,
     white_noise_sigma,
 )
-from .trajectory import SCENARIO_BUILDERS, Profile, build_profile, check_scenario
+from ._truth_kernel import advance, chain, compose_substeps
+from .trajectory import SCENARIO_BUILDERS, build_profile, check_scenario
 
 #: Names accepted by `simulate(scenario=...)`.
 SCENARIOS: tuple[str, ...] = tuple(SCENARIO_BUILDERS)
@@ -101,42 +111,40 @@ class SimulatedFlight:
     m_ref_n: np.ndarray
 
 
-def _prefix_quat_product(dq: np.ndarray) -> np.ndarray:
-    """P[i] = dq[0] ⊗ dq[1] ⊗ … ⊗ dq[i] for all i (Hillis–Steele scan, ⌈log2 n⌉ passes)."""
-    out = np.array(dq, dtype=float, copy=True)
-    shift = 1
-    n = out.shape[0]
-    while shift < n:
-        out[shift:] = quat_multiply(out[:-shift], out[shift:])
-        shift *= 2
-    return out
+#: IMU samples per chunk of a FlightStream (about 15 MB of working arrays at 10 substeps).
+CHUNK_SAMPLES = 1 << 15
 
 
-def _interval_increments(profile: Profile, t: np.ndarray, dt: float, substeps: int) -> np.ndarray:
-    """δq_k over (t[k] − dt, t[k]] for every k: `substeps` exact steps at midpoint rates."""
-    h = dt / substeps
-    dq = np.zeros((t.shape[0], 4))
-    dq[:, 0] = 1.0
-    for j in range(substeps):
-        w = profile.omega_b(t - dt + (j + 0.5) * h)
-        dq = quat_multiply(dq, rotvec_to_quat(w * h))
-    return dq
+@dataclass(frozen=True)
+class FlightChunk:
+    """IMU samples k0 … k0 + len − 1 of a FlightStream: the log's samples there (the
+    magnetometer's in [t[k0], t[k1]), the last chunk's up to the end) and the truth."""
+
+    k0: int
+    imu: ImuSamples
+    mag: MagSamples
+    truth: Truth
 
 
-def _attitude_at(
-    profile: Profile, t_query: np.ndarray, t: np.ndarray, q: np.ndarray, dt: float, substeps: int
-) -> np.ndarray:
-    """Truth q_nb at arbitrary times in [t[0], t[-1]], consistent with the IMU-time truth."""
-    h = dt / substeps
-    k = np.clip(np.floor((t_query - t[0]) / dt).astype(int), 0, t.shape[0] - 2)
-    tb = t[k]
-    tau = t_query - tb
-    out = q[k].copy()
-    for j in range(substeps):
-        step = np.clip(tau - j * h, 0.0, h)
-        w = profile.omega_b(tb + (j + 0.5) * h)
-        out = quat_multiply(out, rotvec_to_quat(w * step[:, None]))
-    return quat_normalize(out)
+@dataclass
+class _Carry:
+    """What a FlightStream carries from one chunk to the next: the random streams, the truth's
+    last quaternion, the walks' running sums and the next magnetometer sample."""
+
+    rng_walk: np.random.Generator
+    rng_gyro: np.random.Generator
+    rng_accel: np.random.Generator
+    rng_mag: np.random.Generator
+    rng_scale: np.random.Generator
+    q: np.ndarray
+    bias_sum: np.ndarray
+    scale_sum: np.ndarray
+    j0: int = 0
+
+
+def _substep_times(t_start: np.ndarray, h: float, substeps: int) -> np.ndarray:
+    """Midpoints t_start[k] + (j + ½)·h of each period's substeps, period after period."""
+    return (t_start[:, None] + ((np.arange(substeps) + 0.5) * h)[None, :]).ravel()
 
 
 def _positive_finite(name: str, value: float) -> float:
@@ -144,6 +152,176 @@ def _positive_finite(name: str, value: float) -> float:
     if not (math.isfinite(v) and v > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
     return v
+
+
+class FlightStream:
+    """simulate()'s flight generated chunk by chunk, in bounded memory: iterating yields
+    FlightChunk in time order, each iteration afresh from the seed; the arrays are the same
+    bits for any chunk_samples (tests/test_simulation.py). Known before the first chunk:
+    n_imu, n_mag, meta (the LogMeta of the log, with the simulation's parameters and World in
+    extra), m_ref_n (µT, NED) and segments. Arguments as simulate()'s."""
+
+    def __init__(self, scenario: str = "paper-flight", duration: float = 300.0, rate: float = 100.0,
+                 mag_rate: float = 20.0, seed: int = 0, noise: float = 1.0, field_ut: float = DEFAULT_FIELD_UT,
+                 inclination_deg: float = DEFAULT_INCLINATION_DEG, declination_deg: float = DEFAULT_DECLINATION_DEG,
+                 *, sensors: SensorSpec | None = None, substeps: int = 10, gravity: float = STANDARD_GRAVITY,
+                 chunk_samples: int = CHUNK_SAMPLES) -> None:
+        check_scenario(scenario)
+        duration = _positive_finite("duration", duration)
+        self.rate = rate = _positive_finite("rate", rate)
+        self.mag_rate = mag_rate = _positive_finite("mag_rate", mag_rate)
+        field_ut = _positive_finite("field_ut", field_ut)
+        self.noise = noise = float(noise)
+        if not (math.isfinite(noise) and noise >= 0):
+            raise ValueError(f"noise must be a finite number >= 0, got {noise!r}")
+        if int(substeps) != substeps or substeps < 1:
+            raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+        if int(chunk_samples) != chunk_samples or chunk_samples < 2:
+            raise ValueError(f"chunk_samples must be an integer >= 2, got {chunk_samples!r}")
+        self.substeps = substeps = int(substeps)
+        self.chunk_samples = int(chunk_samples)
+        self.n_imu = n = int(math.floor(duration * rate + 1e-9)) + 1
+        if n < 2:
+            raise ValueError(f"duration × rate must give at least two IMU samples (got {duration} s at {rate} Hz)")
+        self.seed, self.gravity = seed, float(gravity)
+        self.profile = profile = build_profile(scenario, duration)
+        self.spec = spec = replace(sensors if sensors is not None else PAPER_SENSORS, **profile.sensor_overrides)
+        self.dt = dt = 1.0 / rate
+        t_last = (n - 1) * dt
+        self.mag_offset = mag_offset = 0.5 * dt  # magnetometer samples fall between IMU samples
+        self.n_mag = max(int(math.floor((t_last - mag_offset) * mag_rate + 1e-9)) + 1, 0)
+        self.m_ref_n = field_ut * magnetic_reference_ned(inclination_deg, declination_deg)
+        self.bias0, self.scale0 = draw_gyro_parameters(np.random.default_rng(self._seeds()[0]), spec)
+        self.gyro_sigma = white_noise_sigma(np.radians(spec.gyro_noise_density_dps), rate)
+        self.accel_sigma = float(white_noise_sigma(spec.accel_noise_density_ug * 1e-6 * gravity, rate))
+        self.segments = {k: (float(a), float(b)) for k, (a, b) in profile.segments.items()}
+        extra = {
+            "scenario": scenario,
+            "seed": int(seed),
+            "duration_s": duration,
+            "rate_hz": rate,
+            "mag_rate_hz": mag_rate,
+            "mag_time_offset_s": mag_offset,
+            "substeps": substeps,
+            "noise": noise,
+            "gravity_ms2": float(gravity),
+            "field_ut": field_ut,
+            "inclination_deg": float(inclination_deg),
+            "declination_deg": float(declination_deg),
+            "m_ref_n_ut": self.m_ref_n.tolist(),
+            "gyro_bias0_dps": np.degrees(self.bias0).tolist(),
+            "gyro_scale0": self.scale0.tolist(),
+            "gyro_sigma_dps": (noise * np.degrees(self.gyro_sigma)).tolist(),
+            "accel_sigma_ms2": noise * self.accel_sigma,
+            "mag_sigma_ut": noise * spec.mag_noise_ut,
+            "sensors": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(spec).items()},
+            "segments": {k: list(v) for k, v in self.segments.items()},
+            "gyro_sample": "constant rate carrying q(t[k-1]) to q(t[k]) (mean rate over (t[k-1], t[k]])",
+            "world": World(float(declination_deg), float(inclination_deg), field_ut, float(gravity)),
+        }
+        extra |= _calibration_truth(spec)
+        self.meta = LogMeta(source=f"simulate:{scenario}", format="simulation", extra=extra)
+
+    def _seeds(self) -> list[np.random.SeedSequence]:
+        """One independent stream per error source: gyro parameters, bias walk, gyro noise,
+        accelerometer noise, magnetometer noise, scale walk."""
+        return np.random.SeedSequence(self.seed).spawn(6)
+
+    def bounds(self) -> list[tuple[int, int]]:
+        """The chunks' IMU index ranges [k0, k1); the last one has at least two samples."""
+        n, c = self.n_imu, self.chunk_samples
+        out = [(k0, min(k0 + c, n)) for k0 in range(0, n, c)]
+        if len(out) > 1 and out[-1][1] - out[-1][0] < 2:
+            out[-2:] = [(out[-2][0], n)]
+        return out
+
+    def __iter__(self) -> Iterator[FlightChunk]:
+        _, walk, gyro, accel, mag, scale = (np.random.default_rng(s) for s in self._seeds())
+        q0 = quat_normalize(self.profile.q0)
+        carry = _Carry(walk, gyro, accel, mag, scale, np.array(q0, dtype=float), np.zeros(3), np.zeros(3))
+        chunks = self.bounds()
+        for i, (k0, k1) in enumerate(chunks):
+            yield self._chunk(k0, k1, i == len(chunks) - 1, carry)
+
+    def _mag_before(self, t_end: float) -> int:
+        """How many magnetometer samples fall before t_end (s) (t_mag[j] = offset + j/mag_rate)."""
+        j = min(max(int(math.floor((t_end - self.mag_offset) * self.mag_rate)) - 1, 0), self.n_mag)
+        while j < self.n_mag and self.mag_offset + j / self.mag_rate < t_end:
+            j += 1
+        while j > 0 and self.mag_offset + (j - 1) / self.mag_rate >= t_end:
+            j -= 1
+        return j
+
+    def _chunk(self, k0: int, k1: int, last: bool, c: _Carry) -> FlightChunk:
+        """IMU samples [k0, k1) and the magnetometer samples up to t[k1] (all, when last)."""
+        dt, sub, spec, noise = self.dt, self.substeps, self.spec, self.noise
+        h = dt / sub
+        t = np.arange(k0, k1) * dt
+        # Truth attitude and error-free gyro: see the module docstring.
+        dq = np.empty((t.shape[0], 4))
+        compose_substeps(self.profile.omega_b(_substep_times(t - dt, h, sub)), h, sub, dq)
+        omega_true = quat_to_rotvec(dq) / dt
+        q = np.empty_like(dq)
+        chain(c.q, dq, 1 if k0 == 0 else 0, q)
+
+        # Gyro: ω̃ = s·ω + b + η, bias and scale as random walks from their constant parts.
+        n = t.shape[0]
+        bias_b = self.bias0 + walk_rows(c.rng_walk, noise * np.radians(spec.gyro_bias_rw_dps_rts), dt, n, c.bias_sum,
+                                        first=k0 == 0)
+        scale_b = self.scale0 + walk_rows(c.rng_scale, noise * spec.gyro_scale_rw_per_rts, dt, n, c.scale_sum,
+                                          first=k0 == 0)
+        omega_meas = gyro_measure(omega_true, bias_b, scale_b, noise * self.gyro_sigma, c.rng_gyro)
+
+        # Accelerometer: specific force at t[k].
+        accel_b = self.profile.accel_b(t)
+        f_meas = add_white_noise(distort(specific_force(q, accel_b, self.gravity), spec.accel_matrix),
+                                 noise * self.accel_sigma, c.rng_accel, np.asarray(spec.accel_bias_ms2))
+
+        # Magnetometer on its own time base, the truth advanced from the IMU sample before it.
+        j1 = self.n_mag if last else self._mag_before(k1 * dt)
+        t_mag = self.mag_offset + np.arange(c.j0, j1) / self.mag_rate
+        c.j0 = j1
+        k = np.clip(np.searchsorted(t, t_mag, side="right") - 1, 0, t.shape[0] - (2 if last else 1))
+        q_mag = np.empty((t_mag.shape[0], 4))
+        advance(q[k], t_mag - t[k], self.profile.omega_b(_substep_times(t[k], h, sub)), h, sub, q_mag)
+        m_meas = add_white_noise(distort(mag_model(q_mag, self.m_ref_n), spec.mag_soft_iron), noise * spec.mag_noise_ut,
+                                 c.rng_mag, np.asarray(spec.mag_hard_iron_ut))
+        truth = Truth(t=t, q_nb=q, bias_b=bias_b, scale_b=scale_b, accel_b=accel_b, segments=self.segments)
+        return FlightChunk(k0, ImuSamples(t=t, omega_b=omega_meas, f_b=f_meas), MagSamples(t=t_mag, m_b=m_meas), truth)
+
+    def collect(self) -> SimulatedFlight:
+        """The whole flight in memory (simulate())."""
+        parts = list(self)
+
+        def cat(get: Any) -> np.ndarray:
+            return np.concatenate([get(p) for p in parts])
+
+        log = ImuLog(
+            imu=ImuSamples(t=cat(lambda p: p.imu.t), omega_b=cat(lambda p: p.imu.omega_b), f_b=cat(lambda p: p.imu.f_b)),
+            mag=MagSamples(t=cat(lambda p: p.mag.t), m_b=cat(lambda p: p.mag.m_b)),
+            meta=self.meta,
+        )
+        truth = Truth(t=log.imu.t, q_nb=cat(lambda p: p.truth.q_nb), bias_b=cat(lambda p: p.truth.bias_b),
+                      scale_b=cat(lambda p: p.truth.scale_b), accel_b=cat(lambda p: p.truth.accel_b),
+                      segments=self.segments)
+        return SimulatedFlight(log=log, truth=truth, m_ref_n=self.m_ref_n)
+
+
+def _calibration_truth(spec: SensorSpec) -> dict[str, Any]:
+    """extra["accel_truth"] / ["mag_truth"]: the calibration si = M (raw − offset) that undoes the
+    uncalibrated-sensor errors of `spec` (none when it has none)."""
+    out: dict[str, Any] = {}
+    if spec.accel_matrix is not None or any(spec.accel_bias_ms2):
+        t_acc = np.eye(3) if spec.accel_matrix is None else np.asarray(spec.accel_matrix, dtype=float)
+        # M = T⁻¹, offset = b
+        out["accel_truth"] = {"offset": list(map(float, spec.accel_bias_ms2)),
+                              "matrix": np.linalg.inv(t_acc).tolist(), "error_matrix": t_acc.tolist()}
+    if spec.mag_soft_iron is not None or any(spec.mag_hard_iron_ut):
+        s_mag = np.eye(3) if spec.mag_soft_iron is None else np.asarray(spec.mag_soft_iron, dtype=float)
+        # M = S⁻¹, offset = h (µT)
+        out["mag_truth"] = {"offset": list(map(float, spec.mag_hard_iron_ut)),
+                            "matrix": np.linalg.inv(s_mag).tolist(), "error_matrix": s_mag.tolist()}
+    return out
 
 
 def simulate(
@@ -161,7 +339,8 @@ def simulate(
     substeps: int = 10,
     gravity: float = STANDARD_GRAVITY,
 ) -> SimulatedFlight:
-    """Simulate one flight of `scenario` (one of `SCENARIOS`).
+    """Simulate one flight of `scenario` (one of `SCENARIOS`), whole, in memory (FlightStream
+    generates the same flight chunk by chunk).
 
     duration s, rate Hz (IMU), mag_rate Hz (magnetometer, own time base); seed makes every
     random draw; noise scales all noise (white noise and the bias/scale random walks; 0 gives
@@ -170,103 +349,8 @@ def simulate(
     sensors the error model (default `PAPER_SENSORS`, then the scenario's overrides);
     substeps the truth-integration substeps per IMU period; gravity m/s².
     """
-    check_scenario(scenario)
-    duration = _positive_finite("duration", duration)
-    rate = _positive_finite("rate", rate)
-    mag_rate = _positive_finite("mag_rate", mag_rate)
-    field_ut = _positive_finite("field_ut", field_ut)
-    noise = float(noise)
-    if not (math.isfinite(noise) and noise >= 0):
-        raise ValueError(f"noise must be a finite number >= 0, got {noise!r}")
-    if int(substeps) != substeps or substeps < 1:
-        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-    substeps = int(substeps)
-    n = int(math.floor(duration * rate + 1e-9)) + 1
-    if n < 2:
-        raise ValueError(f"duration × rate must give at least two IMU samples (got {duration} s at {rate} Hz)")
-
-    profile = build_profile(scenario, duration)
-    spec = replace(sensors if sensors is not None else PAPER_SENSORS, **profile.sensor_overrides)
-    rng_param, rng_walk, rng_gyro, rng_accel, rng_mag = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)
-    )
-
-    # Truth attitude and error-free gyro.
-    dt = 1.0 / rate
-    t = np.arange(n) * dt
-    dq = _interval_increments(profile, t, dt, substeps)
-    omega_true = quat_to_rotvec(dq) / dt
-    q = np.empty((n, 4))
-    q[0] = profile.q0
-    q[1:] = quat_multiply(profile.q0, _prefix_quat_product(dq[1:]))
-    q = quat_normalize(q)
-
-    # Gyro: ω̃ = s·ω + b + η.
-    bias0, scale0 = draw_gyro_parameters(rng_param, spec)
-    bias_b = random_walk(rng_walk, bias0, noise * np.radians(spec.gyro_bias_rw_dps_rts), dt, n)
-    scale_b = random_walk(rng_walk, scale0, noise * spec.gyro_scale_rw_per_rts, dt, n)
-    gyro_sigma = white_noise_sigma(np.radians(spec.gyro_noise_density_dps), rate)
-    omega_meas = gyro_measure(omega_true, bias_b, scale_b, noise * gyro_sigma, rng_gyro)
-
-    # Accelerometer: specific force at t[k].
-    accel_b = profile.accel_b(t)
-    accel_sigma = float(white_noise_sigma(spec.accel_noise_density_ug * 1e-6 * gravity, rate))
-    f_meas = add_white_noise(
-        distort(specific_force(q, accel_b, gravity), spec.accel_matrix), noise * accel_sigma, rng_accel,
-        np.asarray(spec.accel_bias_ms2)
-    )
-
-    # Magnetometer on its own time base, offset by half an IMU period.
-    mag_offset = 0.5 * dt
-    m = int(math.floor((t[-1] - mag_offset) * mag_rate + 1e-9)) + 1
-    t_mag = mag_offset + np.arange(max(m, 0)) / mag_rate
-    m_ref_n = field_ut * magnetic_reference_ned(inclination_deg, declination_deg)
-    q_mag = _attitude_at(profile, t_mag, t, q, dt, substeps)
-    m_meas = add_white_noise(distort(mag_model(q_mag, m_ref_n), spec.mag_soft_iron), noise * spec.mag_noise_ut,
-                             rng_mag, np.asarray(spec.mag_hard_iron_ut))
-
-    segments = {k: (float(a), float(b)) for k, (a, b) in profile.segments.items()}
-    extra = {
-        "scenario": scenario,
-        "seed": int(seed),
-        "duration_s": duration,
-        "rate_hz": rate,
-        "mag_rate_hz": mag_rate,
-        "mag_time_offset_s": mag_offset,
-        "substeps": substeps,
-        "noise": noise,
-        "gravity_ms2": float(gravity),
-        "field_ut": field_ut,
-        "inclination_deg": float(inclination_deg),
-        "declination_deg": float(declination_deg),
-        "m_ref_n_ut": m_ref_n.tolist(),
-        "gyro_bias0_dps": np.degrees(bias0).tolist(),
-        "gyro_scale0": scale0.tolist(),
-        "gyro_sigma_dps": (noise * np.degrees(gyro_sigma)).tolist(),
-        "accel_sigma_ms2": noise * accel_sigma,
-        "mag_sigma_ut": noise * spec.mag_noise_ut,
-        "sensors": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(spec).items()},
-        "segments": {k: list(v) for k, v in segments.items()},
-        "gyro_sample": "constant rate carrying q(t[k-1]) to q(t[k]) (mean rate over (t[k-1], t[k]])",
-        "world": World(float(declination_deg), float(inclination_deg), field_ut, float(gravity)),
-    }
-    if spec.accel_matrix is not None or any(spec.accel_bias_ms2):
-        t_acc = np.eye(3) if spec.accel_matrix is None else np.asarray(spec.accel_matrix, dtype=float)
-        # Truth of the accelerometer calibration si = M (raw − offset): M = T⁻¹, offset = b.
-        extra["accel_truth"] = {"offset": list(map(float, spec.accel_bias_ms2)),
-                                "matrix": np.linalg.inv(t_acc).tolist(), "error_matrix": t_acc.tolist()}
-    if spec.mag_soft_iron is not None or any(spec.mag_hard_iron_ut):
-        s_mag = np.eye(3) if spec.mag_soft_iron is None else np.asarray(spec.mag_soft_iron, dtype=float)
-        # Truth of the magnetometer calibration si = M (raw − offset): M = S⁻¹, offset = h (µT).
-        extra["mag_truth"] = {"offset": list(map(float, spec.mag_hard_iron_ut)),
-                              "matrix": np.linalg.inv(s_mag).tolist(), "error_matrix": s_mag.tolist()}
-    log = ImuLog(
-        imu=ImuSamples(t=t, omega_b=omega_meas, f_b=f_meas),
-        mag=MagSamples(t=t_mag, m_b=m_meas),
-        meta=LogMeta(source=f"simulate:{scenario}", format="simulation", extra=extra),
-    )
-    truth = Truth(t=t, q_nb=q, bias_b=bias_b, scale_b=scale_b, accel_b=accel_b, segments=segments)
-    return SimulatedFlight(log=log, truth=truth, m_ref_n=m_ref_n)
+    return FlightStream(scenario, duration, rate, mag_rate, seed, noise, field_ut, inclination_deg, declination_deg,
+                        sensors=sensors, substeps=substeps, gravity=gravity).collect()
 
 
 def truth_to_frame(truth: Truth) -> dict[str, np.ndarray]:

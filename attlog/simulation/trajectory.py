@@ -42,6 +42,24 @@ def _shape(kind: str, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     raise ValueError(f"unknown event kind {kind!r} (expected 'step' or 'pulse')")
 
 
+def _sorted(t: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """(times in non-decreasing order, the order used, or None when they already were)."""
+    t = np.asarray(t, dtype=float)
+    if t.size > 1 and np.any(np.diff(t) < 0):
+        order = np.argsort(t, kind="stable")
+        return t[order], order
+    return t, None
+
+
+def _unsort(x: np.ndarray, order: np.ndarray | None) -> np.ndarray:
+    """Rows of x (computed at sorted times) back in the callers' order."""
+    if order is None:
+        return x
+    out = np.empty_like(x)
+    out[order] = x
+    return out
+
+
 @dataclass(frozen=True)
 class AngleEvent:
     """A smooth change of one Euler angle (`axis` ROLL/PITCH/YAW) over [t0, t0 + duration] s.
@@ -103,38 +121,46 @@ class Profile:
             cum = np.concatenate([[0.0], np.cumsum([s[1] for s in steps])])
             tables.append((ends, cum))
         object.__setattr__(self, "_step_tables", tuple(tables))
+        object.__setattr__(self, "_event_spans", (np.array([e.t0 for e in self.angle_events], dtype=float),
+                                                  np.array([e.t1 for e in self.angle_events], dtype=float)))
+
+    def _events_within(self, lo: float, hi: float) -> list[AngleEvent]:
+        """The angle events that can act at some time in (lo, hi), in their order (a long
+        flight has thousands: a chunk of it only evaluates its own)."""
+        t0, t1 = self._event_spans
+        return [self.angle_events[i] for i in np.flatnonzero((t0 < hi) & (t1 > lo))]
 
     @property
     def q0(self) -> np.ndarray:
         """Truth attitude q_nb at t = 0."""
         return euler_to_quat(self.euler(np.array([0.0]))[0])
 
-    def euler_and_rates(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Euler angles [φ, θ, ψ] (rad, ψ unwrapped) and their time derivatives (rad/s)."""
-        t = np.asarray(t, dtype=float)
-        order = None
-        if t.size > 1 and np.any(np.diff(t) < 0):
-            order = np.argsort(t, kind="stable")
-            t = t[order]
-        ang = np.tile(np.asarray(self.euler0, dtype=float), (t.shape[0], 1))
-        rate = np.zeros_like(ang)
+    def _rows(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(3, m) Euler angles and their rates at non-decreasing times t, one row per angle."""
+        m = t.shape[0]
+        ang = np.empty((3, m))
+        rate = np.zeros((3, m))
         for axis, (ends, cum) in enumerate(self._step_tables):
-            if ends.size:
-                ang[:, axis] += cum[np.searchsorted(ends, t, side="right")]
-        for ev in self.angle_events:
+            ang[axis] = self.euler0[axis]
+            if ends.size:  # completed steps: the number of step ends at or before each time
+                done = np.cumsum(np.bincount(np.searchsorted(t, ends, side="left"), minlength=m + 1)[:m])
+                ang[axis] += cum[done]
+        for ev in self._events_within(float(t[0]), float(t[-1])) if m else ():
             i0 = np.searchsorted(t, ev.t0, side="right")
             i1 = np.searchsorted(t, ev.t1, side="left")
             if i1 <= i0:
                 continue
             u = (t[i0:i1] - ev.t0) / ev.duration
             s, ds = _shape(ev.kind, u)
-            ang[i0:i1, ev.axis] += ev.amplitude * s
-            rate[i0:i1, ev.axis] += ev.amplitude * ds / ev.duration
-        if order is not None:
-            out_a, out_r = np.empty_like(ang), np.empty_like(rate)
-            out_a[order], out_r[order] = ang, rate
-            ang, rate = out_a, out_r
+            ang[ev.axis, i0:i1] += ev.amplitude * s
+            rate[ev.axis, i0:i1] += ev.amplitude * ds / ev.duration
         return ang, rate
+
+    def euler_and_rates(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Euler angles [φ, θ, ψ] (rad, ψ unwrapped) and their time derivatives (rad/s), (m, 3)."""
+        t, order = _sorted(t)
+        ang, rate = self._rows(t)
+        return _unsort(ang.T, order), _unsort(rate.T, order)
 
     def euler(self, t: np.ndarray) -> np.ndarray:
         """(m, 3) designed Euler angles [roll, pitch, yaw] in rad (yaw unwrapped)."""
@@ -143,13 +169,15 @@ class Profile:
     def omega_b(self, t: np.ndarray) -> np.ndarray:
         """(m, 3) true body rate (rad/s) from the ZYX Euler kinematics:
         p = φ̇ − ψ̇ sin θ, q = θ̇ cos φ + ψ̇ sin φ cos θ, r = −θ̇ sin φ + ψ̇ cos φ cos θ."""
-        ang, rate = self.euler_and_rates(t)
-        sf, cf = np.sin(ang[:, 0]), np.cos(ang[:, 0])
-        st, ct = np.sin(ang[:, 1]), np.cos(ang[:, 1])
-        dphi, dtheta, dpsi = rate[:, 0], rate[:, 1], rate[:, 2]
-        return np.stack(
-            [dphi - dpsi * st, dtheta * cf + dpsi * sf * ct, -dtheta * sf + dpsi * cf * ct], axis=-1
-        )
+        t, order = _sorted(t)
+        ang, (dphi, dtheta, dpsi) = self._rows(t)
+        sf, cf = np.sin(ang[0]), np.cos(ang[0])
+        st, ct = np.sin(ang[1]), np.cos(ang[1])
+        out = np.empty((t.shape[0], 3))
+        out[:, 0] = dphi - dpsi * st
+        out[:, 1] = dtheta * cf + dpsi * sf * ct
+        out[:, 2] = -dtheta * sf + dpsi * cf * ct
+        return _unsort(out, order)
 
     def accel_b(self, t: np.ndarray) -> np.ndarray:
         """(m, 3) true inertial acceleration in body axes (m/s²); zero outside accel events."""
