@@ -463,10 +463,17 @@ def _order(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _choose_mapping(mapping: ColumnMapping | None, header: str, comments: dict[str, str], label: str) -> tuple[ColumnMapping, str]:
     if mapping is not None:
         return mapping, "given"
+    names = _header_names(header)
+    if "mapping" not in comments and not {"t", "gx", "ax"} <= set(names):
+        from .csv_header import mapping_from_header  # (it builds on ColumnMapping, defined here)
+
+        worded = mapping_from_header(names)
+        if worded is not None:
+            return worded, "header"
     try:
         name = comments.get("mapping")
         if name is None:
-            name = "broad" if ",".join(_header_names(header)) == BROAD_HEADER else "default"
+            name = "broad" if ",".join(names) == BROAD_HEADER else "default"
         chosen = ColumnMapping.preset(name)
         overrides = {k: comments[k] for k in ("reference_world", "body_frame") if k in comments}
         if overrides:

@@ -264,7 +264,10 @@ def classify_line(line: str, layout: TextLayout) -> str | None:
     return "+".join(k for k, s in (("imu", core), ("mag", m)) if s == "ok")
 
 
-_HEADER_CELL = re.compile(r'^"?[A-Za-z_][A-Za-z0-9_.\[\]()/-]*"?$')
+#: A CSV header cell: a name starting with a letter, with the spaces, brackets and unit signs of
+#: names such as "Gyroscope X (deg/s)" or "Magnetometer Z (µT)" (never a number word: nan, inf).
+_HEADER_CELL = re.compile(r'^"?[A-Za-z_][\w .\[\]()/°µ%²*^-]*"?$')
+_NUMBER_WORDS = {"nan", "inf", "+inf", "-inf", "infinity"}
 
 
 def looks_like_text_dump(head: bytes, layout: Any = None) -> bool:
@@ -303,7 +306,8 @@ def looks_like_text_dump(head: bytes, layout: Any = None) -> bool:
     first = next((ln for ln in lines if not ln.lstrip().startswith("#")), None)
     if first is not None and lay.separator != _WS:
         cells = [c.strip() for c in first.split(lay.separator)]
-        if len(cells) >= 2 and all(_HEADER_CELL.match(c) for c in cells):
+        if len(cells) >= 2 and all(_HEADER_CELL.match(c) and c.strip('"').lower() not in _NUMBER_WORDS
+                                   for c in cells):
             counts = {len(lines[i].split(lay.separator)) for i in data}
             if not data or len(cells) in counts:
                 return False
