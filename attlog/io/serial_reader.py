@@ -61,8 +61,11 @@ _MAX_RESERVE = 2 << 30  # file bytes for which sample arrays are reserved up fro
 
 # Layout of the kernel's int64 `state` vector (carried from chunk to chunk).
 S_STARTED, S_PREV_TYPE, S_PREV_SEQ, S_PREV_TS, S_LAST_SEQ, S_LAST_TS, S_LAST_REL = 0, 1, 2, 3, 4, 5, 6
-S_FIRST_TS, S_LAST_IMU, S_LAST_MAG, S_NOMINAL, S_NOMINAL_SET = 7, 8, 9, 10, 11
-N_STATE = 12
+S_FIRST_TS, S_LAST_IMU, S_LAST_MAG, S_NOMINAL, S_NOMINAL_SET, S_RING_POS = 7, 8, 9, 10, 11, 12
+#: The last RING accepted frames' (type, seq, t_us), from state[S_RING]: a frame whose clock goes
+#: back and that is one of them is a re-sent buffer (a duplicate), not a device reset.
+S_RING, RING = 13, 1024
+N_STATE = S_RING + RING
 # Layout of the int64 `counts` vector: totals (accumulated) then per-call outputs.
 C_ROWS, C_CRC, C_SKIPPED, C_LOST, C_DUPS, C_TRUNC, C_UNKNOWN, C_MALFORMED, C_TIME = 0, 1, 2, 3, 4, 5, 6, 7, 8
 C_IMU, C_MAG, C_WRAPS, C_RESETS = 9, 10, 11, 12
@@ -142,6 +145,19 @@ def _decode_py(buf, n, final, table, state, counts, imu_t, gyro, accel, mag_t, m
                 and ts == state[S_PREV_TS]:
             counts[C_DUPS] += 1
             continue
+        key = (ftype << 48) | (seq << 32) | ts
+        dts = (ts - state[S_LAST_TS]) & 0xFFFFFFFF
+        if state[S_STARTED] == 1 and dts >= 0x80000000:  # the clock went back: a re-sent frame?
+            resent = False
+            for i in range(RING):
+                if state[S_RING + i] == key:
+                    resent = True
+                    break
+            if resent:
+                counts[C_DUPS] += 1
+                continue
+        state[S_RING + state[S_RING_POS]] = key
+        state[S_RING_POS] = (state[S_RING_POS] + 1) % RING
         state[S_PREV_TYPE] = ftype
         state[S_PREV_SEQ] = seq
         state[S_PREV_TS] = ts
@@ -237,6 +253,7 @@ def _kernel() -> Callable[..., None]:
 def _new_state() -> np.ndarray:
     state = np.zeros(N_STATE, dtype=np.int64)
     state[S_PREV_TYPE] = state[S_PREV_SEQ] = state[S_PREV_TS] = -1
+    state[S_RING:] = -1
     state[S_LAST_IMU] = state[S_LAST_MAG] = -(1 << 62)
     state[S_NOMINAL] = 10_000  # µs; replaced by the first HEADER's IMU period
     return state
