@@ -491,8 +491,10 @@ def info(
         m = d["mcap"]
         typer.echo(f"  mcap      {len(m.get('channels', []))} channels; "
                    + ", ".join(f"{k}: {m[k]}" for k in ("indexed", "complete", "stop_reason") if k in m))
-        for ch in m.get("channels", []):
-            typer.echo(f"    {ch.get('topic')}  {ch.get('schema')}  {ch.get('messages')} msgs  "
+        from .io.text import printable
+
+        for ch in m.get("channels", []):  # names from the file, escaped (no terminal control sequences)
+            typer.echo(f"    {printable(str(ch.get('topic')))}  {printable(str(ch.get('schema')))}  {ch.get('messages')} msgs  "
                        f"{ch.get('rate_hz') or 0:.1f} Hz")
 
 

@@ -532,3 +532,17 @@ def test_random_damage_keeps_only_written_samples_and_counts_losses(tmp_path_fac
     if missing:
         assert log.report.total_skipped > 0, (missing, log.report)
     assert log.report.rows >= len(imu) + len(mag)
+
+
+def test_info_prints_a_hostile_topic_name_escaped(tmp_path):
+    """`attlog info` lists the channels: a topic that is a terminal control sequence is shown escaped."""
+    from typer.testing import CliRunner
+
+    from attlog.cli import app
+
+    p = tmp_path / "hostile.mcap"
+    p.write_bytes(json_mcap(60, topics=("/imu\x1b[2J\x1b]0;owned\x07",)))
+    r = CliRunner().invoke(app, ["info", str(p)])
+    assert r.exit_code == 0, r.output
+    assert "\x1b" not in r.stdout and "\x07" not in r.stdout
+    assert "/imu\\x1b[2J" in r.stdout
