@@ -676,7 +676,7 @@ def compare(
             rows |= (e.t >= lo) & (e.t <= hi)
     c = compare_tracks(e, r, align_heading=align_heading, max_time_offset_s=max_offset, mask=rows)
     out = {"est": est, "ref": ref, **c.to_dict(), "declination_est_deg": d_est, "declination_ref_deg": d_ref,
-           "declination_correction_deg": turn}
+           "declination_correction_deg": turn, "world_est": e.world, "world_ref": r.world}
     if plots is not None:
         from .report import figure_errors, save_figure
         import numpy as np
@@ -693,6 +693,7 @@ def compare(
                + (f", heading offset {c.heading_offset_deg:+.2f}°" if align_heading else ""))
     if note:
         typer.echo(f"  {note}")
+    typer.echo(f"  frames: EST body→{e.world.upper()}, REF body→{r.world.upper()}")
     for k in ("total", "heading", "inclination"):
         st = c.stats[k]
         typer.echo(f"  {k:<12} RMSE {st.rmse:7.3f}°   median {st.median:7.3f}°   max {st.max:7.3f}°")

@@ -87,7 +87,7 @@ def load_attitude_declination(path: str, world: str | None = None) -> tuple[Atti
         if world is None:
             if wf not in ("ned", "enu"):
                 raise LogFormatError(f"{path}: attitude relative to a start frame ({wf}); "
-                                     "compare needs --world ned|enu for it")
+                                     "compare needs --world-est / --world-ref ned|enu for it")
             world = wf
         t = np.asarray(cols["t"], dtype=float)
         ok = np.all(np.isfinite(q), axis=1) & np.isfinite(t)

@@ -57,7 +57,9 @@ def test_compare_against_the_files_own_ned_reference(ned_reference_csv, tmp_path
     assert c.exit_code == 0, c.output
     import json
 
-    total = json.loads(c.stdout)["total"]["rmse"]
+    result = json.loads(c.stdout)
+    assert result["world_ref"] == "ned" and result["world_est"] == "ned"
+    total = result["total"]["rmse"]
     assert total < 3.0  # was 179.9° with the reference taken for ENU
 
 
@@ -65,6 +67,13 @@ def test_broad_recordings_stay_enu(shared_data):
     for p in sorted((shared_data / "broad-dev").glob("*.csv.gz"))[:3]:
         log = read_log(str(p))
         assert log.reference.world == "enu" and "warnings" not in log.meta.extra, p.name
+
+
+def test_compare_says_the_frames(ned_reference_csv, tmp_path):
+    out = tmp_path / "est.csv"
+    assert CliRunner().invoke(app, ["run", str(ned_reference_csv), "-o", str(out), "--no-plots", "-q"]).exit_code == 0
+    c = CliRunner().invoke(app, ["compare", str(out), str(ned_reference_csv)])
+    assert "  frames: EST body→NED, REF body→NED" in c.stdout.splitlines()
 
 
 def test_told_world_by_hand():

@@ -42,6 +42,7 @@ import pyarrow.csv as pacsv
 from attlog.conventions import C_FRD_FLU, STANDARD_GRAVITY
 from attlog.errors import AttlogError, ConfigError, LogFormatError
 from attlog.io.atomic import atomic_output, check_not_input
+from attlog.io.text import printable
 from attlog.types import AttitudeTrack, ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
 from attlog.world import World, world_of
 
@@ -512,7 +513,7 @@ def read_csv_log(path: PathLike, mapping: ColumnMapping | None = None) -> ImuLog
     groups = {"imu": [*mapping.gyro, *mapping.accel], "mag": list(mapping.mag), "quat": list(mapping.quat)}
     missing = [c for c in [mapping.t, *groups["imu"]] if c not in raw_names]
     if missing:
-        shown = header if len(header) <= 120 else header[:117] + "..."
+        shown = printable(header, 120)
         hint = " (cells must be separated by commas)" if "," not in header and (";" in header or "\t" in header) else ""
         raise LogFormatError(f"{label}: header lacks required column(s) {', '.join(missing)} (header: {shown}){hint}")
     for g in ("mag", "quat"):
