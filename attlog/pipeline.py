@@ -732,7 +732,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     start = time.perf_counter()
     config = config or EkfConfig()
     out = output if output is not None else str(default_output_path(log_path))
-    label = log_path if name is None else name
+    label = name if name is not None else ("<stdin>" if log_path == "-" else log_path)
     whole = tune or out.endswith(".mcap")
     stage("reading")
     source = open_source(log_path, read_options, calibration=calibration, config=config,

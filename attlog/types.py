@@ -125,7 +125,8 @@ class ReadReport:
     def summary_line(self) -> str:
         """One human-readable line, e.g. 'skipped 3 rows (non-numeric: 2, time not increasing: 1)'."""
         parts = ", ".join(f"{k}: {v}" for k, v in self.skipped.items() if v)
-        return f"skipped {self.total_skipped} of {self.rows} rows ({parts})"
+        of = f" of {self.rows}" if self.rows else ""
+        return f"skipped {self.total_skipped}{of} rows ({parts})"
 
 
 @dataclass(frozen=True)

@@ -333,7 +333,7 @@ def test_clock_reset_and_repeated_time_are_counted_not_fatal():
     f += [encode_imu_frames([0], [1000], [[7, 7, 7]], [[0, 0, 0]]).tobytes()]  # device reset
     f += [encode_imu_frames([1], [21_000], [[8, 8, 8]], [[0, 0, 0]]).tobytes()]
     raw = read_serial_raw(io.BytesIO(b"".join(f)))
-    assert raw.report.counts["clock resets"] == 1
+    assert raw.report.skipped["clock resets"] == 1  # time across it is lost: in the warning and --strict
     assert raw.report.skipped["time not increasing"] == 1
     assert raw.gyro[:, 0].tolist() == [1, 2, 3, 4, 7, 8]
     np.testing.assert_allclose(raw.imu_t, [0.02, 0.04, 0.06, 0.08, 0.10, 0.12], atol=1e-12)

@@ -35,7 +35,7 @@ def test_a_resent_block_is_duplicates(intact_dump, tmp_path, count):
     np.testing.assert_array_equal(damaged.imu.omega_b, intact.imu.omega_b)
     np.testing.assert_array_equal(damaged.mag.t, intact.mag.t)
     assert damaged.report.skipped.get("duplicates") == count
-    assert "clock resets" not in damaged.report.counts  # a real reset still is one: test_serial.py
+    assert "clock resets" not in damaged.report.skipped  # a real reset still is one: test_serial.py
 
 
 def _write(p: Path, data: bytes) -> str:

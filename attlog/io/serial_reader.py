@@ -529,10 +529,10 @@ def _report_and_meta(dec: _Decoder, label: str) -> tuple[ReadReport, LogMeta]:
 
     skipped = {k: c[k] for k in ("crc failures", "bytes skipped", "lost frames", "duplicates",
                                  "truncated frame", "unknown frame types")}
-    skipped |= {k: c[k] for k in ("malformed frames", "time not increasing") if c[k]}
+    # a clock that went back (a device reset, or a gap of 36 min or more folded by the u32 µs
+    # clock) loses the time across it: lost input, for the warning and --strict
+    skipped |= {k: c[k] for k in ("malformed frames", "time not increasing", "clock resets") if c[k]}
     counts = {k: c[k] for k in ("frames IMU", "frames MAG", "frames HEADER", "frames EVENT", "clock wraps")}
-    if c["clock resets"]:
-        counts["clock resets"] = c["clock resets"]
     report = ReadReport(rows=c["rows"], skipped=skipped, counts=counts)
     header = dec.headers[0][1] if dec.headers else None
     extra: dict[str, Any] = {
