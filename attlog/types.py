@@ -124,6 +124,8 @@ class ReadReport:
 
     def summary_line(self) -> str:
         """One human-readable line, e.g. 'skipped 3 rows (non-numeric: 2, time not increasing: 1)'."""
+        if not self.rows and not self.total_skipped:
+            return "the file has no data rows"
         parts = ", ".join(f"{k}: {v}" for k, v in self.skipped.items() if v)
         of = f" of {self.rows}" if self.rows else ""
         return f"skipped {self.total_skipped}{of} rows ({parts})"

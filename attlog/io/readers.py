@@ -264,19 +264,14 @@ def _read_as(source: Any, label: str, fmt: str, **opts: Any) -> ImuLog:
                 os.unlink(path)
     from .csv_log import read_csv_log
 
+    if isinstance(source, (str, os.PathLike)):
+        return read_csv_log(source, opts["mapping"])
+    saved = sys.stdin  # the CSV reader takes stdin as "-"
+    sys.stdin = io.TextIOWrapper(io.BytesIO(source.read()), encoding="utf-8")
     try:
-        if isinstance(source, (str, os.PathLike)):
-            return read_csv_log(source, opts["mapping"])
-        saved = sys.stdin  # the CSV reader takes stdin as "-"
-        sys.stdin = io.TextIOWrapper(io.BytesIO(source.read()), encoding="utf-8")
-        try:
-            return read_csv_log("-", opts["mapping"])
-        finally:
-            sys.stdin = saved
-    except LogFormatError as exc:
-        # csv_log appends "skipped 0 of 0 rows ()" when the file has a header and no data
-        msg = str(exc).replace("; skipped 0 of 0 rows ()", "; the file has no data rows")
-        raise LogFormatError(msg) from None
+        return read_csv_log("-", opts["mapping"])
+    finally:
+        sys.stdin = saved
 
 
 def _bytes_or_path(source: Any) -> Any:
