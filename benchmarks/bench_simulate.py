@@ -7,14 +7,15 @@ wait4's ru_maxrss; the files go to a temporary directory (or --keep DIR) and are
 each run unless --keep is given. Flat memory means the same peak RSS for every duration. The
 largest duration's time per simulated hour gives the extrapolation to 24 hours.
 
-Measured (2 shared cores, numpy 2.4, the numba cache warm), 1 kHz IMU, 20 Hz magnetometer:
+Measured on 2 cores shared with other jobs (load 4–5, so wall times are 1.5–2× an idle
+machine's; numpy 2.4, numba cache warm), 1 kHz IMU, 20 Hz magnetometer, paper flight:
 
-    format  duration  wall      peak RSS  output
-    bin     60 s      1.6 s     239 MB    —
-    bin     1 h       9.8 s     260 MB    88 MB (faults loss=1e-5,flips=1e-6)
-    bin     2 h       30 s      256 MB    (a loaded machine)
-    bin     24 h      see the report printed by --hours 24
-    csv     1 h       45 s      316 MB    486 MB log + 733 MB truth (--truth)
+    format  duration             wall     CPU     peak RSS  output
+    bin     1 min (60 k)         2.9 s             247 MB     1 MB
+    bin     1 h   (3.6 M)        20.7 s            263 MB    88 MB   (9.8 s on a quieter machine)
+    bin     24 h  (86.4 M)       10 min 44 s  347 s   270 MB  2.1 GB  (faults loss=1e-5,flips=1e-6)
+    csv     1 min                4.5 s             295 MB     8 MB
+    csv     1 h                  43.9 s            308 MB   486 MB   (+ 733 MB truth with --truth: 45 s, 316 MB)
 
 Before streaming, `attlog simulate` refused more than 2 M samples (the whole flight in
 memory): 30 min at 1 kHz took 39 s and 1.06 GB (bin), 31 s and 629 MB (csv).
@@ -98,8 +99,8 @@ def main() -> None:
                   flush=True)
         if last is not None and last[0] < 24:
             h, r = last
-            print(f"{fmt:<7}{'24 (extrapolated)':>22}{r['wall_s'] * 24 / h:>10.0f} s at the {h:g} h rate; "
-                  f"peak RSS stays ~{r['rss_bytes'] / 1e6:.0f} MB (flat)")
+            print(f"{fmt:<7}{'24':>8}{24 * 3600.0 * a.rate:>14,.0f}{r['wall_s'] * 24 / h:>10.0f}   "
+                  f"(extrapolated from {h:g} h; peak RSS stays ~{r['rss_bytes'] / 1e6:.0f} MB: flat)")
 
 
 if __name__ == "__main__":

@@ -91,6 +91,7 @@ class FaultLog:
 
 
 def _prob(name: str, value: float) -> float:
+    """value as a float; ValueError naming it unless it is a probability."""
     v = float(value)
     if not 0.0 <= v <= 1.0:
         raise ValueError(f"{name} must be a probability in [0, 1], got {value!r}")
@@ -136,6 +137,7 @@ class _Frames:
     first: int  # original index of the first frame
 
     def slice(self, a: int, b: int) -> _Frames:
+        """Frames a … b−1 (a single frame is copied: it is held after its piece is gone)."""
         lo = int(self.start[a]) if a < self.start.shape[0] else self.buf.shape[0]
         hi = int(self.start[b - 1] + self.size[b - 1]) if b > a else lo
         return _Frames(self.buf[lo:hi].copy() if b - a == 1 else self.buf[lo:hi], self.start[a:b] - lo,

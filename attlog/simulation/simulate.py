@@ -148,6 +148,7 @@ def _substep_times(t_start: np.ndarray, h: float, substeps: int) -> np.ndarray:
 
 
 def _positive_finite(name: str, value: float) -> float:
+    """value as a float; ValueError naming it unless it is positive and finite."""
     v = float(value)
     if not (math.isfinite(v) and v > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
