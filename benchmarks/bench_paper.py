@@ -42,13 +42,13 @@ def main() -> None:
     print(f"best of {args.repeat}, warm:")
     s = best_of(args.repeat, lambda: simulate(duration=args.duration, seed=0))
     n = int(round(args.duration * 100.0))
-    print(f"  simulate paper-flight, {args.duration:g} s at 100 Hz: {s:6.2f} s ({n / s:,.0f} samples/s)")
+    print(f"  {f'simulate paper-flight, {args.duration:g} s at 100 Hz':<44} {s:6.2f} s  ({n / s:,.0f} samples/s)")
     if not args.skip_figures:
         from attlog.paper_figures import make_paper_figures
 
         with tempfile.TemporaryDirectory(prefix="attlog-bench-paper-") as tmp:
             f = best_of(args.repeat, lambda: make_paper_figures(Path(tmp) / "figs"))
-        print(f"  make_paper_figures (Fig. 5-8, PNG):            {f:6.2f} s")
+        print(f"  {'make_paper_figures (Fig. 5-8, PNG)':<44} {f:6.2f} s")
 
 
 if __name__ == "__main__":
