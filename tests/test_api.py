@@ -37,7 +37,7 @@ def test_to_dataframe_has_the_csv_columns_and_values(sample_estimate, tmp_path):
     assert r.exit_code == 0, r.output
     cols, _ = read_attitude_table(out)
     assert list(df.columns) == list(cols) == list(COLUMN_NAMES)
-    assert len(df) == 12001
+    assert len(df) == len(cols["t"]) == len(sample_estimate.log.imu)
     for name in COLUMN_NAMES:
         np.testing.assert_allclose(df[name].to_numpy(dtype=float), cols[name], rtol=1e-12, atol=1e-12,
                                    equal_nan=True, err_msg=name)
@@ -63,7 +63,7 @@ def test_summary_str_is_what_the_command_line_prints(sample_estimate, tmp_path):
     printed = r.stdout.strip().splitlines()
     assert printed[-1] == f"  wrote {out}"
     assert str(sample_estimate.summary).splitlines() == printed[:-1]
-    assert sample_estimate.summary.samples == 12001
+    assert sample_estimate.summary.samples == len(sample_estimate.log.imu) > 10000
 
 
 def test_figures_are_the_two_run_figures(sample_estimate):
@@ -81,7 +81,7 @@ def test_figures_are_the_two_run_figures(sample_estimate):
 
 def test_dataframe_source_equals_the_csv_file(sample_frame):
     from_file = attlog.run(CSV)
-    from_frame = attlog.run(sample_frame)
+    from_frame = attlog.run(sample_frame, declination_deg=-21.0)  # the file's world; a DataFrame has no metadata
     assert len(from_frame.log.mag) == len(from_file.log.mag) == 2400
     np.testing.assert_allclose(from_frame.result.q_nb, from_file.result.q_nb, atol=1e-12)
     assert str(from_frame.summary).startswith("<DataFrame>: 12001 IMU samples")

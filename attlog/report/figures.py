@@ -19,7 +19,6 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..conventions import Q_ENU_NED
-from ..io.atomic import new_temporary, release_temporary
 from ..estimation.euler import quat_to_euler
 from ..estimation.quaternion import quat_conj, quat_multiply, quat_normalize
 from ..types import AttitudeTrack, EkfResult
@@ -305,6 +304,8 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, fmt: str | None = 
         mode = path.stat().st_mode & 0o777
     except FileNotFoundError:
         mode = 0o644
+    from ..io.atomic import new_temporary, release_temporary  # on save only: drawing needs no io
+
     tmp = new_temporary(path)  # .NAME.HOST-PID.RANDOM.tmp: a killed run's is removed by the next
     try:
         with open(tmp, "wb") as fh:
