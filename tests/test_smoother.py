@@ -92,7 +92,7 @@ def _reference_rts(omega, x_post, P_post, prop, params, calibrate, E):
         elif gap > 0:
             basis = np.empty((4, 4))
             measurement_basis(xk[:4], E, basis)
-            inflate_attitude(P_pred, basis, 0, 3, gap)
+            inflate_attitude(P_pred, basis[0:3], gap)
         else:
             out[k] = xs
             continue
@@ -135,3 +135,4 @@ def test_compiled_backward_pass_equals_the_dense_recursion(flight, calibrate):
     # solves agree to ~1e-8 there, far below the > 1e-4 the pass moves the states by
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-7)
     assert np.abs(got - run.x_post).max() > 1e-4  # the pass did move the states
+

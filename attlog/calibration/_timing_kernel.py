@@ -6,6 +6,21 @@ from numba import njit
 
 
 @njit(cache=True)
+def first_not_below(t: np.ndarray, x: float) -> int:
+    """np.searchsorted(t, x) (side "left") for sorted t, by bisection: the first i with t[i] ≥ x
+    in numpy's order (NaN after every number)."""
+    lo = 0
+    hi = t.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if t[mid] < x or (x != x and t[mid] == t[mid]):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True)
 def residual_sums(t: np.ndarray, theta: np.ndarray, a: np.ndarray, b: np.ndarray, dm: np.ndarray, m: np.ndarray,
                   grid: np.ndarray, out: np.ndarray) -> None:
     """out[g] = Σ_j ‖dm_j + ω̄_j(d_g) × m_j‖², ω̄_j(d) = (Θ(b_j − d) − Θ(a_j − d)) / (b_j − a_j), Θ the
@@ -19,8 +34,8 @@ def residual_sums(t: np.ndarray, theta: np.ndarray, a: np.ndarray, b: np.ndarray
     if a.shape[0] == 0 or ng == 0:
         return
     d_hi = grid[ng - 1]
-    pa = min(max(np.searchsorted(t, a[0] - d_hi), 1), n - 1)
-    pb = min(max(np.searchsorted(t, b[0] - d_hi), 1), n - 1)
+    pa = min(max(first_not_below(t, a[0] - d_hi), 1), n - 1)
+    pb = min(max(first_not_below(t, b[0] - d_hi), 1), n - 1)
     for j in range(a.shape[0]):
         while pa < n - 1 and t[pa] < a[j] - d_hi:
             pa += 1

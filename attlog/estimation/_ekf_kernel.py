@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from numba import types as nbt
 
 from ..types import (
     FLAG_BAD_DT,
@@ -17,7 +18,15 @@ from ..types import (
     FLAG_SKIPPED,
     FLAG_TILT_REJECTED,
 )
-from .ekf_model import KERNEL_OPTIONS, N_STATE, measurement_basis, norm_observation, predict_blocks
+from .ekf_model import (
+    HELPER_OPTIONS,
+    KERNEL_OPTIONS,
+    N_STATE,
+    SUMMED_HELPER_OPTIONS,
+    measurement_basis,
+    norm_observation,
+    predict_blocks,
+)
 
 # Layout of the `params` vector handed to the kernel.
 P_GYRO_PSD = 0  # 3 entries: gyro white-noise density² per axis (rad²/s)
@@ -71,7 +80,7 @@ MC_MAG_DISTURBED = 16  # the field norm departed from the reference: heading not
 MC_REST = 32  # the body has been at rest for a while: the accelerometer sees gravity alone
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def scalar_update(x: np.ndarray, P: np.ndarray, h: np.ndarray, innov: float, r: float,
                   u: np.ndarray, K: np.ndarray) -> float:
     """Scalar measurement on the q block (row h, 4 entries) with the optimal gain K = P h / S,
@@ -100,7 +109,7 @@ def scalar_update(x: np.ndarray, P: np.ndarray, h: np.ndarray, innov: float, r: 
     return innov * innov * inv_s
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**SUMMED_HELPER_OPTIONS)
 def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndarray, omega: np.ndarray,
                          dt: float, params: np.ndarray, calibrate: bool, T: np.ndarray, B: np.ndarray,
                          omega_m: np.ndarray) -> None:
@@ -182,7 +191,7 @@ def propagate_covariance(P: np.ndarray, A: np.ndarray, G: np.ndarray, x: np.ndar
                     P[i, j] += 0.25 * var * hv[i] * hv[j]
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**SUMMED_HELPER_OPTIONS)
 def state_sigmas(x: np.ndarray, P: np.ndarray, h: np.ndarray, out: np.ndarray) -> None:
     """1σ of [attitude about body x, y, z (rad), b (3), s (3)] from P: with q_true = q ⊗ [1, δθ/2],
     δθ_i = 2·(L(q) e_i)ᵀ δq / ‖q‖² (h is a 4-element scratch array)."""
@@ -204,16 +213,17 @@ def state_sigmas(x: np.ndarray, P: np.ndarray, h: np.ndarray, out: np.ndarray) -
         out[3 + a] = np.sqrt(max(P[4 + a, 4 + a], 0.0))
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
-def inflate_attitude(P: np.ndarray, basis: np.ndarray, r0: int, r1: int, angle_var: float) -> None:
-    """P_qq += ¼·angle_var·Σ_r u_r u_rᵀ over basis rows r0..r1−1 (attitude variance about those axes)."""
-    for r in range(r0, r1):
+@njit(**HELPER_OPTIONS)
+def inflate_attitude(P: np.ndarray, rows: np.ndarray, angle_var: float) -> None:
+    """P_qq += ¼·angle_var·Σ_r u_r u_rᵀ over the rows u_r of `rows` (measurement_basis rows, e.g.
+    basis[0:3]): attitude variance about those world axes."""
+    for r in range(rows.shape[0]):
         for i in range(4):
             for j in range(4):
-                P[i, j] += 0.25 * angle_var * basis[r, i] * basis[r, j]
+                P[i, j] += 0.25 * angle_var * rows[r, i] * rows[r, j]
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def rotate_into(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     """out = C(q)·v for a unit quaternion q (body → world)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -222,7 +232,7 @@ def rotate_into(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     out[2] = 2 * (x * z - w * y) * v[0] + 2 * (y * z + w * x) * v[1] + (1 - 2 * (x * x + y * y)) * v[2]
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def lowpass_step(lp: np.ndarray, f: np.ndarray, dq: np.ndarray, a_long: float, a_quiet: float,
                  v: np.ndarray) -> None:
     """One step of the specific-force low-passes in the non-turning frame (docs/ekf.md): q_s ← q_s ⊗ Δq
@@ -257,23 +267,24 @@ def lowpass_step(lp: np.ndarray, f: np.ndarray, dq: np.ndarray, a_long: float, a
         lp[7 + i] = v[i] if a_quiet >= 1.0 else lp[7 + i] + a_quiet * (v[i] - lp[7 + i])
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
-def lowpassed_gravity(lp: np.ndarray, off: int, g_b: np.ndarray, qc: np.ndarray) -> float:
-    """The body gravity direction g_b = −C(q_s)ᵀ f̄/‖f̄‖ = −C(q_s*)·f̄/‖f̄‖ from the low-pass at
-    lp[off:off+3] (4: long, 7: quiet); returns ‖f̄‖ (0 when undefined). qc: 4-element scratch."""
-    nf = np.sqrt(lp[off] * lp[off] + lp[off + 1] * lp[off + 1] + lp[off + 2] * lp[off + 2])
+@njit(**HELPER_OPTIONS)
+def lowpassed_gravity(q_s: np.ndarray, f_bar: np.ndarray, g_b: np.ndarray, qc: np.ndarray) -> float:
+    """The body gravity direction g_b = −C(q_s)ᵀ f̄/‖f̄‖ = −C(q_s*)·f̄/‖f̄‖ from a low-passed specific
+    force f̄ (lp[4:7] the long, lp[7:10] the quiet one) in the non-turning frame q_s (lp[0:4]);
+    returns ‖f̄‖ (0 when undefined). qc: 4-element scratch."""
+    nf = np.sqrt(f_bar[0] * f_bar[0] + f_bar[1] * f_bar[1] + f_bar[2] * f_bar[2])
     if not nf > 0.0:
         return 0.0
-    qc[0] = lp[0]
+    qc[0] = q_s[0]
     for i in range(1, 4):
-        qc[i] = -lp[i]
-    rotate_into(qc, lp[off:off + 3], g_b)
+        qc[i] = -q_s[i]
+    rotate_into(qc, f_bar, g_b)
     for i in range(3):
         g_b[i] = -g_b[i] / nf
     return nf
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def turn_by(p0: float, p1: float, p2: float, p3: float, q: np.ndarray, out: np.ndarray) -> None:
     """out = p ⊗ q for an unnormalised rotation quaternion p = (p0, p1, p2, p3) (normalised here)."""
     n = 1.0 / np.sqrt(p0 * p0 + p1 * p1 + p2 * p2 + p3 * p3)
@@ -287,7 +298,7 @@ def turn_by(p0: float, p1: float, p2: float, p3: float, q: np.ndarray, out: np.n
     out[3] = p0 * q[3] + p1 * q[2] - p2 * q[1] + p3 * q[0]
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_tilt: bool, use_heading: bool,
                           E: np.ndarray, m_ref_h: np.ndarray, up_lo: float, up_hi: float,
                           v: np.ndarray, tmp: np.ndarray, z: np.ndarray) -> int:
@@ -334,6 +345,14 @@ def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_
             tmp[i] = z[i]
         turn_by(w, cz * E[2, 0], cz * E[2, 1], cz * E[2, 2], tmp, z)
     return HEADING_OK
+
+
+_V, _M = nbt.float64[::1], nbt.float64[:, ::1]
+#: The argument types ekf.run_kernel gives ekf_loop (C-contiguous, writeable; one compilation):
+#: t, omega_m, f_m, meas_q, m_dir, meas_code, x, P, clock, lp, params, calibrate, decoupled, E,
+#: m_ref_h, out_x, out_sigma, out_flags, out_nis, out_rtilt, out_P, out_prop.
+EKF_LOOP_ARGS = (_V, _M, _M, _M, _M, nbt.int8[::1], _V, _M, _V, _V, _V, nbt.boolean, nbt.boolean, _M, _V,
+                 _M, _M, nbt.uint16[::1], _V, _V, nbt.float64[:, :, ::1], _M)
 
 
 @njit(**KERNEL_OPTIONS)
@@ -425,7 +444,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                 if var > 1.0:
                     var = 1.0
                 measurement_basis(x[0:4], E, basis)
-                inflate_attitude(P, basis, 0, 3, var)
+                inflate_attitude(P, basis[0:3], var)
                 gap_var = var
                 t_prev = t[k]
             else:
@@ -474,9 +493,9 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
         r_tilt = rvar[0]
         if tilt_ok:
             # the quiet low-pass while it passes the gate (more bandwidth), else the long one
-            nf = lowpassed_gravity(lp, 7, g_b, tmp)
+            nf = lowpassed_gravity(lp[0:4], lp[7:10], g_b, tmp)
             if not (nf - grav) ** 2 <= gate2:
-                nf = lowpassed_gravity(lp, 4, g_b, tmp)
+                nf = lowpassed_gravity(lp[0:4], lp[4:7], g_b, tmp)
             if not nf > 0.0:
                 tilt_ok = False
             elif (nf - grav) ** 2 > gate2:
@@ -538,7 +557,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                     if at_rest or (t[k] - tilt_rejected_since > reacquire and calm):
                         # at rest the accelerometer is right and a large tilt innovation means
                         # the prediction is lost: widen P about the tilt axes and take it
-                        inflate_attitude(P, basis, 0, 2, ang * ang)
+                        inflate_attitude(P, basis[0:2], ang * ang)
                         flags |= FLAG_REACQUIRED
                         tilt_rejected_since = np.inf
                     else:
@@ -555,7 +574,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                     # the field passed the norm and dip checks: after long rejection the heading
                     # prediction, not the field, is wrong
                     if t[k] - head_rejected_since > min(params[P_HEAD_REACQUIRE], reacquire if calm else np.inf):
-                        inflate_attitude(P, basis, 2, 3, ang * ang)
+                        inflate_attitude(P, basis[2:3], ang * ang)
                         flags |= FLAG_REACQUIRED
                         head_rejected_since = np.inf
                     else:

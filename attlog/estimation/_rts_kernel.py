@@ -3,12 +3,13 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from numba import types as nbt
 
 from ._ekf_kernel import inflate_attitude, propagate_covariance, state_sigmas
-from .ekf_model import KERNEL_OPTIONS, N_STATE, measurement_basis, predict_blocks
+from .ekf_model import KERNEL_OPTIONS, N_STATE, SUMMED_HELPER_OPTIONS, measurement_basis, predict_blocks
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**SUMMED_HELPER_OPTIONS)
 def upper_symmetric(P: np.ndarray, out: np.ndarray) -> None:
     """out = P's upper triangle mirrored (the smoother reads only that half of a stored P)."""
     for i in range(N_STATE):
@@ -17,7 +18,7 @@ def upper_symmetric(P: np.ndarray, out: np.ndarray) -> None:
             out[j, i] = P[i, j]
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**SUMMED_HELPER_OPTIONS)
 def cholesky_solve(S: np.ndarray, B: np.ndarray, m: int, L: np.ndarray) -> bool:
     """B ← S⁻¹ B on the leading m×m block (S symmetric positive definite, B m×m), by the Cholesky
     factor L (scratch); False, with B unchanged, when S is not numerically positive definite."""
@@ -45,6 +46,12 @@ def cholesky_solve(S: np.ndarray, B: np.ndarray, m: int, L: np.ndarray) -> bool:
                 v -= L[k, i] * B[k, c]
             B[i, c] = v / L[i, i]
     return True
+
+
+_V, _M = nbt.float64[::1], nbt.float64[:, ::1]
+#: The argument types smoother.run_rts gives rts_loop (C-contiguous, writeable; one compilation):
+#: omega_m, x_post, P_post, prop, params, calibrate, E, x_s, P_s, out_x, out_sigma.
+RTS_LOOP_ARGS = (_M, _M, nbt.float64[:, :, ::1], _M, _V, nbt.boolean, _M, _V, _M, _M, _M)
 
 
 @njit(**KERNEL_OPTIONS)
@@ -109,7 +116,7 @@ def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: 
                 x_pred[i] = xk[i]
             if prop[k + 1, 1] > 0.0:
                 measurement_basis(xk[0:4], E, basis)
-                inflate_attitude(P_pred, basis, 0, 3, prop[k + 1, 1])
+                inflate_attitude(P_pred, basis[0:3], prop[k + 1, 1])
         if dt == 0.0 and prop[k + 1, 1] == 0.0:
             pass  # the forward pass did not move from k to k+1 (skipped sample, bad step): the same state
         else:

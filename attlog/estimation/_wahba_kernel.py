@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .ekf_model import KERNEL_OPTIONS
+from .ekf_model import HELPER_OPTIONS, KERNEL_OPTIONS
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def _unit_pair(a: np.ndarray, b: np.ndarray, min_sin: float, out: np.ndarray) -> bool:
     """out rows: unit a, unit normal (a × b)/|a × b|, and their cross product (the TRIAD triad);
     False when a or b is not finite or zero, or they are within min_sin of parallel. Each vector

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -299,13 +300,22 @@ class KernelOutputs:
                              self.P[a:b] if store else self.P, self.prop[a:b] if store else self.prop)
 
 
+def kernel_array(a: np.ndarray, dtype: Any = np.float64) -> np.ndarray:
+    """An input of a compiled kernel as the one array type it is compiled for: C-contiguous,
+    aligned, writeable (numba compiles a read-only or strided array, or another dtype, anew)."""
+    return np.require(a, dtype=dtype, requirements=("C", "A", "W"))
+
+
 def run_kernel(state: KernelState, settings: KernelSettings, t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray,
                meas_q: np.ndarray, m_dir: np.ndarray, code: np.ndarray, out: KernelOutputs) -> None:
     """The one call of the compiled loop (_ekf_kernel.ekf_loop) over consecutive samples, the
     state carried in `state`: every run of the filter (run_ekf, the streaming pipeline, the
-    benchmarks) goes through here."""
-    kern.ekf_loop(t, omega_m, f_m, meas_q, m_dir, code, state.x, state.P, state.clock, state.lp, settings.params,
-                  settings.calibrate, settings.decoupled, settings.world_axes, settings.m_ref_h,
+    benchmarks) goes through here, its inputs made the types of _ekf_kernel.EKF_LOOP_ARGS
+    (one compilation; the state and outputs are written in place and must have them already)."""
+    f64 = kernel_array
+    kern.ekf_loop(f64(t), f64(omega_m), f64(f_m), f64(meas_q), f64(m_dir), kernel_array(code, np.int8),
+                  state.x, state.P, state.clock, state.lp, f64(settings.params), bool(settings.calibrate),
+                  bool(settings.decoupled), f64(settings.world_axes), f64(settings.m_ref_h),
                   out.x, out.sigma, out.flags, out.nis, out.rtilt, out.P, out.prop)
 
 

@@ -19,9 +19,18 @@ N_STATE = 10
 #: the friendly API validates the inputs); floating-point contraction and reassociation, but no
 #: assumption that values are finite (the kernel tests for NaN and inf itself).
 KERNEL_OPTIONS = dict(cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract", "reassoc"})
+#: numba options of the kernels' helpers: LLVM inlines each one into its callers (``alwaysinline``),
+#: so the machine code is that of one loop, while numba types and lowers each helper once
+#: rather than once per call site (numba's ``inline="always"`` copies a helper's IR into every
+#: caller: the first compilation took several times longer).
+HELPER_OPTIONS = dict(KERNEL_OPTIONS, forceinline=True)
+#: numba options of the helpers whose long sums (P's products, the σ and Cholesky
+#: accumulations) LLVM reassociates differently when it optimises them on their own: numba
+#: copies them into each kernel, so that the results stay bit for bit those of one loop.
+SUMMED_HELPER_OPTIONS = dict(KERNEL_OPTIONS, inline="always")
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def step_quaternion(w0: float, w1: float, w2: float, dt: float, dq: np.ndarray, jac: np.ndarray) -> None:
     """Exact step dq = [cos(|ω|Δt/2), sin(|ω|Δt/2)·ω/|ω|] (paper eq. 2) and J = ∂dq/∂ω (4×3)."""
     a2 = w0 * w0 + w1 * w1 + w2 * w2
@@ -57,7 +66,7 @@ def step_quaternion(w0: float, w1: float, w2: float, dt: float, dq: np.ndarray, 
     jac[3, 2] = k + c * w2 * w2
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def quat_mul_into(p: np.ndarray, q: np.ndarray, out: np.ndarray) -> None:
     """Hamilton product out = p ⊗ q (out must not alias p or q)."""
     out[0] = p[0] * q[0] - p[1] * q[1] - p[2] * q[2] - p[3] * q[3]
@@ -66,7 +75,7 @@ def quat_mul_into(p: np.ndarray, q: np.ndarray, out: np.ndarray) -> None:
     out[3] = p[0] * q[3] + p[1] * q[2] - p[2] * q[1] + p[3] * q[0]
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def left_matrix_times(q: np.ndarray, m: np.ndarray, out: np.ndarray) -> None:
     """out (4×3) = L(q)·m for m (4×3), where q ⊗ p = L(q)·p."""
     for j in range(3):
@@ -76,7 +85,7 @@ def left_matrix_times(q: np.ndarray, m: np.ndarray, out: np.ndarray) -> None:
         out[3, j] = q[3] * m[0, j] - q[2] * m[1, j] + q[1] * m[2, j] + q[0] * m[3, j]
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def right_matrix(p: np.ndarray, out: np.ndarray) -> None:
     """out (4×4) = R(p) with q ⊗ p = R(p)·q: the Jacobian ∂(q ⊗ dq)/∂q."""
     out[0, 0] = p[0]
@@ -97,7 +106,7 @@ def right_matrix(p: np.ndarray, out: np.ndarray) -> None:
     out[3, 3] = p[0]
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def predict_blocks(
     x: np.ndarray, omega_m: np.ndarray, dt: float, x_new: np.ndarray,
     A: np.ndarray, G: np.ndarray, omega: np.ndarray, dq: np.ndarray, jac: np.ndarray,
@@ -152,7 +161,7 @@ def process_noise(x: np.ndarray, omega_m: np.ndarray, dt: float, gyro_psd: np.nd
     return Q
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def norm_observation(x: np.ndarray, h: np.ndarray) -> float:
     """Norm pseudo-observation (paper eq. 3): returns e = 1 − ‖q‖ and writes H = ∂‖q‖/∂q = qᵀ/‖q‖ into h (4)."""
     n = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
@@ -161,7 +170,7 @@ def norm_observation(x: np.ndarray, h: np.ndarray) -> float:
     return 1.0 - n
 
 
-@njit(inline="always", **KERNEL_OPTIONS)
+@njit(**HELPER_OPTIONS)
 def measurement_basis(z: np.ndarray, E: np.ndarray, basis: np.ndarray) -> None:
     """Orthonormal basis (rows) of the quaternion measurement z = q (H = [I₄ 0 0]) for the world
     axes e_i = rows of E (e₃ vertical; NED: E = I gives N, E, D): rows 0–2 are [0, e_i] ⊗ z, the

@@ -5,7 +5,12 @@ import numpy as np
 from numba import njit
 
 from ..types import AttitudeTrack, ImuSamples
-from .ekf_model import quat_mul_into, step_quaternion
+from . import ekf_model
+
+#: The filter's step and product as this module compiles them: copied into _integrate by numba
+#: (its options, no fastmath), not the filter's fastmath versions inlined by LLVM.
+step_quaternion = njit(inline="always")(ekf_model.step_quaternion.py_func)
+quat_mul_into = njit(inline="always")(ekf_model.quat_mul_into.py_func)
 
 
 @njit(cache=True)

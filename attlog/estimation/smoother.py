@@ -13,7 +13,7 @@ import numpy as np
 from ..types import EkfResult, ImuSamples
 from ._rts_kernel import rts_loop
 from .config import EkfConfig
-from .ekf import EkfRun, KernelOutputs, result_of_states
+from .ekf import EkfRun, KernelOutputs, kernel_array, result_of_states
 from .ekf_model import N_STATE
 
 _IU = np.triu_indices(N_STATE)
@@ -23,6 +23,17 @@ FORWARD_ROW = N_STATE + _IU[0].shape[0] + 2 + 3
 SMOOTHED_ROW = N_STATE + 9
 #: Bytes per sample of the disk store (forward and smoothed rows, float64).
 STORE_BYTES_PER_SAMPLE = 8 * (FORWARD_ROW + SMOOTHED_ROW)
+
+
+def run_rts(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: np.ndarray, params: np.ndarray,
+            calibrate: bool, world_axes: np.ndarray, x_s: np.ndarray, P_s: np.ndarray, out_x: np.ndarray,
+            out_sigma: np.ndarray) -> None:
+    """The one call of the compiled backward pass (_rts_kernel.rts_loop): its inputs made the
+    types of _rts_kernel.RTS_LOOP_ARGS (one compilation); x_s, P_s, out_x and out_sigma
+    are written in place and must have them already."""
+    f64 = kernel_array
+    rts_loop(f64(omega_m), f64(x_post), f64(P_post), f64(prop), f64(params), bool(calibrate), f64(world_axes),
+             x_s, P_s, out_x, out_sigma)
 
 
 def smoothed_result(forward: EkfResult, x: np.ndarray, sigma: np.ndarray) -> EkfResult:
@@ -41,8 +52,8 @@ def smooth(imu: ImuSamples, run: EkfRun, config: EkfConfig) -> EkfResult:
         raise ValueError(f"the forward run has {run.x_post.shape[0]} samples, the IMU log {n}")
     out_x = np.empty((n, N_STATE))
     out_sigma = np.empty((n, 9))
-    rts_loop(imu.omega_b, run.x_post, run.P_post, run.prop, run.params, config.online_calibration,
-             run.init.world_axes, np.empty(N_STATE), np.empty((N_STATE, N_STATE)), out_x, out_sigma)
+    run_rts(imu.omega_b, run.x_post, run.P_post, run.prop, run.params, config.online_calibration,
+            run.init.world_axes, np.empty(N_STATE), np.empty((N_STATE, N_STATE)), out_x, out_sigma)
     return smoothed_result(run.result, out_x, out_sigma)
 
 
@@ -117,9 +128,8 @@ class SmootherStore:
             P[:, _IU[0], _IU[1]] = rec[:m, N_STATE:N_STATE + _IU[0].shape[0]]
             out = np.empty((m, SMOOTHED_ROW))
             out_x, out_sigma = np.empty((m, N_STATE)), np.empty((m, 9))
-            rts_loop(np.ascontiguousarray(rec[:, FORWARD_ROW - 3:]), np.ascontiguousarray(rec[:m, :N_STATE]), P,
-                     np.ascontiguousarray(rec[:, FORWARD_ROW - 5:FORWARD_ROW - 3]), self.params, self.calibrate,
-                     self.world_axes, x_s, P_s, out_x, out_sigma)
+            run_rts(rec[:, FORWARD_ROW - 3:], rec[:m, :N_STATE], P, rec[:, FORWARD_ROW - 5:FORWARD_ROW - 3],
+                    self.params, self.calibrate, self.world_axes, x_s, P_s, out_x, out_sigma)
             out[:, :N_STATE] = out_x
             out[:, N_STATE:] = out_sigma
             self._smoothed.seek(8 * SMOOTHED_ROW * a)
