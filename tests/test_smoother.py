@@ -136,3 +136,69 @@ def test_compiled_backward_pass_equals_the_dense_recursion(flight, calibrate):
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-7)
     assert np.abs(got - run.x_post).max() > 1e-4  # the pass did move the states
 
+
+def test_pivoted_solve_against_numpy():
+    """lu_solve (the smoother's fallback when P⁻ is not numerically positive definite) on the
+    leading block: a symmetric indefinite matrix against numpy.linalg.solve, an SPD one with a
+    known answer, and a singular one refused."""
+    from attlog.estimation._rts_kernel import cholesky_solve, lu_solve
+
+    S = np.zeros((10, 10))
+    S[:4, :4] = [[0.0, 2.0, 1.0, 0.5], [2.0, -1.0, 0.0, 3.0], [1.0, 0.0, 4.0, -2.0], [0.5, 3.0, -2.0, 0.0]]
+    assert np.linalg.eigvalsh(S[:4, :4]).min() < 0 < np.linalg.eigvalsh(S[:4, :4]).max()  # indefinite
+    B = np.zeros((10, 10))
+    B[:4, :4] = np.arange(16.0).reshape(4, 4) - 5.0
+    want = np.linalg.solve(S[:4, :4], B[:4, :4])
+    assert not cholesky_solve(S, B.copy(), 4, np.empty((10, 10)))  # the zero first pivot needs a row swap
+    S_before = S.copy()
+    assert lu_solve(S, B, 4, np.empty((10, 10)))
+    np.testing.assert_allclose(B[:4, :4], want, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(S, S_before)  # S itself is left alone
+
+    spd = np.array([[4.0, 2.0, 0.0], [2.0, 5.0, 1.0], [0.0, 1.0, 3.0]])
+    x = np.array([[2.0, 4.0, 8.0], [-1.0, 11.0, 5.0], [5.0, 5.0, 3.0]])  # spd @ [[1, 0, 2], [-1, 2, 0], [2, 1, 1]]
+    assert lu_solve(spd, x, 3, np.empty((3, 3)))
+    np.testing.assert_allclose(x, [[1.0, 0.0, 2.0], [-1.0, 2.0, 0.0], [2.0, 1.0, 1.0]], rtol=0, atol=1e-14)
+
+    singular = np.array([[1.0, 2.0], [2.0, 4.0]])
+    assert not lu_solve(singular, np.eye(2), 2, np.empty((2, 2)))
+
+
+def test_backward_pass_over_an_indefinite_prediction_equals_the_dense_recursion(flight):
+    """A stored P⁺ made symmetric indefinite (its norm-direction eigenvalue negative) before a gap:
+    P⁻ is not positive definite, the Cholesky solve fails and the pivoted one is used, and the
+    compiled pass still equals the recursion written densely (numpy's inverse)."""
+    from dataclasses import replace
+
+    from attlog.estimation._ekf_kernel import inflate_attitude
+    from attlog.estimation._rts_kernel import cholesky_solve
+    from attlog.estimation.ekf_model import measurement_basis
+    from attlog.estimation.smoother import run_rts
+    from attlog.types import ImuSamples
+
+    imu = flight.log.imu
+    n, k = 400, 299
+    t = imu.t[2000:2000 + n].copy()
+    t[k + 1:] += 2.0  # a gap after row k: P⁻(k+1) = P⁺(k) + the gap's attitude variance
+    log = replace(flight.log, imu=ImuSamples(t, imu.omega_b[2000:2000 + n].copy(), imu.f_b[2000:2000 + n]), mag=None)
+    cfg = EkfConfig(online_calibration=False)
+    run = run_ekf(log.imu, None, cfg, store_covariance=True)
+    assert run.prop[k + 1, 0] == 0 and run.prop[k + 1, 1] > 0
+    P_post = run.P_post.copy()
+    P = np.triu(P_post[k]) + np.triu(P_post[k], 1).T
+    lam, V = np.linalg.eigh(P[:4, :4])
+    lam[0] = -lam[1:].mean()  # the (tiny) norm-direction variance made negative: indefinite, well conditioned
+    P[:4, :4] = (V * lam) @ V.T
+    P_post[k] = P
+    basis = np.empty((4, 4))
+    measurement_basis(run.x_post[k, :4], run.init.world_axes, basis)
+    P_pred = P.copy()
+    inflate_attitude(P_pred, basis[0:3], run.prop[k + 1, 1])
+    assert np.linalg.eigvalsh(P_pred[:4, :4]).min() < 0  # (only the q block is smoothed without calibration)
+    assert not cholesky_solve(P_pred, np.eye(10), 4, np.empty((10, 10)))
+    ref = _reference_rts(log.imu.omega_b, run.x_post, P_post, run.prop, run.params, False, run.init.world_axes)
+    got = np.empty((n, 10))
+    run_rts(log.imu.omega_b, run.x_post, P_post, run.prop, run.params, False, run.init.world_axes, np.empty(10),
+            np.empty((10, 10)), got, np.empty((n, 9)))
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-7)

@@ -6,7 +6,7 @@ from numba import njit
 from numba import types as nbt
 
 from ._ekf_kernel import inflate_attitude, propagate_covariance, state_sigmas
-from .ekf_model import KERNEL_OPTIONS, N_STATE, SUMMED_HELPER_OPTIONS, measurement_basis, predict_blocks
+from .ekf_model import HELPER_OPTIONS, KERNEL_OPTIONS, N_STATE, SUMMED_HELPER_OPTIONS, measurement_basis, predict_blocks
 
 
 @njit(**SUMMED_HELPER_OPTIONS)
@@ -45,6 +45,58 @@ def cholesky_solve(S: np.ndarray, B: np.ndarray, m: int, L: np.ndarray) -> bool:
             for k in range(i + 1, m):
                 v -= L[k, i] * B[k, c]
             B[i, c] = v / L[i, i]
+    return True
+
+
+@njit(**HELPER_OPTIONS)
+def pivot_row(W: np.ndarray, c: int, m: int) -> int:
+    """The row r ≥ c of column c with the largest |W[r, c]| among rows c..m−1 (partial pivoting)."""
+    p = c
+    best = abs(W[c, c])
+    for r in range(c + 1, m):
+        if abs(W[r, c]) > best:
+            best = abs(W[r, c])
+            p = r
+    return p
+
+
+@njit(**HELPER_OPTIONS)
+def swap_rows(M: np.ndarray, a: int, b: int, m: int) -> None:
+    """Exchange rows a and b of M over its first m columns."""
+    for j in range(m):
+        v = M[a, j]
+        M[a, j] = M[b, j]
+        M[b, j] = v
+
+
+@njit(**HELPER_OPTIONS)
+def lu_solve(S: np.ndarray, B: np.ndarray, m: int, W: np.ndarray) -> bool:
+    """B ← S⁻¹ B on the leading m×m block for any nonsingular S (symmetric indefinite too), by
+    Gaussian elimination with partial pivoting (PS = LU) on a copy of S in W (scratch); False,
+    with B unusable, when a pivot is zero (S singular)."""
+    for i in range(m):
+        for j in range(m):
+            W[i, j] = S[i, j]
+    for c in range(m):
+        p = pivot_row(W, c, m)
+        if not abs(W[p, c]) > 0.0:
+            return False
+        if p != c:
+            swap_rows(W, p, c, m)
+            swap_rows(B, p, c, m)
+        inv = 1.0 / W[c, c]
+        for r in range(c + 1, m):
+            f = W[r, c] * inv
+            for j in range(c + 1, m):
+                W[r, j] -= f * W[c, j]
+            for j in range(m):
+                B[r, j] -= f * B[c, j]
+    for c in range(m - 1, -1, -1):  # U x = y
+        for j in range(m):
+            v = B[c, j]
+            for k in range(c + 1, m):
+                v -= W[c, k] * B[k, j]
+            B[c, j] = v / W[c, c]
     return True
 
 
@@ -130,8 +182,12 @@ def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: 
                         Ct[i, j] = v
                     else:
                         Ct[i, j] = Pk[i, j]
-            if not cholesky_solve(P_pred, Ct, nact, Lc):
-                Ct[:nact, :nact] = np.linalg.solve(P_pred[:nact, :nact], Ct[:nact, :nact])
+            # P⁻ not numerically positive definite (Ct then unchanged): the pivoted solve; P⁻
+            # singular: no gain, the filtered state stands at this row
+            if not cholesky_solve(P_pred, Ct, nact, Lc) and not lu_solve(P_pred, Ct, nact, Lc):
+                for i in range(nact):
+                    for j in range(nact):
+                        Ct[i, j] = 0.0
             for i in range(nact):
                 dx[i] = x_s[i] - x_pred[i]
                 for j in range(nact):
