@@ -20,31 +20,20 @@ def logs(tmp_path_factory):
     return d
 
 
-def _start(*args) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "attlog", "run", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-
-
-def _finish(proc: subprocess.Popen) -> subprocess.CompletedProcess:
-    try:
-        out, err = proc.communicate(timeout=300)  # a guard against a hang only
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        raise
-    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+def _run(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "attlog", "run", *map(str, args)], capture_output=True, text=True,
+                          **kw)
 
 
 def test_no_progress_when_stderr_is_not_a_terminal(logs, tmp_path):
-    # three independent runs, started together: stderr a pipe each time
-    procs = [_start(logs / "a.csv", "-o", tmp_path / "a.csv", "--no-plots"),
-             _start(logs / "a.csv", "-o", "-", "--no-plots"),
-             _start(logs / "a.csv", logs / "b.csv", "-o", f"{tmp_path / 'out'}/", "-j", "2")]
-    one, piped, batch = map(_finish, procs)
+    one = _run(logs / "a.csv", "-o", tmp_path / "a.csv", "--no-plots")
     assert one.returncode == 0 and one.stderr == ""  # the summary goes to stdout, nothing else is said
     assert one.stdout.startswith(f"{logs / 'a.csv'}: 6001 IMU samples")
+    piped = _run(logs / "a.csv", "-o", "-", "--no-plots")
     assert piped.returncode == 0
     assert piped.stderr.splitlines()[0] == one.stdout.splitlines()[0]  # the summary, on stderr, and only it
     assert len(piped.stderr.splitlines()) == len(one.stdout.splitlines())
+    batch = _run(logs / "a.csv", logs / "b.csv", "-o", f"{tmp_path / 'out'}/", "-j", "2")
     assert batch.returncode == 0
     assert batch.stderr == "attlog: 2 of 2 files ok, 0 failed\n"
     for text in (one.stderr, piped.stderr, batch.stderr, batch.stdout):
