@@ -343,8 +343,10 @@ def run(
 
     if include_raw and not out.endswith(".mcap"):
         raise typer.BadParameter("needs a .mcap output", param_hint="'--include-raw'")
+    from .compiled import prepare_kernels
     from .progress import is_terminal, progress_bar
 
+    prepare_kernels(smooth, announce=not quiet)  # numba's cache cold: say so, compile the filter meanwhile
     stages = 3 + int(tune) + int(plots_dir is not None)
     bar_on = is_terminal() and not quiet and not (out == "-" and is_terminal(sys.stdout))  # not over a table on screen
     with progress_bar(bar_on, total=stages, name=Path(log).name if log != "-" else "stdin") as bar:

@@ -312,6 +312,9 @@ def run_kernel(state: KernelState, settings: KernelSettings, t: np.ndarray, omeg
     state carried in `state`: every run of the filter (run_ekf, the streaming pipeline, the
     benchmarks) goes through here, its inputs made the types of _ekf_kernel.EKF_LOOP_ARGS
     (one compilation; the state and outputs are written in place and must have them already)."""
+    from ..compiled import wait_for
+
+    wait_for("ekf")  # the kernel compiled by another process on a cold cache: load it once it is done
     f64 = kernel_array
     kern.ekf_loop(f64(t), f64(omega_m), f64(f_m), f64(meas_q), f64(m_dir), kernel_array(code, np.int8),
                   state.x, state.P, state.clock, state.lp, f64(settings.params), bool(settings.calibrate),
