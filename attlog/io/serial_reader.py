@@ -250,6 +250,14 @@ def _kernel() -> Callable[..., None]:
     return _KERNEL
 
 
+def _scan_view(buf: np.ndarray) -> np.ndarray:
+    """The bytes as the scanner is compiled for them: contiguous uint8, read-only (it only reads
+    them; a file's buffer and bytes from memory then share one compiled version)."""
+    view = np.ascontiguousarray(buf, dtype=np.uint8).view()
+    view.flags.writeable = False
+    return view
+
+
 def _new_state() -> np.ndarray:
     state = np.zeros(N_STATE, dtype=np.int64)
     state[S_PREV_TYPE] = state[S_PREV_SEQ] = state[S_PREV_TS] = -1
@@ -344,8 +352,8 @@ class _Decoder:
             self._other = (np.empty(n // _MIN_FRAME + 1, np.int64), np.empty(n // _MIN_FRAME + 1, np.int64))
         o_start, o_rel = self._other
         i, m = self.n_imu, self.n_mag
-        _kernel()(buf, n, final, CRC_TABLE, self.state, self.counts, self.imu_t[i:], self.gyro[i:],
-                  self.accel[i:], self.mag_t[m:], self.mag[m:], o_start, o_rel,
+        _kernel()(_scan_view(buf), int(n), bool(final), CRC_TABLE, self.state, self.counts, self.imu_t[i:],
+                  self.gyro[i:], self.accel[i:], self.mag_t[m:], self.mag[m:], o_start, o_rel,
                   self._no_spans if spans is None else spans)
         c = self.counts
         k_imu, k_mag, k_other = int(c[C_N_IMU]), int(c[C_N_MAG]), int(c[C_N_OTHER])
