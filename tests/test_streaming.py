@@ -149,13 +149,16 @@ def dump(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def short_dump(tmp_path_factory):
-    """The shortest paper flight (60 s) as a serial dump with the same kinds of faults, denser:
+    """The first half of the bytes of the shortest paper flight's serial dump (60 s; the 20 s
+    still start and 10 s of manoeuvres, cut mid-frame), with the same kinds of faults, denser:
     for runs in chunks so small that their cost is per chunk."""
     from attlog.simulation.dump import write_simulation_dump
 
-    p = tmp_path_factory.mktemp("pipe") / "short.bin"
-    write_simulation_dump(p, duration=60.0, seed=3, faults="loss=3e-3,flips=3e-5,dups=3e-3,truncate")
-    return p
+    d = tmp_path_factory.mktemp("pipe")
+    write_simulation_dump(d / "whole.bin", duration=60.0, seed=3, faults="loss=3e-3,flips=3e-5,dups=3e-3")
+    data = (d / "whole.bin").read_bytes()
+    (d / "short.bin").write_bytes(data[: len(data) // 2])
+    return d / "short.bin"
 
 
 @pytest.mark.parametrize("byte_chunk", [4096, 100_003])
@@ -214,7 +217,7 @@ def test_run_streamed_in_three_sample_chunks_writes_the_bytes_of_one_pass(short_
     s = pipeline.run(str(short_dump), str(tmp_path / "stream3.parquet"), None, chunk_samples=3, in_memory_bytes=0)
     assert (tmp_path / "stream3.parquet").read_bytes() == (tmp_path / "one.parquet").read_bytes()
     _same_run(one, s)
-    assert one.samples > 5_000
+    assert one.samples > 2_500
     assert all(one.read_skipped[k] > 0 for k in ("lost frames", "duplicates", "crc failures", "truncated frame")), \
         one.read_skipped
 
