@@ -42,6 +42,7 @@ import pyarrow.csv as pacsv
 from attlog.conventions import C_FRD_FLU, STANDARD_GRAVITY
 from attlog.errors import AttlogError, ConfigError, LogFormatError
 from attlog.io.atomic import atomic_output, check_not_input
+from attlog.io.line_stream import LINE_LIMIT, LineStream, drop_bad_lines, open_stream
 from attlog.io.text import printable
 from attlog.types import AttitudeTrack, ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
 from attlog.world import World, world_of
@@ -69,6 +70,7 @@ BROAD_HEADER = "t,gx,gy,gz,ax,ay,az,mx,my,mz,qw,qx,qy,qz"
 #: Reasons counted in ReadReport.skipped, in the order they are tested. A row is counted
 #: once per reason that applies to it (a row can lose its mag part and keep its IMU part).
 REASONS = (
+    "overlong line",  # longer than LINE_LIMIT (1 MiB; no IMU row is): skipped unread
     "wrong field count",  # a line with more or fewer cells than the header
     "comment line",  # a '#' line after the header
     "non-numeric",  # a used cell that is not a number (garbage); the whole row is dropped
@@ -81,6 +83,9 @@ REASONS = (
     "truncated file",  # the gzip stream ended early (counted once; the tail is lost)
 )
 
+#: Most cells a header may have (an IMU log has a few dozen columns at most).
+MAX_COLUMNS = 4096
+
 GYRO_UNITS = {"rad/s": 1.0, "deg/s": math.pi / 180.0}
 ACCEL_UNITS = {"m/s2": 1.0, "g": STANDARD_GRAVITY}
 MAG_UNITS = {"uT": 1.0, "nT": 1e-3, "mG": 0.1, "G": 100.0, "T": 1e6}
@@ -92,6 +97,7 @@ _NUMBER_RE = r"^[+-]?((\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|inf|infinity|nan)$"
 _NON_SPACE = re.compile(rb"\S")
 
 _GZIP_MAGIC = b"\x1f\x8b"
+_BOM = b"\xef\xbb\xbf"
 _PARQUET_MAGIC = b"PAR1"
 
 
@@ -300,17 +306,15 @@ def _read_source(path: PathLike) -> tuple[bytes, str, bool, bool]:
     return data, label, False, False
 
 
-def _split_preamble(data: bytes) -> tuple[dict[str, str], str | None, int]:
-    """Leading blank and '# key: value' lines, the header line, and the offset after it."""
-    pos = 3 if data.startswith(b"\xef\xbb\xbf") else 0
+def _read_preamble(lines: LineStream) -> tuple[dict[str, str], str | None]:
+    """Leading blank and '# key: value' lines, and the header line (None when there is none)."""
     comments: dict[str, str] = {}
-    n = len(data)
-    while pos < n:
-        end = data.find(b"\n", pos)
-        if end < 0:
-            end = n
-        line = data[pos:end].decode("utf-8", errors="replace").strip()
-        pos = end + 1
+    first = True
+    while (raw := lines.readline()) is not None:
+        if first and raw.startswith(_BOM):
+            raw = raw[len(_BOM):]
+        first = False
+        line = raw.decode("utf-8", errors="replace").strip()
         if not line:
             continue
         if line.startswith("#"):
@@ -318,8 +322,17 @@ def _split_preamble(data: bytes) -> tuple[dict[str, str], str | None, int]:
             if sep and key.strip():
                 comments[key.strip()] = value.strip()
             continue
-        return comments, line, min(pos, n)
-    return comments, None, n
+        return comments, line
+    return comments, None
+
+
+def _split_preamble(data: bytes, label: str = "<bytes>") -> tuple[dict[str, str], str | None, int]:
+    """Leading blank and '# key: value' lines, the header line, and the offset after it."""
+    import io
+
+    lines = LineStream(io.BytesIO(data).read, label)
+    comments, header = _read_preamble(lines)
+    return comments, header, lines.offset
 
 
 # --------------------------------------------------------------------------------------------
@@ -327,32 +340,41 @@ def _split_preamble(data: bytes) -> tuple[dict[str, str], str | None, int]:
 # --------------------------------------------------------------------------------------------
 
 
-class _RowCounter:
-    def __init__(self) -> None:
+class _BadRows:
+    """pyarrow's handler of rows with the wrong number of cells. Armed (the first pass over a
+    block) it stops the parse at the first one, so that drop_bad_lines can remove them all at
+    numpy speed; disarmed it skips and counts whatever is left."""
+
+    def __init__(self, armed: bool) -> None:
+        self.armed = armed
+        self.tripped = False
         self.wrong = 0
         self.comment = 0
 
     def __call__(self, row: Any) -> str:
+        if self.armed:
+            self.tripped = True
+            return "error"
         try:
             text = row.text or ""
         except Exception:  # noqa: BLE001 - the row is skipped whatever its text
             text = ""
-        if text.lstrip().startswith("#"):
+        if text.lstrip(" \t").startswith("#"):
             self.comment += 1
         else:
             self.wrong += 1
         return "skip"
 
 
-def _read_arrow(body: pa.Buffer, names: list[str], needed: list[str], as_text: bool, counter: _RowCounter) -> pa.Table:
+def _read_arrow(body: bytes, names: list[str], needed: list[str], as_text: bool, handler: _BadRows) -> pa.Table:
     kind = pa.string() if as_text else pa.float64()
     return pacsv.read_csv(
-        pa.BufferReader(body),
+        pa.BufferReader(pa.py_buffer(body)),
         read_options=pacsv.ReadOptions(
             # latin-1 maps every byte to a character: no decoding error can stop the parse
             column_names=names, encoding="latin-1", block_size=1 << 22
         ),
-        parse_options=pacsv.ParseOptions(quote_char=False, invalid_row_handler=counter),
+        parse_options=pacsv.ParseOptions(quote_char=False, invalid_row_handler=handler),
         convert_options=pacsv.ConvertOptions(
             include_columns=needed,
             column_types={c: kind for c in needed},
@@ -362,31 +384,74 @@ def _read_arrow(body: pa.Buffer, names: list[str], needed: list[str], as_text: b
     )
 
 
-def _cells(
-    data: bytes, offset: int, names: list[str], needed: list[str], label: str
-) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray, _RowCounter, int]:
-    """values, present, non-numeric row mask, skipped-line counter, number of rows parsed."""
+@dataclass
+class _Block:
+    """One block of whole lines on its way to columns, and the lines dropped from it."""
+
+    body: bytes
+    wrong: int = 0
+    comment: int = 0
+    cleaned: bool = False
+
+
+def _parse(block: _Block, names: list[str], needed: list[str], as_text: bool, label: str) -> pa.Table | None:
+    """The block's table (float64 columns, or text), None when a float cell is not a number.
+    Rows with the wrong number of cells are removed from block.body and counted on the way."""
+    while True:
+        handler = _BadRows(armed=not block.cleaned)
+        try:
+            table = _read_arrow(block.body, names, needed, as_text, handler)
+        except pa.ArrowInvalid as exc:
+            if handler.tripped:
+                block.body, block.wrong, block.comment = drop_bad_lines(block.body, len(names))
+                block.cleaned = True
+                if not len(block.body):
+                    return _empty_table(needed, as_text)
+                continue
+            if not as_text:
+                return None
+            raise LogFormatError(f"{label}: cannot parse CSV: {_first_line(exc)}") from None
+        except pa.ArrowException as exc:
+            raise LogFormatError(f"{label}: cannot parse CSV: {_first_line(exc)}") from None
+        block.wrong += handler.wrong
+        block.comment += handler.comment
+        return table
+
+
+def _empty_table(needed: list[str], as_text: bool) -> pa.Table:
+    kind = pa.string() if as_text else pa.float64()
+    return pa.table({c: pa.array([], kind) for c in needed})
+
+
+@dataclass
+class _Cells:
+    """The used cells of one block: values (NaN where absent), presence, rows with a
+    non-numeric cell, and the lines of the block that were no rows."""
+
+    values: dict[str, np.ndarray]
+    present: dict[str, np.ndarray]
+    nonnum: np.ndarray
+    wrong: int
+    comment: int
+
+    @property
+    def n(self) -> int:
+        """Rows parsed."""
+        return self.nonnum.shape[0]
+
+
+def _cells(body: bytes, names: list[str], needed: list[str], label: str) -> _Cells:
+    """The used cells of a block of whole lines: the float64 fast path, or (when some cell is
+    not a number) every cell as text converted one by one, so that only the damaged rows go."""
     import pyarrow.compute as pc
 
-    body = pa.py_buffer(data).slice(offset)
-    if _NON_SPACE.search(data, offset) is None:
-        empty = np.zeros(0)
-        return ({c: empty for c in needed}, {c: empty.astype(bool) for c in needed}, empty.astype(bool), _RowCounter(), 0)
-    counter = _RowCounter()
-    try:
-        table = _read_arrow(body, names, needed, False, counter)
+    block = _Block(body)
+    table = _parse(block, names, needed, False, label) if len(body) else _empty_table(needed, False)
+    if table is not None:
         values = {c: table.column(c).to_numpy() for c in needed}
         present = {c: pc.is_valid(table.column(c)).to_numpy() for c in needed}
-        return values, present, np.zeros(table.num_rows, bool), counter, table.num_rows
-    except pa.ArrowInvalid:
-        pass  # a non-numeric cell somewhere: read again as text
-    except pa.ArrowException as exc:
-        raise LogFormatError(f"{label}: cannot parse CSV: {_first_line(exc)}") from None
-    counter = _RowCounter()
-    try:
-        table = _read_arrow(body, names, needed, True, counter)
-    except pa.ArrowException as exc:
-        raise LogFormatError(f"{label}: cannot parse CSV: {_first_line(exc)}") from None
+        return _Cells(values, present, np.zeros(table.num_rows, bool), block.wrong, block.comment)
+    table = _parse(block, names, needed, True, label)
     values, present = {}, {}
     nonnum = np.zeros(table.num_rows, bool)
     for c in needed:
@@ -404,7 +469,7 @@ def _cells(
             values[c] = np.asarray(v, dtype=np.float64)
             nonnum |= ~absent & np.isnan(values[c]) & ~_is_nan_word(s)
         present[c] = ~absent
-    return values, present, nonnum, counter, table.num_rows
+    return _Cells(values, present, nonnum, block.wrong, block.comment)
 
 
 def _is_nan_word(s: pa.ChunkedArray) -> np.ndarray:
@@ -456,6 +521,108 @@ def _order(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return keep, back, dup
 
 
+class _Stream:
+    """One sensor group's candidate samples, in file order, turned into kept samples as blocks
+    arrive, by the rule of _order: a sample is decided once the two after it are known."""
+
+    def __init__(self, width: int) -> None:
+        self.t = np.zeros(0)
+        self.v = np.zeros((0, width))
+        self.rows = np.zeros(0, np.int64)
+        self.before = np.nan  # time of the candidate just before the pending ones (none yet)
+        self.top = -np.inf  # the latest time kept so far
+        self.kept_t: list[np.ndarray] = []
+        self.kept_v: list[np.ndarray] = []
+
+    @property
+    def kept_count(self) -> int:
+        """Samples kept so far."""
+        return sum(t.shape[0] for t in self.kept_t)
+
+    @property
+    def first(self) -> float:
+        """Time of the first kept sample (raw units); only when there is one."""
+        return float(next(t[0] for t in self.kept_t if t.shape[0]))
+
+    @property
+    def frontier(self) -> float:
+        """The first row not decided yet (inf when every candidate is decided)."""
+        return float(self.rows[0]) if self.rows.size else np.inf
+
+    def feed(self, t: np.ndarray, v: np.ndarray, rows: np.ndarray, final: bool = False) -> tuple[np.ndarray, ...]:
+        """Take the next candidates (times, values, row numbers); decide all but the last two
+        (all when final). Returns the rows found not increasing, duplicate, and kept with a
+        non-finite value."""
+        tt = np.concatenate([self.t, t])
+        vv = np.concatenate([self.v, v])
+        rr = np.concatenate([self.rows, rows])
+        m = tt.shape[0]
+        k = m if final else max(m - 2, 0)
+        self.t, self.v, self.rows = tt[k:], vv[k:], rr[k:]
+        if k == 0:
+            return _NO_ROWS, _NO_ROWS, _NO_ROWS
+        t_k = tt[:k]
+        prev = np.concatenate(([self.before], tt[:k - 1]))
+        nxt = np.full(k, np.nan)
+        nxt[:min(k, m - 1)] = tt[1:min(k, m - 1) + 1]
+        nxt2 = np.full(k, -np.inf)
+        if m > 2:
+            nxt2[:min(k, m - 2)] = tt[2:min(k, m - 2) + 2]
+        spike = (t_k > nxt) & (prev < nxt) & (t_k > nxt2)
+        rest = np.flatnonzero(~spike)
+        t_rest = t_k[rest]
+        top = np.maximum.accumulate(np.concatenate(([self.top], t_rest)))
+        back = t_rest < top[:-1]
+        dup = t_rest == top[:-1]
+        self.top = float(top[-1])
+        self.before = float(t_k[-1])
+        keep = rest[~(back | dup)]
+        kept_v = vv[keep]
+        self.kept_t.append(t_k[keep])
+        self.kept_v.append(kept_v)
+        nonfinite = rr[keep][~np.all(np.isfinite(kept_v), axis=1)]
+        return np.concatenate([rr[:k][spike], rr[rest[back]]]), rr[rest[dup]], nonfinite
+
+    def kept(self, widths: Sequence[int]) -> tuple[np.ndarray, list[np.ndarray]]:
+        """The kept samples: times and the values cut into contiguous parts of these widths
+        (gyro 3, accel 3), each piece freed once copied (the samples are held once)."""
+        n = sum(t.shape[0] for t in self.kept_t)
+        t = np.empty(n)
+        parts = [np.empty((n, w)) for w in widths]
+        pos = 0
+        self.kept_t.reverse()
+        self.kept_v.reverse()
+        while self.kept_t:
+            piece_t, piece_v = self.kept_t.pop(), self.kept_v.pop()
+            k = piece_t.shape[0]
+            t[pos:pos + k] = piece_t
+            col = 0
+            for part in parts:
+                part[pos:pos + k] = piece_v[:, col:col + part.shape[1]]
+                col += part.shape[1]
+            pos += k
+        return t, parts
+
+
+_NO_ROWS = np.zeros(0, np.int64)
+
+
+class _RowSet:
+    """Rows flagged for one reason by any sensor group, each counted once."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.held = _NO_ROWS
+
+    def add(self, rows: Sequence[np.ndarray], frontier: float) -> None:
+        """Add flagged rows; count those below `frontier` (no group can flag them any more)."""
+        allrows = np.concatenate([self.held, *rows])
+        done = allrows < frontier
+        if done.any():
+            self.count += int(np.unique(allrows[done]).size)
+        self.held = allrows[~done]
+
+
 # --------------------------------------------------------------------------------------------
 # read_csv_log
 # --------------------------------------------------------------------------------------------
@@ -499,136 +666,79 @@ def read_csv_log(path: PathLike, mapping: ColumnMapping | None = None) -> ImuLog
     World metadata lines (``# declination_deg: -21.0``, ``inclination_deg``, ``field_ut``,
     ``gravity_mps2``; attlog.world) become ``meta.extra["world"]``, a World.
 
-    Raises LogFormatError (one line, naming the path) for a missing or empty file, a header
-    lacking required columns, a world metadata value that is not a number in its range, or
-    fewer than two IMU samples.
+    The file is read as a stream, block by block (gzip decompressed as it is read), and only
+    the kept samples are held: a decompression bomb of junk, zeros or repeated rows is read in
+    bounded memory. Lines longer than LINE_LIMIT (1 MiB) are skipped unread and counted.
+
+    Raises LogFormatError (one line, naming the path) for a missing or empty file, a line
+    before the header longer than 1 MiB, a header lacking required columns or with more than
+    MAX_COLUMNS cells, a world metadata value that is not a number in its range, or fewer than
+    two IMU samples.
     """
-    data, label, was_gzip, truncated = _read_source(path)
-    comments, header, offset = _split_preamble(data)
-    if header is None:
-        raise LogFormatError(f"{label}: empty file (no header line)")
-    mapping, mapping_name = _choose_mapping(mapping, header, comments, label)
-
-    raw_names = _header_names(header)
-    groups = {"imu": [*mapping.gyro, *mapping.accel], "mag": list(mapping.mag), "quat": list(mapping.quat)}
-    missing = [c for c in [mapping.t, *groups["imu"]] if c not in raw_names]
-    if missing:
-        shown = printable(header, 120)
-        hint = " (cells must be separated by commas)" if "," not in header and (";" in header or "\t" in header) else ""
-        raise LogFormatError(f"{label}: header lacks required column(s) {', '.join(missing)} (header: {shown}){hint}")
-    for g in ("mag", "quat"):
-        have = [c for c in groups[g] if c in raw_names]
-        if have and len(have) != len(groups[g]):
-            lack = [c for c in groups[g] if c not in raw_names]
-            raise LogFormatError(f"{label}: header has {', '.join(have)} but lacks column(s) {', '.join(lack)}")
-        if not have:
-            groups[g] = []
-    needed = [mapping.t, *groups["imu"], *groups["mag"], *groups["quat"]]
-    for c in needed:
-        if raw_names.count(c) > 1:
-            raise LogFormatError(f"{label}: column {c!r} appears more than once in the header")
-    names = [n if (n in needed and raw_names.count(n) == 1) else f"\x00col{i}" for i, n in enumerate(raw_names)]
-
-    values, present, nonnum, counter, n = _cells(data, offset, names, needed, label)
-
-    # Row classification --------------------------------------------------------------------
-    t_raw = values[mapping.t]
-    bad_time = ~nonnum & ~(present[mapping.t] & np.isfinite(t_raw))
-    usable = ~nonnum & ~bad_time
-    full: dict[str, np.ndarray] = {}
-    partial = np.zeros(n, bool)
-    anything = np.zeros(n, bool)
-    for g, cols in groups.items():
-        if not cols:
-            continue
-        allp = np.logical_and.reduce([present[c] for c in cols])
-        anyp = np.logical_or.reduce([present[c] for c in cols])
-        full[g] = usable & allp
-        partial |= usable & anyp & ~allp
-        anything |= anyp
-    no_data = usable & ~anything
-
-    back_rows = np.zeros(n, bool)
-    dup_rows = np.zeros(n, bool)
-    nonfinite_rows = np.zeros(n, bool)
-    kept: dict[str, np.ndarray] = {}
-    for g, mask in full.items():
-        idx = np.flatnonzero(mask)
-        keep, back, dup = _order(t_raw[idx])
-        back_rows[idx[back]] = True
-        dup_rows[idx[dup]] = True
-        idx = idx[keep]
-        kept[g] = idx
-        block = np.column_stack([values[c][idx] for c in groups[g]]) if idx.size else np.zeros((0, len(groups[g])))
-        nonfinite_rows[idx[~np.all(np.isfinite(block), axis=1)]] = True
-
-    counts = {
-        "wrong field count": counter.wrong,
-        "comment line": counter.comment,
-        "non-numeric": int(nonnum.sum()),
-        "non-finite time": int(bad_time.sum()),
-        "partial sensor row": int(partial.sum()),
-        "no sensor data": int(no_data.sum()),
-        "time not increasing": int(back_rows.sum()),
-        "duplicate time": int(dup_rows.sum()),
-        "non-finite values": int(nonfinite_rows.sum()),
-        "truncated file": int(truncated),
-    }
-    report = ReadReport(rows=n + counter.wrong + counter.comment, skipped={k: v for k, v in counts.items() if v})
-
-    imu_idx = kept.get("imu", np.zeros(0, np.intp))
-    if imu_idx.size == 0:
+    with open_stream(path) as src:
+        label = src.label
+        lines = LineStream(src.read, label)
+        comments, header = _read_preamble(lines)
+        if header is None:
+            raise LogFormatError(f"{label}: empty file (no header line)")
+        mapping, mapping_name = _choose_mapping(mapping, header, comments, label)
+        names, groups = _columns(header, mapping, label)
+        rows = _Rows(mapping.t, groups)
+        for body in lines.blocks():
+            rows.add(_cells(body, names, [mapping.t, *(c for cols in groups.values() for c in cols)], label))
+        rows.finish(overlong=lines.overlong, truncated=src.truncated)
+        was_gzip = src.was_gzip
+        truncated = src.truncated
+    report = rows.report()
+    streams = rows.streams
+    if not streams["imu"].kept_count:
         raise LogFormatError(
             f"{label}: no IMU rows (rows with numbers in all of {', '.join([mapping.t, *groups['imu']])}); {report.summary_line()}"
         )
-    if imu_idx.size < 2:
-        raise LogFormatError(f"{label}: only 1 IMU sample; at least 2 are needed")
+    if streams["imu"].kept_count < 2:
+        lost = f"; {report.summary_line()}" if report.skipped else ""
+        raise LogFormatError(f"{label}: only 1 IMU sample; at least 2 are needed{lost}")
 
     # Time base --------------------------------------------------------------------------------
     scale = mapping.time_scale
-    firsts = [t_raw[idx[0]] for idx in kept.values() if idx.size]
-    t0_raw = float(min(firsts))
+    t0_raw = min(st.first for st in streams.values() if st.kept_count)
     given_first = _float_or_none(comments.get("t_first_s"))
     if given_first is not None:
         t_first_s, origin = given_first, 0.0
     else:
         t_first_s, origin = t0_raw * scale, t0_raw
 
-    def times(idx: np.ndarray) -> np.ndarray:
-        t = t_raw[idx]
+    def times(t: np.ndarray) -> np.ndarray:
         if origin != 0.0:
-            t = t - origin
-        return t * scale if scale != 1.0 else t
+            t -= origin
+        if scale != 1.0:
+            t *= scale
+        return t
 
     rot = mapping.rotation_matrix
 
-    def vectors(idx: np.ndarray, cols: Sequence[str], factor: float) -> np.ndarray:
-        v = np.column_stack([values[c][idx] for c in cols])
+    def vectors(v: np.ndarray, factor: float) -> np.ndarray:
         if factor != 1.0:
-            v = v * factor
+            v *= factor
         return v @ rot.T if rot is not None else v
 
     gyro_factor = GYRO_UNITS[mapping.gyro_unit]
     accel_factor = ACCEL_UNITS[mapping.accel_unit] * mapping.accel_sign
     try:
-        imu = ImuSamples(
-            times(imu_idx),
-            vectors(imu_idx, groups["imu"][:3], gyro_factor),
-            vectors(imu_idx, groups["imu"][3:], accel_factor),
-        )
+        imu_t, (gyro, accel) = streams["imu"].kept((3, 3))
+        imu = ImuSamples(times(imu_t), vectors(gyro, gyro_factor), vectors(accel, accel_factor))
         mag = None
-        mag_idx = kept.get("mag")
-        if mag_idx is not None and mag_idx.size:
-            mag = MagSamples(times(mag_idx), vectors(mag_idx, groups["mag"], MAG_UNITS[mapping.mag_unit]))
+        if "mag" in streams and streams["mag"].kept_count:
+            mag_t, (field,) = streams["mag"].kept((3,))
+            mag = MagSamples(times(mag_t), vectors(field, MAG_UNITS[mapping.mag_unit]))
         reference = None
-        q_idx = kept.get("quat")
-        if q_idx is not None and q_idx.size:
-            q = np.column_stack([values[c][q_idx] for c in groups["quat"]])
+        if "quat" in streams and streams["quat"].kept_count:
+            q_t, (q,) = streams["quat"].kept((4,))
             if rot is not None:  # q_wb = q_ws ⊗ q_sb, C_sb = C_bsᵀ
                 from attlog.estimation.quaternion import dcm_to_quat, quat_multiply
 
                 q = quat_multiply(q, dcm_to_quat(rot.T))
-            reference = AttitudeTrack(times(q_idx), q, source="reference", world=mapping.reference_world)
+            reference = AttitudeTrack(times(q_t), q, source="reference", world=mapping.reference_world)
     except ValueError as exc:  # e.g. two raw times that round to one after scaling
         raise LogFormatError(f"{label}: {exc}") from None
 
@@ -650,6 +760,89 @@ def read_csv_log(path: PathLike, mapping: ColumnMapping | None = None) -> ImuLog
         } | ({"world": world} if world is not None else {}),
     )
     return ImuLog(imu=imu, mag=mag, reference=reference, meta=meta, report=report)
+
+
+def _columns(header: str, mapping: ColumnMapping, label: str) -> tuple[list[str], dict[str, list[str]]]:
+    """The names to parse the header's cells by (unused ones made unique and unreadable) and
+    the used columns of each group present ("imu", and "mag", "quat" when in the header)."""
+    raw_names = _header_names(header)
+    if len(raw_names) > MAX_COLUMNS:
+        raise LogFormatError(f"{label}: the header has {len(raw_names)} cells; an IMU log has at most {MAX_COLUMNS}")
+    groups = {"imu": [*mapping.gyro, *mapping.accel], "mag": list(mapping.mag), "quat": list(mapping.quat)}
+    missing = [c for c in [mapping.t, *groups["imu"]] if c not in raw_names]
+    if missing:
+        shown = printable(header, 120)
+        hint = " (cells must be separated by commas)" if "," not in header and (";" in header or "\t" in header) else ""
+        raise LogFormatError(f"{label}: header lacks required column(s) {', '.join(missing)} (header: {shown}){hint}")
+    for g in ("mag", "quat"):
+        have = [c for c in groups[g] if c in raw_names]
+        if have and len(have) != len(groups[g]):
+            lack = [c for c in groups[g] if c not in raw_names]
+            raise LogFormatError(f"{label}: header has {', '.join(have)} but lacks column(s) {', '.join(lack)}")
+    groups = {g: cols for g, cols in groups.items() if g == "imu" or all(c in raw_names for c in cols) and cols}
+    needed = [mapping.t, *(c for cols in groups.values() for c in cols)]
+    for c in needed:
+        if raw_names.count(c) > 1:
+            raise LogFormatError(f"{label}: column {c!r} appears more than once in the header")
+    names = [n if n in needed else f"\x00col{i}" for i, n in enumerate(raw_names)]
+    return names, groups
+
+
+class _Rows:
+    """read_csv_log's row classification, block by block: counts by reason (REASONS) and the
+    kept samples of each group (_Stream)."""
+
+    def __init__(self, t_name: str, groups: dict[str, list[str]]) -> None:
+        self.t_name = t_name
+        self.groups = groups
+        self.streams = {g: _Stream(len(cols)) for g, cols in groups.items()}
+        self.counts = dict.fromkeys(REASONS, 0)
+        self.flags = {r: _RowSet() for r in ("time not increasing", "duplicate time", "non-finite values")}
+        self.parsed = 0  # rows parsed (lines with the header's number of cells)
+
+    def add(self, cells: _Cells) -> None:
+        """Classify the rows of one block and hand each group's candidates to its stream."""
+        n = cells.n
+        values, present, nonnum = cells.values, cells.present, cells.nonnum
+        t_raw = values[self.t_name]
+        bad_time = ~nonnum & ~(present[self.t_name] & np.isfinite(t_raw))
+        usable = ~nonnum & ~bad_time
+        partial = np.zeros(n, bool)
+        anything = np.zeros(n, bool)
+        flagged: list[tuple[np.ndarray, ...]] = []
+        for g, cols in self.groups.items():
+            allp = np.logical_and.reduce([present[c] for c in cols])
+            anyp = np.logical_or.reduce([present[c] for c in cols])
+            partial |= usable & anyp & ~allp
+            anything |= anyp
+            idx = np.flatnonzero(usable & allp)
+            block = np.column_stack([values[c][idx] for c in cols]) if idx.size else np.zeros((0, len(cols)))
+            flagged.append(self.streams[g].feed(t_raw[idx], block, idx + self.parsed))
+        for reason, k in (("wrong field count", cells.wrong), ("comment line", cells.comment),
+                          ("non-numeric", nonnum.sum()), ("non-finite time", bad_time.sum()),
+                          ("partial sensor row", partial.sum()), ("no sensor data", (usable & ~anything).sum())):
+            self.counts[reason] += int(k)
+        self.parsed += n
+        self._flag(flagged)
+
+    def _flag(self, flagged: list[tuple[np.ndarray, ...]]) -> None:
+        frontier = min((st.frontier for st in self.streams.values()), default=np.inf)
+        for j, flags in enumerate(self.flags.values()):
+            flags.add([f[j] for f in flagged], frontier)
+
+    def finish(self, overlong: int, truncated: bool) -> None:
+        """Decide the last samples of every stream; add the lines no block held."""
+        empty = np.zeros(0)
+        self._flag([st.feed(empty, st.v[:0], _NO_ROWS, final=True) for st in self.streams.values()])
+        self.counts["overlong line"] = overlong
+        self.counts["truncated file"] = int(truncated)
+        for reason, flags in self.flags.items():
+            self.counts[reason] = flags.count
+
+    def report(self) -> ReadReport:
+        """The ReadReport: rows = data lines (rows parsed and lines skipped unparsed)."""
+        lines = self.parsed + self.counts["wrong field count"] + self.counts["comment line"] + self.counts["overlong line"]
+        return ReadReport(rows=lines, skipped={k: v for k, v in self.counts.items() if v})
 
 
 def _float_or_none(text: str | None) -> float | None:
@@ -979,7 +1172,7 @@ def read_attitude_table(path: PathLike) -> tuple[dict[str, np.ndarray], dict[str
             }
             return {name: _column_numpy(table.column(name)) for name in table.column_names}, meta
     data, label, _, _ = _read_source(path)
-    comments, header, offset = _split_preamble(data)
+    comments, header, offset = _split_preamble(data, label)
     if header is None:
         raise LogFormatError(f"{label}: empty file (no header line)")
     names = _header_names(header)

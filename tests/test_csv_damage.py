@@ -1,0 +1,202 @@
+"""Damaged and hostile CSV input: decompression bombs, huge lines, line ends of every kind, and
+random damage to a small valid log (hypothesis). The reader keeps every intact sample and
+counts every dropped row, in bounded memory, and raises nothing but a one-line LogFormatError.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from attlog.errors import LogFormatError
+from attlog.io import csv_log, line_stream
+from attlog.io.csv_log import read_csv_log
+from attlog.io.line_stream import LINE_LIMIT, LineStream, drop_bad_lines
+
+MIB = 1 << 20
+GIB = 1 << 30
+HEADER = b"t,gx,gy,gz,ax,ay,az,mx,my,mz\n"
+ROW = b"0.01,0.1,0.2,0.3,0.0,0.0,9.8,20.0,0.0,40.0\n"
+
+
+def gzip_member(data: bytes) -> bytes:
+    """One gzip member holding data."""
+    z = zlib.compressobj(9, zlib.DEFLATED, 16 + zlib.MAX_WBITS)
+    return z.compress(data) + z.flush()
+
+
+def gzip_bomb(pattern: bytes, n: int, head: bytes = b"") -> bytes:
+    """A gzip file of `head` then `pattern` repeated to about n bytes: one member of 64 MiB
+    compressed once and repeated (a valid multi-member stream; about 1000:1)."""
+    unit = 64 * MIB
+    member = gzip_member(pattern * (unit // len(pattern)))
+    return (gzip_member(head) if head else b"") + member * (n // unit)
+
+
+# --------------------------------------------------------------------------------------------
+# Decompression bombs and huge lines, in bounded memory
+# --------------------------------------------------------------------------------------------
+
+# The measuring process imports nothing big, so that its child's peak RSS is the reader's own.
+_MEASURE = r"""
+import json, resource, subprocess, sys
+code = '''
+import json, sys
+from attlog.errors import LogFormatError
+from attlog.io.csv_log import read_csv_log
+try:
+    log = read_csv_log(sys.argv[1])
+    print(json.dumps({"imu": len(log.imu), "skipped": log.report.skipped}))
+except LogFormatError as exc:
+    print(json.dumps({"error": str(exc)}))
+'''
+run = subprocess.run([sys.executable, "-c", code, sys.argv[1]], capture_output=True, text=True)
+out = json.loads(run.stdout) if run.returncode == 0 else {"crash": run.stderr[-2000:]}
+out["peak_mb"] = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+print(json.dumps(out))
+"""
+
+
+def read_measured(path: Path) -> dict:
+    """read_csv_log(path) in a fresh process: its result (or error) and its peak RSS (MB)."""
+    run = subprocess.run([sys.executable, "-c", _MEASURE, str(path)], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout)
+    assert "crash" not in out, out["crash"]
+    return out
+
+
+JUNK = b"hello world junk\n"
+N_JUNK = 16 * (64 * MIB // len(JUNK))
+N_ROWS = 4 * (64 * MIB // len(ROW))
+BOMBS = {
+    # name: (file bytes, words of the one-line error)
+    "1 GiB of zeros": (lambda: gzip_bomb(b"\0", GIB), "line 1 is longer than 1 MiB"),
+    "header, then 1 GiB of zeros": (lambda: gzip_bomb(b"\0", GIB, HEADER), "skipped 1 of 1 rows (overlong line: 1)"),
+    "header, then 1 GiB of junk lines": (lambda: gzip_bomb(JUNK, GIB, HEADER),
+                                         f"skipped {N_JUNK} of {N_JUNK} rows (wrong field count: {N_JUNK})"),
+    "header, then 256 MiB of one valid row": (lambda: gzip_bomb(ROW, GIB // 4, HEADER),
+                                              f"only 1 IMU sample; at least 2 are needed; skipped {N_ROWS - 1} of "
+                                              f"{N_ROWS} rows (duplicate time: {N_ROWS - 1})"),
+}
+
+
+@pytest.mark.parametrize("name", list(BOMBS))
+def test_decompression_bomb_is_one_line_in_bounded_memory(tmp_path: Path, name: str) -> None:
+    make, words = BOMBS[name]
+    p = tmp_path / "bomb.csv.gz"
+    p.write_bytes(make())
+    assert p.stat().st_size < 5 * MIB
+    out = read_measured(p)
+    assert "error" in out, out
+    assert words in out["error"] and "\n" not in out["error"] and str(p) in out["error"], out
+    assert out["peak_mb"] < 1000, out
+
+
+def test_line_of_50_mb_is_skipped_and_counted_in_bounded_memory(tmp_path: Path) -> None:
+    p = tmp_path / "commas.csv"
+    rows = [b"%d,0.1,0.2,0.3,0.0,0.0,9.8,20.0,0.0,40.0\n" % i for i in range(10)]
+    p.write_bytes(HEADER + b"".join(rows[:5]) + b"," * (50 * MIB) + b"\n" + b"".join(rows[5:]))
+    out = read_measured(p)
+    assert out == {"imu": 10, "skipped": {"overlong line": 1}, "peak_mb": out["peak_mb"]}
+    assert out["peak_mb"] < 1000, out
+
+
+@pytest.mark.parametrize("line", [b"," * (2 * MIB), b"t" * (2 * MIB) + b",gx"])
+def test_huge_header_line_is_one_line_error(tmp_path: Path, line: bytes) -> None:
+    p = tmp_path / "header.csv"
+    p.write_bytes(line + b"\n" + ROW)
+    with pytest.raises(LogFormatError, match=r"line 1 is longer than 1 MiB") as err:
+        read_csv_log(p)
+    assert "\n" not in str(err.value) and str(p) in str(err.value)
+
+
+def test_header_with_too_many_cells_is_one_line_error(tmp_path: Path) -> None:
+    p = tmp_path / "wide.csv"
+    p.write_bytes(b"t,gx,gy,gz,ax,ay,az" + b",x" * 100_000 + b"\n" + ROW)
+    with pytest.raises(LogFormatError, match=r"the header has 100007 cells; an IMU log has at most 4096"):
+        read_csv_log(p)
+
+
+def test_line_of_exactly_the_limit_is_read(tmp_path: Path) -> None:
+    p = tmp_path / "long.csv"
+    pad = b" " * (LINE_LIMIT - len(ROW))  # a number's spaces are trimmed: the row is valid
+    p.write_bytes(HEADER + b"0," + pad + ROW[5:] + b"0.02" + ROW[4:] + b"0.03" + b"," * (LINE_LIMIT + 1) + b"\n")
+    log = read_csv_log(p)
+    assert len(log.imu) == 2 and log.report.skipped == {"overlong line": 1}
+
+
+def test_long_lines_across_blocks_are_dropped_and_counted() -> None:
+    import io
+
+    good = b"1,2,3\n"
+    data = good * 3 + b"x" * (LINE_LIMIT + 5) + b"\r\n" + good + b"y" * (3 * LINE_LIMIT) + b"\n" + good + b"z" * (LINE_LIMIT + 1)
+    for size in (1000, 65536, LINE_LIMIT // 3, 2 * LINE_LIMIT, 16 * LINE_LIMIT):
+        lines = LineStream(io.BytesIO(data).read, "x", block_size=size)
+        kept = b"".join(bytes(b) for b in lines.blocks())
+        assert kept.replace(b"\n", b"") == good.replace(b"\n", b"") * 5, size
+        assert lines.overlong == 3, size
+
+
+def test_drop_bad_lines_counts_as_pyarrow_does() -> None:
+    kept, wrong, comment = drop_bad_lines(b"1,2,3\n1,2\n  #x,\n\t# y\n\n1,2,3\r4,5\r\n6,7,8", 3)
+    assert (kept, wrong, comment) == (b"1,2,3\n\n1,2,3\r6,7,8", 2, 2)
+
+
+# --------------------------------------------------------------------------------------------
+# Line ends, blocks and gzip members
+# --------------------------------------------------------------------------------------------
+
+
+def _rows(n: int, t0: int = 0) -> list[bytes]:
+    return [b"%d,%d,0,0,0,0,9.8,20,0,40" % (t0 + i, i) for i in range(n)]
+
+
+@pytest.mark.parametrize("end", [b"\n", b"\r\n", b"\r"])
+def test_every_line_end_is_a_line_end(tmp_path: Path, end: bytes) -> None:
+    p = tmp_path / "ends.csv"
+    p.write_bytes(end.join([b"# declination_deg: 3", HEADER.strip(), *_rows(5)]) + end)
+    log = read_csv_log(p)
+    assert log.imu.t.tolist() == [0, 1, 2, 3, 4] and not log.report.skipped
+    assert log.meta.extra["world"].declination_deg == 3
+
+
+@pytest.mark.parametrize("block", [64, 100, 1000])
+def test_small_blocks_give_the_same_log(tmp_path: Path, monkeypatch, block: int) -> None:
+    rows = _rows(200)
+    rows[50] = rows[50] + b",extra"
+    rows[120] = b"# note"
+    rows[130] = rows[130].replace(b"9.8", b"abc")
+    rows[150] = rows[149]
+    rows[170] = b"3" + rows[170][1:]
+    p = tmp_path / "x.csv"
+    p.write_bytes(HEADER + b"\n".join(rows) + b"\n")
+    whole = read_csv_log(p)
+    monkeypatch.setattr(csv_log, "LineStream", functools.partial(line_stream.LineStream, block_size=block))
+    cut = read_csv_log(p)
+    assert np.array_equal(cut.imu.t, whole.imu.t) and np.array_equal(cut.imu.f_b, whole.imu.f_b)
+    assert np.array_equal(cut.mag.m_b, whole.mag.m_b)
+    assert cut.report == whole.report
+    assert whole.report.skipped == {"wrong field count": 1, "comment line": 1, "non-numeric": 1,
+                                    "time not increasing": 1, "duplicate time": 1}
+
+
+def test_multi_member_and_truncated_gzip(tmp_path: Path) -> None:
+    rows = _rows(20)
+    members = gzip_member(HEADER + b"\n".join(rows[:10]) + b"\n") + gzip_member(b"\n".join(rows[10:]) + b"\n")
+    p = tmp_path / "m.csv.gz"
+    p.write_bytes(members + b"\0\0\0 trailing garbage")
+    log = read_csv_log(p)
+    assert len(log.imu) == 20 and not log.report.skipped and log.meta.format == "csv.gz"
+    p.write_bytes(members[:-30])
+    log = read_csv_log(p)
+    assert 10 <= len(log.imu) < 20 and log.report.skipped.get("truncated file") == 1
+    p.write_bytes(b"\x1f\x8b" + b"\xff" * 100)
+    with pytest.raises(LogFormatError, match="not a valid gzip file"):
+        read_csv_log(p)
