@@ -8,11 +8,12 @@ of a second. A kernel counts as cached when its cache index holds an entry for i
 source (numba's stamp of the file), its bytecode and this CPU: what numba itself checks
 before it loads one (``numba.core.caching``).
 
-On a cold cache the forward filter, the largest kernel, is compiled by a second Python process
-(``python -m attlog.compiled ekf``) while this one reads the log and compiles the small kernels
-it needs first; the filter's door (``ekf.run_kernel``) waits for it and then loads it from the
-cache. Whatever happens to that process, the result is the same: when it left nothing in the
-cache, the filter is compiled here as it would have been.
+On a cold cache the forward filter and, with --smooth, the smoother, the largest kernels, are
+compiled by Python processes of their own (``python -m attlog.compiled ekf``) while this one
+reads the log and compiles the small kernels it needs first; each kernel's door
+(``ekf.run_kernel``, ``smoother.run_rts``) waits for its process and then loads the kernel from
+the cache. Whatever happens to those processes, the result is the same: when one left nothing
+in the cache, its kernel is compiled here as it would have been.
 """
 from __future__ import annotations
 
@@ -33,8 +34,11 @@ COMPILE_SECONDS = {
     "gyro": 0.4,  # the gyro-only attitude
     "basis": 0.3,  # the measurement basis of the initialisation
 }
-#: Start-up of the process that compiles the filter (interpreter, numpy, numba).
+#: Start-up of a process that compiles a kernel (interpreter, numpy, numba).
 SPAWN_SECONDS = 0.7
+#: The kernels compiled by processes of their own on a cold cache (the filter, the smoother):
+#: the longest, needed only after the log is read and its small kernels are compiled here.
+BACKGROUND = ("ekf", "rts")
 
 #: Processes compiling a kernel for this one, by kernel name, with the pid of the process that
 #: started them (a forked worker inherits the table but not the children).
@@ -68,9 +72,9 @@ def _triad() -> tuple[Any, None]:
     return triad_rows, None
 
 
-def _gyro() -> tuple[Any, None]:
-    from .estimation.gyro_integration import _integrate
-    return _integrate, None
+def _gyro() -> tuple[Any, tuple[Any, ...]]:
+    from .estimation.gyro_integration import INTEGRATE_ARGS, _integrate
+    return _integrate, INTEGRATE_ARGS
 
 
 def _basis() -> tuple[Any, None]:
@@ -108,30 +112,30 @@ def run_kernels(smooth: bool) -> list[str]:
     return ["ekf", "gyro", "basis"] + (["rts"] if smooth else [])
 
 
-def expected_seconds(missing: list[str], background: bool) -> float:
-    """Wall time the compilation of `missing` adds to a run: their sum, or with the filter
-    compiled in the background, the longer of that process and the kernels compiled here."""
-    here = sum(COMPILE_SECONDS[name] for name in missing if not (background and name == "ekf"))
-    if background and "ekf" in missing:
-        return max(here, SPAWN_SECONDS + COMPILE_SECONDS["ekf"])
-    return here
+def expected_seconds(missing: list[str], background: list[str]) -> float:
+    """Wall time the compilation of `missing` adds to a run: the kernels compiled here one after
+    the other, those in `background` by processes of their own, all sharing the machine's cores."""
+    here = sum(COMPILE_SECONDS[name] for name in missing if name not in background)
+    away = [SPAWN_SECONDS + COMPILE_SECONDS[name] for name in background]
+    cores = max(1, min(len(away) + 1, os.cpu_count() or 1))
+    return max([here, *away, (here + sum(away)) / cores])
 
 
 def prepare_kernels(smooth: bool, *, announce: bool = True, background: bool = True,
                     stream: TextIO | None = None) -> list[str]:
     """Before `attlog run`: which of its kernels numba must compile. When one it always calls is
-    not cached, start compiling the filter in the background (background) and, unless told
-    not to (announce: not under -q), write one line on stderr with the time to expect; returns
-    the kernels to compile ([] with a warm cache)."""
+    not cached, start compiling the filter (and the smoother) in processes of their own
+    (background) and, unless told not to (announce: not under -q), write one line on stderr
+    with the time to expect; returns the kernels to compile ([] with a warm cache)."""
     _WHILE_WAITING.clear()
     if not uncached(run_kernels(smooth)):
         return []
     missing = uncached([name for name in COMPILE_SECONDS if name != "rts" or smooth])
-    background = background and "ekf" in missing and compile_in_background("ekf")
-    if background and "rts" in missing:
-        _WHILE_WAITING.append("rts")
+    started = [name for name in BACKGROUND if background and name in missing and compile_in_background(name)]
+    if started and "gyro" in missing:
+        _WHILE_WAITING.append("gyro")
     if announce:
-        seconds = expected_seconds(missing, background)
+        seconds = expected_seconds(missing, started)
         print(f"attlog: compiling the filter, once: ~{max(1, round(seconds))} s", file=stream or sys.stderr,
               flush=True)
     return missing
@@ -164,8 +168,9 @@ def compile_now(name: str) -> None:
 
 def wait_for(name: str) -> None:
     """At a kernel's door: when another process is compiling it for this one, compile here
-    meanwhile what was left for this process (the smoother) and wait for that process, so that
-    the call loads the kernel from the cache. Nothing to do otherwise."""
+    meanwhile what was left for this process (the gyro-only attitude, needed right after) and
+    wait for that process, so that the call loads the kernel from the cache. Nothing to do
+    otherwise."""
     while _WHILE_WAITING and name in _BACKGROUND:
         compile_now(_WHILE_WAITING.pop(0))
     owner, proc = _BACKGROUND.pop(name, (None, None))

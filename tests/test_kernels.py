@@ -44,11 +44,12 @@ def test_no_kernel_uses_numba_linear_algebra():
 
 def test_the_doors_give_each_kernel_its_one_signature():
     """Read-only and strided inputs are made the types the kernels were compiled for: a run on
-    them adds no specialisation (EKF_LOOP_ARGS, RTS_LOOP_ARGS)."""
+    them adds no specialisation (EKF_LOOP_ARGS, RTS_LOOP_ARGS, INTEGRATE_ARGS)."""
     from attlog.estimation._ekf_kernel import EKF_LOOP_ARGS, ekf_loop
     from attlog.estimation._rts_kernel import RTS_LOOP_ARGS, rts_loop
     from attlog.estimation.config import EkfConfig
     from attlog.estimation.ekf import run_ekf
+    from attlog.estimation.gyro_integration import INTEGRATE_ARGS, _integrate, integrate_gyro
     from attlog.estimation.smoother import smooth
     from attlog.simulation import simulate
     from attlog.types import ImuSamples
@@ -61,11 +62,13 @@ def test_the_doors_give_each_kernel_its_one_signature():
     cfg = EkfConfig()
     run = run_ekf(imu, log.mag, cfg, store_covariance=True)
     smooth(imu, run, cfg)
+    integrate_gyro(imu, run.init.x0[:4], run.init.x0[4:7], run.init.x0[7:10])
     assert EKF_LOOP_ARGS in ekf_loop.signatures and RTS_LOOP_ARGS in rts_loop.signatures
+    assert INTEGRATE_ARGS in _integrate.signatures
     run_ekf(log.imu, log.mag, cfg)
-    assert len(set(ekf_loop.signatures)) == len(ekf_loop.signatures)
-    assert [s for s in ekf_loop.signatures if s != EKF_LOOP_ARGS] == []
-    assert [s for s in rts_loop.signatures if s != RTS_LOOP_ARGS] == []
+    integrate_gyro(log.imu, run.init.x0[:4])
+    for kernel, args in ((ekf_loop, EKF_LOOP_ARGS), (rts_loop, RTS_LOOP_ARGS), (_integrate, INTEGRATE_ARGS)):
+        assert [s for s in kernel.signatures if s != args] == [], kernel.__name__
 
 
 def test_notice_only_when_a_run_kernel_is_not_cached(monkeypatch, capsys):

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -10,6 +9,7 @@ from ..calibration.timing import MagDelay, mag_delay
 from ..types import EkfResult, ImuSamples, LogChunk, MagSamples, log_chunks
 from . import _ekf_kernel as kern
 from .config import EkfConfig
+from .ekf_model import kernel_array
 from .initialisation import EkfInit, initialise
 from .logstats import LogStats
 from .measurements import AccelMagMeasurements, accel_mag_measurements, update_instants
@@ -298,12 +298,6 @@ class KernelOutputs:
         store = self.prop.shape[0] > 0
         return KernelOutputs(self.x[a:b], self.sigma[a:b], self.flags[a:b], self.nis[a:b], self.rtilt[a:b],
                              self.P[a:b] if store else self.P, self.prop[a:b] if store else self.prop)
-
-
-def kernel_array(a: np.ndarray, dtype: Any = np.float64) -> np.ndarray:
-    """An input of a compiled kernel as the one array type it is compiled for: C-contiguous,
-    aligned, writeable (numba compiles a read-only or strided array, or another dtype, anew)."""
-    return np.require(a, dtype=dtype, requirements=("C", "A", "W"))
 
 
 def run_kernel(state: KernelState, settings: KernelSettings, t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray,

@@ -10,6 +10,8 @@ caller-supplied arrays so that the kernel allocates nothing per step.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
@@ -28,6 +30,12 @@ HELPER_OPTIONS = dict(KERNEL_OPTIONS, forceinline=True)
 #: accumulations) LLVM reassociates differently when it optimises them on their own: numba
 #: copies them into each kernel, so that the results stay bit for bit those of one loop.
 SUMMED_HELPER_OPTIONS = dict(KERNEL_OPTIONS, inline="always")
+
+
+def kernel_array(a: np.ndarray, dtype: Any = np.float64) -> np.ndarray:
+    """An input of a compiled kernel as the one array type it is compiled for: C-contiguous,
+    aligned, writeable (numba compiles a read-only or strided array, or another dtype, anew)."""
+    return np.require(a, dtype=dtype, requirements=("C", "A", "W"))
 
 
 @njit(**HELPER_OPTIONS)

@@ -3,14 +3,22 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from numba import types as nbt
 
 from ..types import AttitudeTrack, ImuSamples
 from . import ekf_model
+from .ekf_model import kernel_array
 
 #: The filter's step and product as this module compiles them: copied into _integrate by numba
 #: (its options, no fastmath), not the filter's fastmath versions inlined by LLVM.
 step_quaternion = njit(inline="always")(ekf_model.step_quaternion.py_func)
 quat_mul_into = njit(inline="always")(ekf_model.quat_mul_into.py_func)
+
+
+_V, _M = nbt.float64[::1], nbt.float64[:, ::1]
+#: The argument types GyroIntegrator.step gives _integrate (C-contiguous, writeable; one
+#: compilation): t, omega_m, state, bias, scale, max_dt, out.
+INTEGRATE_ARGS = (_V, _M, _V, _V, _V, nbt.float64, _M)
 
 
 @njit(cache=True)
@@ -57,7 +65,8 @@ class GyroIntegrator:
     def step(self, imu: ImuSamples) -> AttitudeTrack:
         """The attitude at each sample of the next chunk."""
         out = np.empty((len(imu), 4))
-        _integrate(imu.t, imu.omega_b, self.state, self.bias, self.scale, self.max_dt, out)
+        _integrate(kernel_array(imu.t), kernel_array(imu.omega_b), self.state, kernel_array(self.bias),
+                   kernel_array(self.scale), self.max_dt, out)
         return AttitudeTrack(imu.t, out, "gyro")
 
 
