@@ -15,15 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
-from .estimation.config import EkfConfig
+from .estimation.config import RANGES, EkfConfig, check_range
 from .toml_file import read_toml
-
-
-#: Closed ranges of settings that EkfConfig itself does not range-check.
-RANGES: dict[str, tuple[float, float]] = {
-    "inclination_deg": (-90.0, 90.0),
-    "declination_deg": (-180.0, 180.0),
-}
 
 
 def _kinds() -> dict[str, str]:
@@ -50,8 +43,8 @@ def _is_number(v: Any) -> bool:
 
 
 def check_setting(name: str, value: Any) -> Any:
-    """Check one setting's type (and range, see RANGES); returns the value as EkfConfig takes
-    it. Raises ConfigError with a message that starts with the key."""
+    """Check one setting's type and range (RANGES); returns the value as EkfConfig takes it.
+    Raises ConfigError with a message that starts with the key."""
     kind = _kinds().get(name, "")
     if kind == "float":
         if not _is_number(value):
@@ -71,9 +64,11 @@ def check_setting(name: str, value: Any) -> Any:
             raise ConfigError(f"{name}: expected a finite number or a list of 3, got {value!r}")
         value = tuple(float(v) for v in items) if isinstance(value, (list, tuple)) else float(value)
     if name in RANGES:
-        lo, hi = RANGES[name]
-        if not lo <= value <= hi:
-            raise ConfigError(f"{name}: must be in [{lo:g}, {hi:g}] degrees, got {value!r}")
+        for v in value if isinstance(value, tuple) else (value,):
+            try:
+                check_range(name, v)
+            except ValueError as exc:
+                raise ConfigError(f"{name}: {str(exc).removeprefix(name + ' ')}") from None
     return value
 
 

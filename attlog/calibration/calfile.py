@@ -238,8 +238,8 @@ def calibration_from_dict(data: dict[str, Any], source: str = "calibration") -> 
         try:
             model = LinearSensorModel(_vec3(f"{source}: [{name}] offset", t["offset"]),
                                       _mat3(f"{source}: [{name}] matrix", t["matrix"]), unit)
-        except ValueError as exc:
-            raise ConfigError(f"{source}: [{name}] {exc}") from None
+        except ValueError as exc:  # the offset and the entries are finite: the matrix is singular
+            raise ConfigError(f"{source}: [{name}] matrix: {exc}") from None
         srcs = t.get("sources", [])
         info = {k: v for k, v in t.items() if k not in ("offset", "matrix", "unit", "input", "frame", "date", "sources")}
         sensors[name] = SensorEntry(model, inp, str(t.get("frame", "")), str(t.get("date", "")),
@@ -248,11 +248,28 @@ def calibration_from_dict(data: dict[str, Any], source: str = "calibration") -> 
     filt = data.get("filter", {})
     if not isinstance(noise, dict) or not isinstance(filt, dict):
         raise ConfigError(f"{source}: [noise] and [filter] must be tables")
+    _check_filter(filt, source)
     srcs = data.get("source", [])
     if not isinstance(srcs, list):
         raise ConfigError(f"{source}: [[source]] must be an array of tables")
     return Calibration(sensors, dict(noise), dict(filt), [dict(s) for s in srcs], str(head.get("created", "")),
                        version, str(head.get("attlog_version", "")))
+
+
+def _check_filter(filt: dict[str, Any], source: str) -> None:
+    """ConfigError naming the file and the key for a [filter] setting that EkfConfig does not
+    have or whose value has the wrong type or is out of its range (docs/config.md)."""
+    from ..config_file import check_setting
+    from ..estimation.config import EkfConfig
+
+    known = EkfConfig.field_names()
+    for key, value in filt.items():
+        if key not in known:
+            raise ConfigError(f"{source}: [filter] unknown setting {key!r} (docs/config.md lists them)")
+        try:
+            check_setting(key, value)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: [filter] {exc}") from None
 
 
 def load_calibration(path: str | Path) -> Calibration:

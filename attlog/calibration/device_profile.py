@@ -25,7 +25,7 @@ import numpy as np
 from ..conventions import STANDARD_GRAVITY
 from ..errors import ConfigError
 from .models import DeviceModel, LinearSensorModel, rows_times
-from ..toml_file import parse_toml, read_toml
+from ..toml_file import parse_toml, read_toml, shown
 
 
 __all__ = [
@@ -105,9 +105,18 @@ def _table(doc: dict[str, Any], name: str, src: str) -> dict[str, Any]:
     return t
 
 
+#: Magnitude bounds of a profile's numbers: gains (sensitivities, counts per unit, dividers,
+#: the ADC reference) within [GAIN_MIN, GAIN_MAX], offsets and ranges at most VALUE_MAX. Wide
+#: for any real board, and narrow enough that every counts → SI model they make is invertible.
+GAIN_MIN, GAIN_MAX = 1e-6, 1e6
+VALUE_MAX = 1e9
+
+
 def _num(value: Any, where: str, src: str, *, positive: bool = False, nonzero: bool = False) -> float:
+    """A finite number; a gain (positive or nonzero) of magnitude GAIN_MIN .. GAIN_MAX, any
+    other at most VALUE_MAX in magnitude. ConfigError naming the file and the key otherwise."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{src}: {where} must be a number, got {value!r}")
+        raise ConfigError(f"{src}: {where} must be a number, got {shown(value)}")
     v = float(value)
     if not math.isfinite(v):
         raise ConfigError(f"{src}: {where} must be finite, got {value!r}")
@@ -115,6 +124,10 @@ def _num(value: Any, where: str, src: str, *, positive: bool = False, nonzero: b
         raise ConfigError(f"{src}: {where} must be > 0, got {value!r}")
     if nonzero and v == 0:
         raise ConfigError(f"{src}: {where} must not be 0")
+    if (positive or nonzero) and not GAIN_MIN <= abs(v) <= GAIN_MAX:
+        raise ConfigError(f"{src}: {where} must be within {GAIN_MIN:g} to {GAIN_MAX:g} in magnitude, got {value!r}")
+    if abs(v) > VALUE_MAX:
+        raise ConfigError(f"{src}: {where} must be within ±{VALUE_MAX:g}, got {value!r}")
     return v
 
 
@@ -210,9 +223,9 @@ def _parse(doc: dict[str, Any], src: str, default_name: str) -> DeviceProfile:
         raise ConfigError(f"{src}: device_id must be an integer 0 .. 0xFFFFFFFF, got {dev_id!r}")
 
     model = DeviceModel(
-        gyro=LinearSensorModel.per_axis(g_zero, g_counts_per_rads, "rad/s"),
-        accel=LinearSensorModel.per_axis(a_zero, a_counts_per_ms2, "m/s2"),
-        mag=LinearSensorModel.per_axis(m_zero, m_counts_per_ut, "uT"),
+        gyro=_model("gyro", "sensitivity_mv_per_dps", g_zero, g_counts_per_rads, "rad/s", src),
+        accel=_model("accel", "sensitivity_mv_per_g", a_zero, a_counts_per_ms2, "m/s2", src),
+        mag=_model("mag", "counts_per_ut", m_zero, m_counts_per_ut, "uT", src),
         body_from_sensor=rot,
         name=name,
     )
@@ -223,6 +236,16 @@ def _parse(doc: dict[str, Any], src: str, default_name: str) -> DeviceProfile:
         parts={k: _parts(t, k, src) for k, t in (("gyro", gyro), ("accel", accel), ("mag", mag))},
         source=src,
     )
+
+
+def _model(sensor: str, key: str, zero: np.ndarray, gain: np.ndarray, unit: str, src: str) -> LinearSensorModel:
+    """One sensor's counts → SI model; ConfigError naming the file, the table and its gain key
+    when the numbers make no invertible model."""
+    try:
+        return LinearSensorModel.per_axis(zero, gain, unit)
+    except ValueError as exc:
+        raise ConfigError(f"{src}: [{sensor}] {key} (with divider and [adc]) gives no usable counts → {unit} "
+                          f"model: {exc}") from None
 
 
 def load_device_profile_info(path: str | Path | None = None) -> DeviceProfile:

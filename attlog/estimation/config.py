@@ -11,6 +11,74 @@ from .wahba import ACCEL_MAG_METHODS, DEFAULT_ACCEL_MAG_METHOD
 #: Accel+mag measurement models of the EKF (docs/ekf.md).
 MEASUREMENT_MODELS = ("quaternion", "decoupled")
 
+#: The accepted closed range (low, high, unit) of each number setting (docs/config.md): what
+#: the setting can mean physically, and small enough that no square or product the filter forms
+#: from it (variances, densities² × rates) leaves float64. gyro_noise_dps_rthz: each axis.
+RANGES: dict[str, tuple[float, float, str]] = {
+    "gyro_noise_dps_rthz": (1e-6, 10.0, "°/s/√Hz"),
+    "bias_rw_dps_rts": (0.0, 1.0, "(°/s)/√s"),
+    "scale_rw_rts": (0.0, 0.1, "1/√s"),
+    "tilt_noise_deg_rthz": (1e-4, 1e3, "°/√Hz"),
+    "heading_noise_deg_rthz": (1e-4, 1e3, "°/√Hz"),
+    "accel_gate_mps2": (1e-3, 1e3, "m/s²"),
+    "gravity_mps2": (1.0, 30.0, "m/s²"),
+    "inclination_deg": (-90.0, 90.0, "°"),
+    "declination_deg": (-180.0, 180.0, "°"),
+    "init_tilt_sigma_deg": (1e-3, 180.0, "°"),
+    "init_heading_sigma_deg": (1e-3, 180.0, "°"),
+    "init_bias_sigma_dps": (1e-6, 100.0, "°/s"),
+    "no_still_bias_sigma_dps": (1e-6, 100.0, "°/s"),
+    "init_scale_sigma": (1e-6, 1.0, ""),
+    "norm_obs_sigma": (1e-9, 1.0, ""),
+    "norm_rw_sigma": (0.0, 1.0, ""),
+    "meas_norm_sigma": (1e-6, 1.0, ""),
+    "max_dt_factor": (1.0, 1e6, ""),
+    "gap_rate_dps": (0.0, 1e4, "°/s"),
+    "still_window_s": (0.01, 600.0, "s"),
+    "still_min_s": (0.0, 3600.0, "s"),
+    "max_update_hz": (1e-3, 1e4, "Hz"),
+    "mag_delay_s": (-1.0, 1.0, "s"),
+    "accel_lowpass_s": (0.0, 600.0, "s"),
+    "accel_lowpass_quiet_s": (0.0, 600.0, "s"),
+    "tilt_dynamic_factor": (0.0, 100.0, ""),
+    "tilt_gate_deg": (0.0, 1e9, "°"),
+    "heading_gate_deg": (0.0, 1e9, "°"),
+    "field_norm_tol": (0.0, 1e9, ""),
+    "dip_tol_deg": (0.0, 1e9, "°"),
+    "reacquire_s": (0.0, 1e9, "s"),
+    "reacquire_max_rate_dps": (0.0, 1e4, "°/s"),
+    "heading_reacquire_s": (0.0, 1e9, "s"),
+}
+
+#: Settings that also take inf, which turns their check or limit off (Python and presets; a
+#: config file cannot write inf, and the largest value of the range does the same there).
+INF_MEANS_OFF = frozenset({"max_update_hz", "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "dip_tol_deg",
+                           "reacquire_s", "heading_reacquire_s"})
+
+
+def _number(x: float) -> str:
+    """x as docs/config.md writes a bound: 0.5, 600, 1e-6, 1e9."""
+    if x == 0 or 1e-3 <= abs(x) < 1e4:
+        return f"{x:g}"
+    mantissa, exponent = f"{x:e}".split("e")
+    return f"{float(mantissa):g}e{int(exponent)}"
+
+
+def range_text(name: str) -> str:
+    """The accepted range of a number setting as docs/config.md writes it, e.g. "0 to 1 (°/s)/√s"."""
+    lo, hi, unit = RANGES[name]
+    space = "" if unit.startswith("°") or not unit else " "
+    return f"{_number(lo)} to {_number(hi)}{space}{unit}" + (" (or inf)" if name in INF_MEANS_OFF else "")
+
+
+def check_range(name: str, value: float) -> None:
+    """ValueError, starting with the setting's name, when value is outside its RANGES range."""
+    lo, hi, _ = RANGES[name]
+    if lo <= value <= hi or (value == float("inf") and name in INF_MEANS_OFF):
+        return
+    shown = f"{value:g}" if isinstance(value, float) else repr(value)
+    raise ValueError(f"{name} must be within {range_text(name)}, got {shown}")
+
 
 @dataclass(frozen=True)
 class EkfConfig:
@@ -115,28 +183,16 @@ class EkfConfig:
         if self.measurement_model not in MEASUREMENT_MODELS:
             raise ValueError(f"measurement_model must be one of {', '.join(MEASUREMENT_MODELS)}, "
                              f"got {self.measurement_model!r}")
-        if self.mag_delay_s is not None and not abs(self.mag_delay_s) <= 1.0:
-            raise ValueError(f"mag_delay_s must be within ±1 s, got {self.mag_delay_s!r}")
         if self.measurement_model == "quaternion" and self.accel_lowpass_s > 0:
             raise ValueError("accel_lowpass_s needs measurement_model = 'decoupled' (the paper's "
                              "quaternion model measures from the raw sample): set it to 0")
         if self.wahba_method not in ACCEL_MAG_METHODS:
             raise ValueError(f"wahba_method must be triad, improved or davenport, got {self.wahba_method!r}")
-        positive = ("max_update_hz", "tilt_noise_deg_rthz", "heading_noise_deg_rthz", "accel_gate_mps2", "gravity_mps2",
-                    "init_tilt_sigma_deg", "init_heading_sigma_deg", "init_bias_sigma_dps",
-                    "no_still_bias_sigma_dps", "init_scale_sigma", "norm_obs_sigma", "meas_norm_sigma",
-                    "max_dt_factor", "still_window_s")
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("bias_rw_dps_rts", "scale_rw_rts", "norm_rw_sigma", "gap_rate_dps", "still_min_s",
-                     "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "reacquire_s", "accel_lowpass_s", "dip_tol_deg", "heading_reacquire_s",
-                     "tilt_dynamic_factor", "accel_lowpass_quiet_s",
-                     "reacquire_max_rate_dps"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-        if any(not v > 0 for v in self.gyro_noise_dps_rthz):
-            raise ValueError("gyro_noise_dps_rthz must be > 0")
+        for name in RANGES:
+            value = getattr(self, name)
+            for v in value if isinstance(value, tuple) else (value,):
+                if v is not None:
+                    check_range(name, v)
 
     def updated(self, **changes: Any) -> "EkfConfig":
         """A copy with some settings changed (validated)."""

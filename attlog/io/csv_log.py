@@ -44,6 +44,7 @@ from attlog.errors import AttlogError, ConfigError, LogFormatError
 from attlog.io.atomic import atomic_output, check_not_input
 from attlog.io.line_stream import LINE_LIMIT, LineStream, drop_bad_lines, open_stream
 from attlog.io.text import printable
+from attlog.toml_file import shown
 from attlog.types import AttitudeTrack, ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
 from attlog.world import World, world_of
 
@@ -108,12 +109,12 @@ _PARQUET_MAGIC = b"PAR1"
 
 def _names(value: Any, n: int, key: str, allow_empty: bool) -> tuple[str, ...]:
     if isinstance(value, str) or not isinstance(value, (list, tuple)):
-        raise ConfigError(f"mapping key {key!r}: expected a list of {n} column names, got {value!r}")
+        raise ConfigError(f"mapping key {key!r}: expected a list of {n} column names, got {shown(value)}")
     names = tuple(value)
     if allow_empty and not names:
         return ()
     if len(names) != n or not all(isinstance(v, str) and v.strip() for v in names):
-        raise ConfigError(f"mapping key {key!r}: expected {n} column names, got {value!r}")
+        raise ConfigError(f"mapping key {key!r}: expected {n} column names, got {shown(value)}")
     return tuple(v.strip() for v in names)
 
 
@@ -155,7 +156,7 @@ class ColumnMapping:
 
     def __post_init__(self) -> None:
         if not isinstance(self.t, str) or not self.t.strip():
-            raise ConfigError(f"mapping key 't': expected a column name, got {self.t!r}")
+            raise ConfigError(f"mapping key 't': expected a column name, got {shown(self.t)}")
         object.__setattr__(self, "t", self.t.strip())
         object.__setattr__(self, "gyro", _names(self.gyro, 3, "gyro", False))
         object.__setattr__(self, "accel", _names(self.accel, 3, "accel", False))
@@ -166,21 +167,24 @@ class ColumnMapping:
         except (TypeError, ValueError):
             scale = float("nan")
         if not (math.isfinite(scale) and scale > 0) or isinstance(self.time_scale, bool):
-            raise ConfigError(f"mapping key 'time_scale': expected a positive number, got {self.time_scale!r}")
+            raise ConfigError(f"mapping key 'time_scale': expected a positive number, got {shown(self.time_scale)}")
         object.__setattr__(self, "time_scale", scale)
         for key, table in (("gyro_unit", GYRO_UNITS), ("accel_unit", ACCEL_UNITS), ("mag_unit", MAG_UNITS)):
-            if getattr(self, key) not in table:
-                raise ConfigError(
-                    f"mapping key {key!r}: unknown unit {getattr(self, key)!r} (one of {', '.join(table)})"
-                )
-        if isinstance(self.accel_sign, bool) or self.accel_sign not in (1, -1):
-            raise ConfigError(f"mapping key 'accel_sign': expected +1 or -1, got {self.accel_sign!r}")
+            unit = getattr(self, key)
+            if not isinstance(unit, str):
+                raise ConfigError(f"mapping key {key!r}: expected a unit name (one of {', '.join(table)}), "
+                                  f"got {shown(unit)}")
+            if unit not in table:
+                raise ConfigError(f"mapping key {key!r}: unknown unit {shown(unit)} (one of {', '.join(table)})")
+        if isinstance(self.accel_sign, bool) or not isinstance(self.accel_sign, (int, float)) or \
+                self.accel_sign not in (1, -1):
+            raise ConfigError(f"mapping key 'accel_sign': expected +1 or -1, got {shown(self.accel_sign)}")
         object.__setattr__(self, "accel_sign", float(self.accel_sign))
         object.__setattr__(self, "body_rotation", _rotation_tuple(self.body_rotation))
-        if self.reference_world not in WORLDS:
-            raise ConfigError(f"mapping key 'reference_world': expected 'ned' or 'enu', got {self.reference_world!r}")
+        if not isinstance(self.reference_world, str) or self.reference_world not in WORLDS:
+            raise ConfigError(f"mapping key 'reference_world': expected 'ned' or 'enu', got {shown(self.reference_world)}")
         if not isinstance(self.body_frame, str) or not self.body_frame:
-            raise ConfigError(f"mapping key 'body_frame': expected a label, got {self.body_frame!r}")
+            raise ConfigError(f"mapping key 'body_frame': expected a label, got {shown(self.body_frame)}")
         names = [self.t, *self.gyro, *self.accel, *self.mag, *self.quat]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
@@ -200,7 +204,7 @@ class ColumnMapping:
             return cls()
         if name == "broad":
             return cls(reference_world="enu", body_frame="sensor")
-        raise ConfigError(f"unknown mapping preset {name!r} (one of default, broad)")
+        raise ConfigError(f"mapping key 'preset': unknown preset {shown(name)} (one of default, broad)")
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, source: str = "mapping") -> ColumnMapping:
@@ -211,12 +215,14 @@ class ColumnMapping:
         unknown = [k for k in data if k not in fields and k != "preset"]
         if unknown:
             raise ConfigError(
-                f"{source}: unknown mapping key {unknown[0]!r} (known: preset, {', '.join(sorted(fields))})"
+                f"{source}: unknown mapping key {shown(unknown[0])} (known: preset, {', '.join(sorted(fields))})"
             )
-        base = cls.preset(str(data.get("preset", "default")))
+        name = data.get("preset", "default")
+        if not isinstance(name, str):
+            raise ConfigError(f"{source}: mapping key 'preset': expected default or broad, got {shown(name)}")
         kwargs = {k: v for k, v in data.items() if k != "preset"}
         try:
-            return dataclasses.replace(base, **kwargs)
+            return dataclasses.replace(cls.preset(name), **kwargs)
         except ConfigError as exc:
             raise ConfigError(f"{source}: {exc}") from None
 
@@ -227,7 +233,7 @@ def _rotation_tuple(value: Any) -> tuple[tuple[float, ...], ...] | None:
     if isinstance(value, str):
         if value not in NAMED_ROTATIONS:
             raise ConfigError(
-                f"mapping key 'body_rotation': unknown rotation {value!r} (one of {', '.join(NAMED_ROTATIONS)}, or a 3x3 matrix)"
+                f"mapping key 'body_rotation': unknown rotation {shown(value)} (one of {', '.join(NAMED_ROTATIONS)}, or a 3x3 matrix)"
             )
         value = NAMED_ROTATIONS[value]
     try:
@@ -235,7 +241,7 @@ def _rotation_tuple(value: Any) -> tuple[tuple[float, ...], ...] | None:
     except (TypeError, ValueError):
         m = np.full((1,), np.nan)
     if m.shape != (3, 3) or not np.all(np.isfinite(m)):
-        raise ConfigError(f"mapping key 'body_rotation': expected a 3x3 matrix, got {value!r}")
+        raise ConfigError(f"mapping key 'body_rotation': expected a 3x3 matrix, got {shown(value)}")
     if not np.allclose(m @ m.T, np.eye(3), atol=1e-6) or np.linalg.det(m) <= 0:
         raise ConfigError("mapping key 'body_rotation': not a rotation (orthonormal, det +1)")
     if np.array_equal(m, np.eye(3)):
