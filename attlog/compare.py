@@ -19,6 +19,7 @@ from .conventions import Q_ENU_NED
 from .errors import LogFormatError
 from .estimation.quaternion import quat_conj, quat_multiply, quat_normalize, quat_slerp
 from .metrics import attitude_errors_deg
+from .toml_file import shown
 from .types import AttitudeTrack
 
 _Q_NED_ENU = quat_conj(Q_ENU_NED)
@@ -81,27 +82,62 @@ def load_attitude_declination(path: str, world: str | None = None) -> tuple[Atti
     from .world import table_declination, world_of
 
     cols, meta = read_attitude_table(path)
-    if all(c in cols for c in ("t", "q_w", "q_x", "q_y", "q_z")):
-        q = np.column_stack([cols[c] for c in ("q_w", "q_x", "q_y", "q_z")])
+    if all(c in cols for c in ("t", *_Q_COLUMNS)):
         wf = meta.get("world_frame", "NED").strip().lower()
         if world is None:
             if wf not in ("ned", "enu"):
                 raise LogFormatError(f"{path}: attitude relative to a start frame ({wf}); "
                                      "compare needs --world-est / --world-ref ned|enu for it")
             world = wf
-        t = np.asarray(cols["t"], dtype=float)
-        ok = np.all(np.isfinite(q), axis=1) & np.isfinite(t)
         try:
             declination = table_declination(meta)
         except ValueError as exc:
             raise LogFormatError(f"{path}: {exc}") from None
-        return AttitudeTrack(t[ok], quat_normalize(q[ok]), "estimate", world), declination
+        return _table_track(path, cols, world), declination
     log = read_log(path, "csv")  # the reference's world told by gravity (io.reference_frame)
     if log.reference is None:
         raise LogFormatError(f"{path}: no attitude columns (q_w..q_z or qw..qz) found")
     ref = log.reference
     w = world_of(log.meta)
     return AttitudeTrack(ref.t, ref.q_nb, "reference", world or ref.world), (w.declination_deg if w else None)
+
+
+_Q_COLUMNS = ("q_w", "q_x", "q_y", "q_z")
+
+
+def _table_track(path: str, cols: dict[str, np.ndarray], world: str) -> AttitudeTrack:
+    """The attitudes of a table's t, q_w..q_z columns: rows with a NaN (no attitude) or an
+    all-zero quaternion are left out; LogFormatError, one line naming the file, for a cell that
+    is not a number, times that go back, or fewer than two attitudes."""
+    t = _numbers(path, cols, "t")
+    q = np.column_stack([_numbers(path, cols, c) for c in _Q_COLUMNS])
+    ok = np.all(np.isfinite(q), axis=1) & np.isfinite(t) & np.any(q != 0, axis=1)
+    t, q = t[ok], q[ok]
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        raise LogFormatError(f"{path}: times must increase: t = {t[back[0] + 1]:g} after {t[back[0]]:g} "
+                             f"({back.size} time(s) not later than the one before)")
+    if t.size < 2:
+        raise LogFormatError(f"{path}: fewer than two attitudes (rows with numbers in t and q_w..q_z)")
+    return AttitudeTrack(t, quat_normalize(q), "estimate", world)
+
+
+def _numbers(path: str, cols: dict[str, np.ndarray], name: str) -> np.ndarray:
+    """Column `name` as float64 (empty cells NaN); LogFormatError naming the file, the column
+    and its first cell that is not a number."""
+    a = cols[name]
+    if a.dtype.kind in "fiu":
+        return a.astype(np.float64)
+    import pandas as pd
+
+    text = pd.Series(a, dtype=object).map(lambda v: "" if v is None else str(v).strip())
+    values = pd.to_numeric(text.where(text != "", None), errors="coerce")
+    bad = (values.isna() & (text != "") & ~text.str.lower().isin(["nan", "+nan", "-nan"])).to_numpy()
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise LogFormatError(f"{path}: column {name}: {int(bad.sum())} cell(s) not a number "
+                             f"(the first in data row {i + 1}: {shown(text.iloc[i])})")
+    return values.to_numpy(dtype=np.float64)
 
 
 def declination_correction(est_deg: float | None, ref_deg: float | None) -> float:

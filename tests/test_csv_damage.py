@@ -200,3 +200,53 @@ def test_multi_member_and_truncated_gzip(tmp_path: Path) -> None:
     p.write_bytes(b"\x1f\x8b" + b"\xff" * 100)
     with pytest.raises(LogFormatError, match="not a valid gzip file"):
         read_csv_log(p)
+
+
+# --------------------------------------------------------------------------------------------
+# attlog compare reads attitude tables
+# --------------------------------------------------------------------------------------------
+
+
+def _attitude_table(path: Path, rows: list[str]) -> Path:
+    path.write_text("# world_frame: NED\nt,q_w,q_x,q_y,q_z\n" + "\n".join(rows) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("bad, words", [
+    ("0.5,abc,0,0,0", "column q_w: 1 cell(s) not a number (the first in data row 6: 'abc')"),
+    ("x,1,0,0,0", "column t: 1 cell(s) not a number (the first in data row 6: 'x')"),
+    ("0.01,1,0,0,0", "times must increase: t = 0.01 after 0.4 (1 time(s) not later than the one before)"),
+])
+def test_compare_refuses_a_damaged_table_in_one_line(tmp_path: Path, bad: str, words: str) -> None:
+    from attlog.compare import load_attitude
+
+    rows = [f"{k / 10},1,0,0,0" for k in range(10)]
+    rows[5] = bad
+    p = _attitude_table(tmp_path / "est.csv", rows)
+    with pytest.raises(LogFormatError) as err:
+        load_attitude(str(p))
+    assert str(err.value) == f"{p}: {words}"
+
+
+def test_compare_cli_names_the_cell(tmp_path: Path) -> None:
+    rows = [f"{k / 10},1,0,0,0" for k in range(10)]
+    ref = _attitude_table(tmp_path / "ref.csv", rows)
+    rows[3] = "0.3,\x1b[31m,0,0,0"
+    est = _attitude_table(tmp_path / "est.csv", rows)
+    run = subprocess.run([sys.executable, "-m", "attlog", "compare", str(est), str(ref)], capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 1 and run.stdout == ""
+    assert run.stderr == f"attlog: error: {est}: column q_w: 1 cell(s) not a number (the first in data row 4: '\\x1b[31m')\n"
+
+
+def test_compare_keeps_rows_without_attitude_out(tmp_path: Path) -> None:
+    from attlog.compare import load_attitude
+
+    rows = [f"{k / 10},1,0,0,0" for k in range(10)]
+    rows[2] = "0.2,nan,nan,nan,nan"
+    rows[4] = "0.4,,,,"
+    rows[6] = "0.6,0,0,0,0"
+    track = load_attitude(str(_attitude_table(tmp_path / "est.csv", rows)))
+    assert len(track) == 7 and np.all(np.isfinite(track.q_nb))
+    with pytest.raises(LogFormatError, match="fewer than two attitudes"):
+        load_attitude(str(_attitude_table(tmp_path / "one.csv", ["0,1,0,0,0"])))
