@@ -8,12 +8,12 @@ of a second. A kernel counts as cached when its cache index holds an entry for i
 source (numba's stamp of the file), its bytecode and this CPU: what numba itself checks
 before it loads one (``numba.core.caching``).
 
-On a cold cache the forward filter and, with --smooth, the smoother, the largest kernels, are
-compiled by Python processes of their own (``python -m attlog.compiled ekf``) while this one
-reads the log and compiles the small kernels it needs first; each kernel's door
-(``ekf.run_kernel``, ``smoother.run_rts``) waits for its process and then loads the kernel from
-the cache. Whatever happens to those processes, the result is the same: when one left nothing
-in the cache, its kernel is compiled here as it would have been.
+On a cold cache the forward filter, the largest kernel, is compiled by a Python process of its
+own (``python -m attlog.compiled ekf``) while this one reads the log and compiles the small
+kernels it needs first, then, at the filter's door (``ekf.run_kernel``), those it needs next
+(the gyro-only attitude, the smoother), and waits for that process: the filter is then loaded
+from the cache. Whatever happens to that process, the result is the same: when it left nothing
+in the cache, the filter is compiled here as it would have been.
 """
 from __future__ import annotations
 
@@ -23,22 +23,27 @@ import subprocess
 import sys
 from typing import Any, Callable, TextIO
 
-#: Seconds each kernel takes to compile in a fresh process on a 2-core x86_64 machine (numba
-#: 0.68; benchmarks/bench_startup.py).
+#: Seconds each kernel adds to a first `attlog run` on a 2-core x86_64 machine (numba 0.68;
+#: measured with benchmarks/bench_startup.py: the first one compiled in a process also pays
+#: numba's own start, counted with the serial scanner).
 COMPILE_SECONDS = {
-    "ekf": 6.0,  # the forward filter, with its helpers
-    "rts": 3.0,  # the smoother's backward pass
-    "serial": 1.0,  # the serial-dump frame scanner
+    "ekf": 7.5,  # the forward filter, with its helpers
+    "rts": 6.0,  # the smoother's backward pass
+    "serial": 2.0,  # the serial-dump frame scanner
     "delay": 0.8,  # the magnetometer-delay search
-    "triad": 0.8,  # the accel+mag attitudes
-    "gyro": 0.4,  # the gyro-only attitude
+    "triad": 1.2,  # the accel+mag attitudes
+    "gyro": 0.9,  # the gyro-only attitude
     "basis": 0.3,  # the measurement basis of the initialisation
 }
 #: Start-up of a process that compiles a kernel (interpreter, numpy, numba).
 SPAWN_SECONDS = 0.7
-#: The kernels compiled by processes of their own on a cold cache (the filter, the smoother):
-#: the longest, needed only after the log is read and its small kernels are compiled here.
-BACKGROUND = ("ekf", "rts")
+#: The kernel compiled by a process of its own on a cold cache (the filter): the longest, needed
+#: only after the log is read and its small kernels are compiled here. (A second process for
+#: the smoother was slower on two cores than compiling it here while the filter's door waits.)
+BACKGROUND = ("ekf",)
+#: The kernels compiled here while the filter's door waits for its process, in this order: the
+#: gyro-only attitude (needed right after), the smoother (with --smooth).
+WHILE_WAITING = ("gyro", "rts")
 
 #: Processes compiling a kernel for this one, by kernel name, with the pid of the process that
 #: started them (a forked worker inherits the table but not the children).
@@ -124,16 +129,16 @@ def expected_seconds(missing: list[str], background: list[str]) -> float:
 def prepare_kernels(smooth: bool, *, announce: bool = True, background: bool = True,
                     stream: TextIO | None = None) -> list[str]:
     """Before `attlog run`: which of its kernels numba must compile. When one it always calls is
-    not cached, start compiling the filter (and the smoother) in processes of their own
-    (background) and, unless told not to (announce: not under -q), write one line on stderr
-    with the time to expect; returns the kernels to compile ([] with a warm cache)."""
+    not cached, start compiling the filter in a process of its own (background) and, unless
+    told not to (announce: not under -q), write one line on stderr with the time to expect;
+    returns the kernels to compile ([] with a warm cache)."""
     _WHILE_WAITING.clear()
     if not uncached(run_kernels(smooth)):
         return []
     missing = uncached([name for name in COMPILE_SECONDS if name != "rts" or smooth])
     started = [name for name in BACKGROUND if background and name in missing and compile_in_background(name)]
-    if started and "gyro" in missing:
-        _WHILE_WAITING.append("gyro")
+    if started:
+        _WHILE_WAITING.extend(name for name in WHILE_WAITING if name in missing)
     if announce:
         seconds = expected_seconds(missing, started)
         print(f"attlog: compiling the filter, once: ~{max(1, round(seconds))} s", file=stream or sys.stderr,
@@ -168,9 +173,8 @@ def compile_now(name: str) -> None:
 
 def wait_for(name: str) -> None:
     """At a kernel's door: when another process is compiling it for this one, compile here
-    meanwhile what was left for this process (the gyro-only attitude, needed right after) and
-    wait for that process, so that the call loads the kernel from the cache. Nothing to do
-    otherwise."""
+    meanwhile what was left for this process (WHILE_WAITING) and wait for that process, so that
+    the call loads the kernel from the cache. Nothing to do otherwise."""
     while _WHILE_WAITING and name in _BACKGROUND:
         compile_now(_WHILE_WAITING.pop(0))
     owner, proc = _BACKGROUND.pop(name, (None, None))
