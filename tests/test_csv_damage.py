@@ -250,3 +250,135 @@ def test_compare_keeps_rows_without_attitude_out(tmp_path: Path) -> None:
     assert len(track) == 7 and np.all(np.isfinite(track.q_nb))
     with pytest.raises(LogFormatError, match="fewer than two attitudes"):
         load_attitude(str(_attitude_table(tmp_path / "one.csv", ["0,1,0,0,0"])))
+
+
+# --------------------------------------------------------------------------------------------
+# Random damage to a small valid log (property test)
+# --------------------------------------------------------------------------------------------
+
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+COLUMNS = ["t", "gx", "gy", "gz", "ax", "ay", "az", "mx", "my", "mz"]
+JUNK_CELLS = ["", " ", "abc", "nan", "-NaN", "inf", "-inf", "1e400", "-1e400", "1e308", "-1e308", "1e-400",
+              "0x10", "1e", ".", "+", "--1", " 5 ", "5 6", "#", "\x00", "é", "1,5", "1e5", "0"]
+JUNK_TEXT = st.text(alphabet=st.characters(blacklist_characters="\r\n", blacklist_categories=("Cs",)), max_size=6)
+
+
+def intact_rows(seed: int, n: int) -> list[list[str | None]]:
+    """n rows of the default schema with increasing times; each an IMU row, a magnetometer row
+    or both (None: an empty cell)."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in range(n):
+        kind = rng.choice(3, p=[0.4, 0.4, 0.2])
+        cells: list[str | None] = [repr(i * 0.01)] + [repr(float(v)) for v in np.round(rng.normal(size=9), 4)]
+        if kind == 1:
+            cells[7:] = [None] * 3
+        elif kind == 2:
+            cells[1:7] = [None] * 6
+        rows.append(cells)
+    return rows
+
+
+@st.composite
+def damaged_logs(draw):
+    """(intact rows, damaged lines, file bytes, gzip?): each damaged line is [text, origin row or
+    None, set of altered columns]."""
+    rows = intact_rows(draw(st.integers(0, 1000)), draw(st.integers(4, 20)))
+    lines = [[",".join(c or "" for c in r), i, set()] for i, r in enumerate(rows)]
+    for _ in range(draw(st.integers(0, 6))):
+        if not lines:
+            break
+        i = draw(st.integers(0, len(lines) - 1))
+        kind = draw(st.sampled_from(["cell", "cell", "duplicate", "truncate", "insert", "delete", "cut file"]))
+        text, origin, altered = lines[i]
+        if kind == "cell":
+            cells = text.split(",")
+            j = draw(st.integers(0, len(cells) - 1))
+            cells[j] = draw(st.one_of(st.sampled_from(JUNK_CELLS), JUNK_TEXT))
+            lines[i] = [",".join(cells), origin, altered | {j}]
+        elif kind == "duplicate":
+            lines.insert(i, [text, origin, set(altered)])
+        elif kind in ("truncate", "cut file"):
+            k = draw(st.integers(0, len(text)))
+            lines[i] = [text[:k], origin, altered | {text[:k].count(",")}]
+            if kind == "cut file":
+                del lines[i + 1:]
+        elif kind == "insert":
+            junk = draw(st.one_of(JUNK_TEXT, st.sampled_from([",,,,,,,,,", "#,1,2,3,4,5,6,7,8,9", "  ",
+                                                              "nan,1,2,3,4,5,6,7,8,9", "abc,1,2,3,4,5,6,,,"])))
+            lines.insert(i, [junk, None, set()])
+        else:
+            del lines[i]
+    ends = [draw(st.sampled_from(["\n", "\n", "\r\n", "\r"])) for _ in lines]
+    body = "".join(text + end for (text, _, _), end in zip(lines, ends))
+    data = ("# t_first_s: 0.0\n" + ",".join(COLUMNS) + "\n" + body).encode("utf-8")
+    return rows, lines, data, draw(st.booleans())
+
+
+def _matches(sample: np.ndarray, cols: list[int], rows: list, lines: list) -> bool:
+    """sample (values of columns cols) equals an intact row in every column no damage touched."""
+    for r, row in enumerate(rows):
+        touched = set().union(*(a for _, origin, a in lines if origin == r))
+        if all(j in touched or (row[j] is not None and float(row[j]) == v) for j, v in zip(cols, sample)):
+            return True
+    return False
+
+
+@settings(max_examples=600, deadline=None)
+@given(case=damaged_logs(), block=st.sampled_from([64, 200, 1 << 24]))
+def test_random_damage_keeps_intact_samples_and_counts_every_dropped_row(tmp_path_factory, case, block) -> None:
+    from unittest import mock
+
+    rows, lines, data, compressed = case
+    p = tmp_path_factory.mktemp("fuzz") / ("log.csv.gz" if compressed else "log.csv")
+    if compressed:  # two gzip members, split anywhere
+        k = len(data) // 3
+        data = gzip_member(data[:k]) + gzip_member(data[k:])
+    p.write_bytes(data)
+    with mock.patch.object(csv_log, "LineStream", functools.partial(line_stream.LineStream, block_size=block)):
+        try:
+            log = read_csv_log(p)
+        except LogFormatError as exc:
+            assert "\n" not in str(exc) and str(p) in str(exc)
+            hypothesis.event("LogFormatError")
+            return
+    hypothesis.event("read" + (" with damage counted" if log.report.skipped else ""))
+    streams = [(log.imu.t, np.column_stack([log.imu.t, log.imu.omega_b, log.imu.f_b]), list(range(7)))]
+    if log.mag is not None:
+        streams.append((log.mag.t, np.column_stack([log.mag.t, log.mag.m_b]), [0, 7, 8, 9]))
+    for t, samples, cols in streams:
+        assert np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)
+        for sample in samples:
+            assert _matches(sample, cols, rows, lines), (sample, lines)
+    n_lines = sum(1 for text, _, _ in lines if text)
+    assert log.report.rows == n_lines
+    kept = len(log.imu) + (len(log.mag) if log.mag is not None else 0)
+    assert n_lines <= kept + log.report.total_skipped
+    if all(origin is not None and not altered for _, origin, altered in lines) and \
+            [origin for _, origin, _ in lines] == list(range(len(rows))):
+        assert not log.report.skipped
+        assert kept == sum((r[1] is not None) + (r[7] is not None) for r in rows)
+
+
+@settings(max_examples=300, deadline=None)
+@given(times=st.lists(st.integers(0, 12), min_size=0, max_size=40), cuts=st.lists(st.integers(0, 40), max_size=6))
+def test_streamed_order_decides_as_the_whole_array_does(times, cuts) -> None:
+    from attlog.io.csv_log import _NO_ROWS, _order, _Stream
+
+    t = np.array(times, dtype=float)
+    keep, back, dup = _order(t)
+    st_ = _Stream(1)
+    flagged = [[], []]
+    bounds = sorted({0, len(t), *(c for c in cuts if c <= len(t))})
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        for j, rows in enumerate(st_.feed(t[a:b], t[a:b, None], np.arange(a, b))[:2]):
+            flagged[j].extend(rows.tolist())
+    for j, rows in enumerate(st_.feed(t[:0], t[:0, None], _NO_ROWS, final=True)[:2]):
+        flagged[j].extend(rows.tolist())
+    kept_t, (kept_v,) = st_.kept((1,))
+    assert kept_t.tolist() == t[keep].tolist() and kept_v[:, 0].tolist() == t[keep].tolist()
+    assert sorted(flagged[0]) == np.flatnonzero(back).tolist()
+    assert sorted(flagged[1]) == np.flatnonzero(dup).tolist()
