@@ -213,7 +213,7 @@ def state_sigmas(x: np.ndarray, P: np.ndarray, h: np.ndarray, out: np.ndarray) -
         out[3 + a] = np.sqrt(max(P[4 + a, 4 + a], 0.0))
 
 
-@njit(**HELPER_OPTIONS)
+@njit(**SUMMED_HELPER_OPTIONS)
 def inflate_attitude(P: np.ndarray, rows: np.ndarray, angle_var: float) -> None:
     """P_qq += ¼·angle_var·Σ_r u_r u_rᵀ over the rows u_r of `rows` (measurement_basis rows, e.g.
     basis[0:3]): attitude variance about those world axes."""
@@ -298,7 +298,7 @@ def turn_by(p0: float, p1: float, p2: float, p3: float, q: np.ndarray, out: np.n
     out[3] = p0 * q[3] + p1 * q[2] - p2 * q[1] + p3 * q[0]
 
 
-@njit(**HELPER_OPTIONS)
+@njit(**SUMMED_HELPER_OPTIONS)
 def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_tilt: bool, use_heading: bool,
                           E: np.ndarray, m_ref_h: np.ndarray, up_lo: float, up_hi: float,
                           v: np.ndarray, tmp: np.ndarray, z: np.ndarray) -> int:

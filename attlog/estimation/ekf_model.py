@@ -26,9 +26,10 @@ KERNEL_OPTIONS = dict(cache=True, error_model="numpy", fastmath={"nsz", "arcp", 
 #: rather than once per call site (numba's ``inline="always"`` copies a helper's IR into every
 #: caller: the first compilation took several times longer).
 HELPER_OPTIONS = dict(KERNEL_OPTIONS, forceinline=True)
-#: numba options of the helpers whose long sums (P's products, the σ and Cholesky
-#: accumulations) LLVM reassociates differently when it optimises them on their own: numba
-#: copies them into each kernel, so that the results stay bit for bit those of one loop.
+#: numba options of the helpers whose sums and products over P (its propagation and
+#: inflation, the σ and Cholesky accumulations) LLVM reassociates differently when it optimises
+#: them on their own: numba copies them into each kernel, so that the results stay bit for bit
+#: those of one loop.
 SUMMED_HELPER_OPTIONS = dict(KERNEL_OPTIONS, inline="always")
 
 
