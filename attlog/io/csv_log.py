@@ -559,13 +559,13 @@ class _Stream:
         """Take the next candidates (times, values, row numbers); decide all but the last two
         (all when final). Returns the rows found not increasing, duplicate, and kept with a
         non-finite value."""
+        p = self.t.shape[0]
         tt = np.concatenate([self.t, t])
-        vv = np.concatenate([self.v, v])
         rr = np.concatenate([self.rows, rows])
         m = tt.shape[0]
         k = m if final else max(m - 2, 0)
-        self.t, self.v, self.rows = tt[k:], vv[k:], rr[k:]
         if k == 0:
+            self.t, self.rows, self.v = tt, rr, np.concatenate([self.v, v])
             return _NO_ROWS, _NO_ROWS, _NO_ROWS
         t_k = tt[:k]
         prev = np.concatenate(([self.before], tt[:k - 1]))
@@ -583,30 +583,42 @@ class _Stream:
         self.top = float(top[-1])
         self.before = float(t_k[-1])
         keep = rest[~(back | dup)]
-        kept_v = vv[keep]
+        pieces = self._kept_values(v, p, k, keep)
         self.kept_t.append(t_k[keep])
-        self.kept_v.append(kept_v)
-        nonfinite = rr[keep][~np.all(np.isfinite(kept_v), axis=1)]
-        return np.concatenate([rr[:k][spike], rr[rest[back]]]), rr[rest[dup]], nonfinite
+        self.kept_v.extend(pieces)
+        finite = np.concatenate([np.all(np.isfinite(piece), axis=1) for piece in pieces]) if pieces else keep < 0
+        self.v = v[k - p:].copy() if k >= p else np.concatenate([self.v[k:], v])
+        self.t, self.rows = tt[k:], rr[k:]
+        return np.concatenate([rr[:k][spike], rr[rest[back]]]), rr[rest[dup]], rr[keep][~finite]
+
+    def _kept_values(self, v: np.ndarray, p: int, k: int, keep: np.ndarray) -> list[np.ndarray]:
+        """The values of the kept candidates `keep` (indices into the p pending ones, then v),
+        in order; the block's own array, not a copy, when all its decided candidates are kept."""
+        split = np.searchsorted(keep, p)
+        pieces = [self.v[keep[:split]]] if split else []
+        new = keep[split:] - p
+        if new.size and new.size == k - p:
+            pieces.append(v[:k - p])
+        elif new.size:
+            pieces.append(v[new])
+        return pieces
 
     def kept(self, widths: Sequence[int]) -> tuple[np.ndarray, list[np.ndarray]]:
         """The kept samples: times and the values cut into contiguous parts of these widths
         (gyro 3, accel 3), each piece freed once copied (the samples are held once)."""
-        n = sum(t.shape[0] for t in self.kept_t)
-        t = np.empty(n)
-        parts = [np.empty((n, w)) for w in widths]
+        t = np.concatenate(self.kept_t) if self.kept_t else np.zeros(0)
+        self.kept_t = [t]
+        parts = [np.empty((t.shape[0], w)) for w in widths]
         pos = 0
-        self.kept_t.reverse()
         self.kept_v.reverse()
-        while self.kept_t:
-            piece_t, piece_v = self.kept_t.pop(), self.kept_v.pop()
-            k = piece_t.shape[0]
-            t[pos:pos + k] = piece_t
+        while self.kept_v:
+            piece = self.kept_v.pop()
+            n = piece.shape[0]
             col = 0
             for part in parts:
-                part[pos:pos + k] = piece_v[:, col:col + part.shape[1]]
+                part[pos:pos + n] = piece[:, col:col + part.shape[1]]
                 col += part.shape[1]
-            pos += k
+            pos += n
         return t, parts
 
 

@@ -245,18 +245,22 @@ class LineStream:
         """The rest of the stream as blocks of whole lines (about BLOCK_SIZE bytes each, the
         last line possibly without its end), lines longer than LINE_LIMIT dropped and counted
         in ``overlong``."""
-        data, start = self.buf, self.pos  # what readline read ahead comes first
+        data: bytes | None = self.buf  # what readline read ahead comes first
+        start = self.pos
         self.buf, self.pos = b"", 0
-        rest = b""
+        rest = b""  # the start of a line whose end is in the next piece
         skipping = False  # inside a line already known to be too long
         while True:
             if data is None:
-                chunk = b"" if self.eof else self.read(self.block_size)
-                self.taken += len(chunk)
-                if not chunk:
-                    self.eof = True
-                data, start = (rest + chunk if rest else chunk), 0
-            rest = b""
+                data, start = self._next(), 0
+                if rest:  # the line cut by the piece's start is a block of its own (no copy of the piece)
+                    end = _first_end(data)
+                    if end < 0:
+                        data = rest + data
+                    else:
+                        yield from self._whole(rest + data[:end + 1], 0, len(rest) + end + 1)
+                        start = end + 1
+                    rest = b""
             if skipping:
                 end = _first_end(data, start)
                 if end < 0:
@@ -272,14 +276,26 @@ class LineStream:
             rest = data[cut:]
             if len(rest) > LINE_LIMIT:
                 skipping, rest = True, b""
-            if cut > start:
-                block, dropped = drop_overlong(data, start, cut)
-                self.overlong += dropped
-                if len(block):
-                    yield block
+            yield from self._whole(data, start, cut)
             if self.eof:
                 return
             data = None
+
+    def _next(self) -> bytes:
+        """The next piece of the stream (b"" at its end, which sets eof)."""
+        chunk = b"" if self.eof else self.read(self.block_size)
+        self.taken += len(chunk)
+        if not chunk:
+            self.eof = True
+        return chunk
+
+    def _whole(self, data: bytes, start: int, stop: int) -> Iterator[memoryview | bytes]:
+        """data[start:stop] (whole lines) without its overlong lines, when anything is left."""
+        if stop > start:
+            block, dropped = drop_overlong(data, start, stop)
+            self.overlong += dropped
+            if len(block):
+                yield block
 
 
 def drop_overlong(data: bytes, start: int, stop: int) -> tuple[memoryview | bytes, int]:
