@@ -50,22 +50,28 @@ code = '''
 import json, sys
 from attlog.errors import LogFormatError
 from attlog.io.csv_log import read_csv_log
+from attlog.io.readers import read_log
+from attlog.compare import load_attitude
 try:
-    log = read_csv_log(sys.argv[1])
-    print(json.dumps({"imu": len(log.imu), "skipped": log.report.skipped}))
+    if sys.argv[2] == "table":
+        print(json.dumps({"attitudes": len(load_attitude(sys.argv[1]))}))
+    else:
+        log = read_csv_log(sys.argv[1]) if sys.argv[2] == "csv" else read_log(sys.argv[1], sys.argv[2])
+        print(json.dumps({"imu": len(log.imu), "skipped": log.report.skipped}))
 except LogFormatError as exc:
     print(json.dumps({"error": str(exc)}))
 '''
-run = subprocess.run([sys.executable, "-c", code, sys.argv[1]], capture_output=True, text=True)
+run = subprocess.run([sys.executable, "-c", code, *sys.argv[1:]], capture_output=True, text=True)
 out = json.loads(run.stdout) if run.returncode == 0 else {"crash": run.stderr[-2000:]}
 out["peak_mb"] = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
 print(json.dumps(out))
 """
 
 
-def read_measured(path: Path) -> dict:
-    """read_csv_log(path) in a fresh process: its result (or error) and its peak RSS (MB)."""
-    run = subprocess.run([sys.executable, "-c", _MEASURE, str(path)], capture_output=True, text=True, timeout=600)
+def read_measured(path: Path, how: str = "csv") -> dict:
+    """read_csv_log(path) ("csv"; a format: read_log, "table": compare's load_attitude) in a fresh
+    process: its result (or error) and its peak RSS (MB)."""
+    run = subprocess.run([sys.executable, "-c", _MEASURE, str(path), how], capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr
     out = json.loads(run.stdout)
     assert "crash" not in out, out["crash"]
@@ -97,6 +103,33 @@ def test_decompression_bomb_is_one_line_in_bounded_memory(tmp_path: Path, name: 
     assert "error" in out, out
     assert words in out["error"] and "\n" not in out["error"] and str(p) in out["error"], out
     assert out["peak_mb"] < 1000, out
+
+
+TEXT_DUMP_HEAD = (b"attlog-sim serial console\nboard: simulated IMU streaming at 100 Hz\npress any key to stop\n"
+                  b"0,0.02,0.01,-0.002,-0.37,-0.25,-9.77\n0.005,,,,,,,10.08,-16.08,-13.08\n")
+
+
+@pytest.mark.parametrize("how, name, make", [
+    ("text-dump", "dump.txt.gz", lambda: gzip_bomb(b"0.01,0.1,0.2,0.3,0.0,0.0,9.8\n", GIB, TEXT_DUMP_HEAD)),
+    ("table", "est.csv.gz", lambda: gzip_bomb(b"0.1,1,0,0,0\n", GIB, b"t,q_w,q_x,q_y,q_z\n")),
+])
+def test_bomb_read_whole_is_refused_before_it_fills_memory(tmp_path: Path, how: str, name: str, make) -> None:
+    p = tmp_path / name
+    p.write_bytes(make())
+    out = read_measured(p, how)
+    assert out["error"].startswith(f"{p}: the gzip stream expands more than 50 times"), out
+    assert "a decompression bomb, not a log" in out["error"] and out["peak_mb"] < 1000, out
+
+
+def test_compressible_log_read_whole_is_not_refused(tmp_path: Path) -> None:
+    from attlog.io.csv_log import EXPANSION_FLOOR, _read_source
+
+    rows = "".join(f"{i * 0.01:.2f},0.002,0.001,0.003,0.1,0.2,9.8\n" for i in range(2_000_000))  # constant: 16:1
+    data = TEXT_DUMP_HEAD + rows.encode()
+    p = tmp_path / "still.txt.gz"
+    p.write_bytes(gzip_member(data))
+    assert len(data) > EXPANSION_FLOOR and p.stat().st_size * 10 < len(data)
+    assert _read_source(p) == (data, str(p), True, False)
 
 
 def test_line_of_50_mb_is_skipped_and_counted_in_bounded_memory(tmp_path: Path) -> None:

@@ -42,7 +42,7 @@ import pyarrow.csv as pacsv
 from attlog.conventions import C_FRD_FLU, STANDARD_GRAVITY
 from attlog.errors import AttlogError, ConfigError, LogFormatError
 from attlog.io.atomic import atomic_output, check_not_input
-from attlog.io.line_stream import LINE_LIMIT, LineStream, drop_bad_lines, open_stream
+from attlog.io.line_stream import BLOCK_SIZE, LINE_LIMIT, LineStream, drop_bad_lines, open_stream
 from attlog.io.text import printable
 from attlog.toml_file import shown
 from attlog.types import AttitudeTrack, ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
@@ -288,28 +288,29 @@ def _gunzip(data: bytes, label: str) -> tuple[bytes, bool]:
     return b"".join(out), truncated
 
 
+#: A gzip file read whole (text and binary dumps, attitude tables) may expand at most this many
+#: times its compressed size once it is past EXPANSION_FLOOR bytes: logs compress 2-12 times,
+#: a decompression bomb about 1000 times.
+MAX_EXPANSION = 50
+EXPANSION_FLOOR = 64 << 20
+
+
 def _read_source(path: PathLike) -> tuple[bytes, str, bool, bool]:
-    """(bytes, label, was_gzip, truncated) of a file path or "-" (stdin)."""
-    if str(path) == "-":
-        label = "<stdin>"
-        stream = sys.stdin
-        buf = getattr(stream, "buffer", None)
-        data = buf.read() if buf is not None else stream.read().encode("utf-8")
-    else:
-        p = Path(path)
-        label = str(p)
-        try:
-            data = p.read_bytes()
-        except FileNotFoundError:
-            raise LogFormatError(f"{label}: no such file") from None
-        except IsADirectoryError:
-            raise LogFormatError(f"{label}: is a directory, not a log file") from None
-        except OSError as exc:
-            raise LogFormatError(f"{label}: cannot read: {exc.strerror or exc}") from None
-    if data.startswith(_GZIP_MAGIC):
-        data, truncated = _gunzip(data, label)
-        return data, label, True, truncated
-    return data, label, False, False
+    """(bytes, label, was_gzip, truncated) of a file path or "-" (stdin), gzip decompressed;
+    LogFormatError for a decompression bomb (MAX_EXPANSION) before it fills memory."""
+    with open_stream(path) as src:
+        if not src.was_gzip:
+            return src.read_plain(), src.label, False, False
+        pieces: list[bytes] = []
+        size = 0
+        while chunk := src.read(BLOCK_SIZE):
+            pieces.append(chunk)
+            size += len(chunk)
+            if size > EXPANSION_FLOOR and size > MAX_EXPANSION * src.raw_bytes:
+                raise LogFormatError(f"{src.label}: the gzip stream expands more than {MAX_EXPANSION} times "
+                                     f"(past {size >> 20} MiB from {src.raw_bytes >> 10} KiB): a decompression bomb, "
+                                     "not a log")
+        return b"".join(pieces), src.label, True, src.truncated
 
 
 def _read_preamble(lines: LineStream) -> tuple[dict[str, str], str | None]:

@@ -32,7 +32,7 @@ BLOCK_SIZE = 1 << 24
 
 GZIP_MAGIC = b"\x1f\x8b"
 _LF, _CR, _COMMA, _HASH = 10, 13, 44, 35
-_READ = 1 << 20  # compressed bytes read at a time
+_READ = 1 << 18  # compressed bytes read at a time
 
 
 class Gunzip:
@@ -131,20 +131,32 @@ class Source:
         self.label = "<stdin>" if str(path) == "-" else str(path)
         self.fh = _open_binary(path, self.label)
         self.owned = str(path) != "-"
+        self.raw_bytes = 0  # bytes read from the file as stored
         head = self._raw(len(GZIP_MAGIC))
         self.was_gzip = head.startswith(GZIP_MAGIC)
+        if not self.was_gzip and self.owned and self.fh.seekable():
+            self.fh.seek(0)  # so that a whole read is one read
+            head = b""
         self.inner: Gunzip | Plain = Gunzip(self._raw, head, self.label) if self.was_gzip else Plain(self._raw, head)
 
     def _raw(self, n: int) -> bytes:
         """Up to n bytes of the file as stored; a read error is a LogFormatError."""
         try:
-            return self.fh.read(n) or b""
+            data = self.fh.read(n) or b""
         except OSError as exc:
             raise LogFormatError(f"{self.label}: cannot read: {exc.strerror or exc}") from None
+        self.raw_bytes += len(data)
+        return data
 
     def read(self, n: int) -> bytes:
         """Up to n bytes (decompressed); b"" at the end."""
         return self.inner.read(n) if n > 0 else b""
+
+    def read_plain(self) -> bytes:
+        """All the bytes left of a stream stored uncompressed, in one read (of a file: no copy)."""
+        head = self.inner.head if isinstance(self.inner, Plain) else b""
+        self.inner.head = b""
+        return head + self._raw(-1)
 
     @property
     def truncated(self) -> bool:
