@@ -45,6 +45,7 @@ def _depth(doc: Any) -> int:
 
 
 def _first_line(exc: BaseException) -> str:
+    """The first line of an exception's message."""
     lines = str(exc).strip().splitlines()
     return lines[0] if lines else type(exc).__name__
 

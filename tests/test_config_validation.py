@@ -25,6 +25,7 @@ DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
 def write(tmp_path: Path, text: str, name: str = "settings.toml") -> Path:
+    """text written to tmp_path/name."""
     p = tmp_path / name
     p.write_text(text, encoding="utf-8")
     return p
@@ -42,6 +43,7 @@ def one_line_error(load, path: Path, *words: str) -> str:
 
 
 def toml_value(name: str, v: float) -> str:
+    """v as the TOML value of setting name (three of it for the per-axis gyro noise)."""
     return f"[{v!r}, {v!r}, {v!r}]" if name == "gyro_noise_dps_rthz" else repr(float(v))
 
 
@@ -94,10 +96,12 @@ def test_config_md_gives_every_range() -> None:
 
 @pytest.fixture(scope="module")
 def flight():
+    """A simulated 60 s flight."""
     return simulate("paper-flight", duration=60.0, seed=5).log
 
 
 def _finite_run(flight, config: EkfConfig, smooth: bool = False) -> None:
+    """The run of config on flight gives a finite attitude and σ on every sample."""
     est = attlog.run(flight, config=config, smooth=smooth)
     assert np.all(np.isfinite(est.result.q_nb)), config
     assert np.all(np.isfinite(est.result.sigma_att)), config
@@ -132,6 +136,7 @@ def test_calibration_filter_table_is_checked_with_the_file(tmp_path: Path) -> No
 
 
 def _profile(tmp_path: Path, old: str, new: str) -> Path:
+    """The shipped device profile with one text replaced, written to tmp_path."""
     text = paper_profile_path().read_text(encoding="utf-8")
     assert text.count(old) == 1
     return write(tmp_path, text.replace(old, new), "board.toml")

@@ -188,6 +188,7 @@ def test_drop_bad_lines_counts_as_pyarrow_does() -> None:
 
 
 def _rows(n: int, t0: int = 0) -> list[bytes]:
+    """n rows of the default schema at integer times."""
     return [b"%d,%d,0,0,0,0,9.8,20,0,40" % (t0 + i, i) for i in range(n)]
 
 
@@ -241,6 +242,7 @@ def test_multi_member_and_truncated_gzip(tmp_path: Path) -> None:
 
 
 def _attitude_table(path: Path, rows: list[str]) -> Path:
+    """An attitude table (t, q_w..q_z in NED) of these rows at path."""
     path.write_text("# world_frame: NED\nt,q_w,q_x,q_y,q_z\n" + "\n".join(rows) + "\n")
     return path
 

@@ -15,10 +15,12 @@ metadata (Parquet); :func:`read_attitude_table` reads either back. :func:`write_
 an :class:`~attlog.types.ImuLog` in the default schema so that ``read_csv_log`` gives back
 every sample bit for bit.
 
-Parsing uses pyarrow's CSV reader with float64 column types (the fast path, what
-``pandas.read_csv(engine="pyarrow")`` runs underneath); a file with non-numeric cells is read
-again with every cell as text and converted cell by cell (pandas.to_numeric), so that only the
-damaged rows are lost. Rows with the wrong number of fields are counted and skipped by both.
+Input is read as a stream (attlog.io.line_stream: gzip decompressed as it is read, lines over
+1 MiB skipped and counted), in blocks of 16 MiB of whole lines, each parsed by pyarrow's CSV
+reader with float64 column types (what ``pandas.read_csv(engine="pyarrow")`` runs underneath);
+a block with non-numeric cells is read again with every cell as text and converted cell by cell
+(pandas.to_numeric), so that only the damaged rows are lost. Lines with the wrong number of
+fields are removed from their block and counted first. Only the kept samples are held.
 """
 from __future__ import annotations
 
@@ -42,7 +44,7 @@ import pyarrow.csv as pacsv
 from attlog.conventions import C_FRD_FLU, STANDARD_GRAVITY
 from attlog.errors import AttlogError, ConfigError, LogFormatError
 from attlog.io.atomic import atomic_output, check_not_input
-from attlog.io.line_stream import BLOCK_SIZE, LINE_LIMIT, LineStream, drop_bad_lines, open_stream
+from attlog.io.line_stream import BLOCK_SIZE, LineStream, drop_bad_lines, open_stream
 from attlog.io.text import printable
 from attlog.toml_file import shown
 from attlog.types import AttitudeTrack, ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
@@ -374,6 +376,7 @@ class _BadRows:
 
 
 def _read_arrow(body: bytes, names: list[str], needed: list[str], as_text: bool, handler: _BadRows) -> pa.Table:
+    """The needed columns of a block of lines, as float64 (or text), by pyarrow's CSV reader."""
     kind = pa.string() if as_text else pa.float64()
     return pacsv.read_csv(
         pa.BufferReader(pa.py_buffer(body)),
@@ -426,6 +429,7 @@ def _parse(block: _Block, names: list[str], needed: list[str], as_text: bool, la
 
 
 def _empty_table(needed: list[str], as_text: bool) -> pa.Table:
+    """A table of the needed columns with no rows."""
     kind = pa.string() if as_text else pa.float64()
     return pa.table({c: pa.array([], kind) for c in needed})
 
@@ -728,6 +732,7 @@ def read_csv_log(path: PathLike, mapping: ColumnMapping | None = None) -> ImuLog
         t_first_s, origin = t0_raw * scale, t0_raw
 
     def times(t: np.ndarray) -> np.ndarray:
+        """Raw times → seconds from the origin, in place."""
         if origin != 0.0:
             t -= origin
         if scale != 1.0:
@@ -737,6 +742,7 @@ def read_csv_log(path: PathLike, mapping: ColumnMapping | None = None) -> ImuLog
     rot = mapping.rotation_matrix
 
     def vectors(v: np.ndarray, factor: float) -> np.ndarray:
+        """Readings in the file's unit → SI in the body frame (the unit in place)."""
         if factor != 1.0:
             v *= factor
         return v @ rot.T if rot is not None else v
@@ -845,6 +851,7 @@ class _Rows:
         self._flag(flagged)
 
     def _flag(self, flagged: list[tuple[np.ndarray, ...]]) -> None:
+        """Add the rows the streams flagged (not increasing, duplicate, non-finite)."""
         frontier = min((st.frontier for st in self.streams.values()), default=np.inf)
         for j, flags in enumerate(self.flags.values()):
             flags.add([f[j] for f in flagged], frontier)
