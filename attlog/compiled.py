@@ -9,10 +9,11 @@ source (numba's stamp of the file), its bytecode and this CPU: what numba itself
 before it loads one (``numba.core.caching``).
 
 On a cold cache the forward filter, the largest kernel, is compiled by a Python process of its
-own (``python -m attlog.compiled ekf``) while this one reads the log and compiles the small
-kernels it needs first, then, at the filter's door (``ekf.run_kernel``), those it needs next
-(the gyro-only attitude, the smoother), and waits for that process: the filter is then loaded
-from the cache. Whatever happens to that process, the result is the same: when it left nothing
+own (``python -m attlog.compiled ekf``) while this one compiles the helpers that process types
+last (it finds them in the cache), reads the log and compiles the small kernels it needs
+first, then, at the filter's door (``ekf.run_kernel``), those it needs next (the gyro-only
+attitude, the smoother), and waits for that process: the filter is then loaded from the
+cache. Whatever happens to that process, the result is the same: when it left nothing
 in the cache, the filter is compiled here as it would have been.
 """
 from __future__ import annotations
@@ -37,6 +38,8 @@ COMPILE_SECONDS = {
 }
 #: Start-up of a process that compiles a kernel (interpreter, numpy, numba).
 SPAWN_SECONDS = 0.7
+#: Of the filter's seconds, those of the helpers compiled here instead (compile_late_helpers).
+LATE_HELPER_SECONDS = 1.2
 #: The kernel compiled by a process of its own on a cold cache (the filter): the longest, needed
 #: only after the log is read and its small kernels are compiled here. (A second process for
 #: the smoother was slower on two cores than compiling it here while the filter's door waits.)
@@ -120,8 +123,9 @@ def run_kernels(smooth: bool) -> list[str]:
 def expected_seconds(missing: list[str], background: list[str]) -> float:
     """Wall time the compilation of `missing` adds to a run: the kernels compiled here one after
     the other, those in `background` by processes of their own, all sharing the machine's cores."""
-    here = sum(COMPILE_SECONDS[name] for name in missing if name not in background)
-    away = [SPAWN_SECONDS + COMPILE_SECONDS[name] for name in background]
+    late = LATE_HELPER_SECONDS if "ekf" in background else 0.0
+    here = late + sum(COMPILE_SECONDS[name] for name in missing if name not in background)
+    away = [SPAWN_SECONDS + COMPILE_SECONDS[name] - (late if name == "ekf" else 0.0) for name in background]
     cores = max(1, min(len(away) + 1, os.cpu_count() or 1))
     return max([here, *away, (here + sum(away)) / cores])
 
@@ -129,20 +133,22 @@ def expected_seconds(missing: list[str], background: list[str]) -> float:
 def prepare_kernels(smooth: bool, *, announce: bool = True, background: bool = True,
                     stream: TextIO | None = None) -> list[str]:
     """Before `attlog run`: which of its kernels numba must compile. When one it always calls is
-    not cached, start compiling the filter in a process of its own (background) and, unless
-    told not to (announce: not under -q), write one line on stderr with the time to expect;
-    returns the kernels to compile ([] with a warm cache)."""
+    not cached, start compiling the filter in a process of its own (background), unless told
+    not to (announce: not under -q) write one line on stderr with the time to expect, then
+    compile the filter's late helpers here; returns the kernels to compile ([] with a warm
+    cache)."""
     _WHILE_WAITING.clear()
     if not uncached(run_kernels(smooth)):
         return []
     missing = uncached([name for name in COMPILE_SECONDS if name != "rts" or smooth])
     started = [name for name in BACKGROUND if background and name in missing and compile_in_background(name)]
-    if started:
-        _WHILE_WAITING.extend(name for name in WHILE_WAITING if name in missing)
     if announce:
         seconds = expected_seconds(missing, started)
         print(f"attlog: compiling the filter, once: ~{max(1, round(seconds))} s", file=stream or sys.stderr,
               flush=True)
+    if started:
+        _WHILE_WAITING.extend(name for name in WHILE_WAITING if name in missing)
+        compile_late_helpers()
     return missing
 
 
@@ -160,6 +166,15 @@ def compile_in_background(name: str) -> bool:
     if len(_BACKGROUND) == 1:
         atexit.register(_stop_background)
     return True
+
+
+def compile_late_helpers() -> None:
+    """The filter's helpers it types last, compiled here into the cache, the last first, while
+    the other process types the filter from its start: it finds them there when it gets to them."""
+    from .estimation import _ekf_kernel
+
+    for name, args in _ekf_kernel.LATE_HELPER_ARGS.items():
+        getattr(_ekf_kernel, name).compile(args)
 
 
 def compile_now(name: str) -> None:

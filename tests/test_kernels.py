@@ -132,13 +132,18 @@ def _python(code: str, cache: Path) -> str:
 @pytest.mark.parametrize("name", ["ekf"])
 def test_filter_compiled_by_another_process_is_loaded_from_the_cache(tmp_path, name):
     """`python -m attlog.compiled ekf` leaves in numba's cache exactly what the filter's door
-    calls: afterwards the kernel counts as cached and a run loads it instead of compiling it."""
+    calls, and its late helpers for the argument types compiled ahead (LATE_HELPER_ARGS):
+    afterwards the kernel counts as cached and a run loads it instead of compiling it."""
     cache = tmp_path / "numba-cache"
     check = f"from attlog.compiled import uncached; print(uncached([{name!r}]))"
     assert _python(check, cache) == f"[{name!r}]"
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT)}
     subprocess.run([sys.executable, "-m", "attlog.compiled", name], env=env, cwd=ROOT, check=True, timeout=900)
     assert _python(check, cache) == "[]"
+    late = ("from attlog.estimation import _ekf_kernel as k;"
+            "print(all(any(key[0] == args for key in getattr(k, n)._cache._cache_file._load_index())"
+            " for n, args in k.LATE_HELPER_ARGS.items()))")
+    assert _python(late, cache) == "True"  # what the filter compiled is what this process compiles ahead
     run = ("from attlog.simulation import simulate; from attlog.estimation.ekf import run_ekf;"
            "from attlog.estimation._ekf_kernel import ekf_loop; f = simulate('static', duration=5.0).log;"
            "run_ekf(f.imu, f.mag); s = ekf_loop.stats; print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))")

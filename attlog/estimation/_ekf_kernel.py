@@ -355,6 +355,19 @@ EKF_LOOP_ARGS = (_V, _M, _M, _M, _M, nbt.int8[::1], _V, _M, _V, _V, _V, nbt.bool
                  _M, _M, nbt.uint16[::1], _V, _V, nbt.float64[:, :, ::1], _M)
 
 
+_F = nbt.float64
+#: The argument types ekf_loop calls the helpers it types last with (the LLVM-inlined ones after
+#: the prediction), last first: on a cold cache attlog.compiled compiles them here while another
+#: process starts on ekf_loop, which then finds them in the cache.
+LATE_HELPER_ARGS = {
+    "turn_by": (_F, _F, _F, _F, _V, _V),
+    "lowpassed_gravity": (_V, _V, _V, _V),
+    "scalar_update": (_V, _M, _V, _F, _F, _V, _V),
+    "norm_observation": (_V, _V),
+    "lowpass_step": (_V, _V, _V, _F, _F, _V),
+}
+
+
 @njit(**KERNEL_OPTIONS)
 def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.ndarray, m_dir: np.ndarray,
              meas_code: np.ndarray, x: np.ndarray, P: np.ndarray, clock: np.ndarray, lp: np.ndarray,
