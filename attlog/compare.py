@@ -17,7 +17,7 @@ import numpy as np
 
 from .conventions import Q_ENU_NED
 from .errors import LogFormatError
-from .estimation.quaternion import quat_conj, quat_multiply, quat_normalize, quat_slerp
+from .geometry.quaternion import quat_conj, quat_multiply, quat_normalize, quat_slerp
 from .metrics import attitude_errors_deg
 from .toml_file import shown
 from .types import AttitudeTrack

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .estimation.quaternion import quat_conj, quat_multiply, quat_normalize
+from .geometry.quaternion import quat_conj, quat_multiply, quat_normalize
 
 
 def attitude_errors_deg(q_est: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

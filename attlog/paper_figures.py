@@ -32,7 +32,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .estimation.config import EkfConfig
-from .estimation.quaternion import quat_normalize
+from .geometry.quaternion import quat_normalize
 from .metrics import attitude_errors_deg
 from .pipeline import Estimate, estimate
 from .simulation.simulate import DEFAULT_DECLINATION_DEG, Truth, simulate

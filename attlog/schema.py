@@ -6,8 +6,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from .conventions import Q_ENU_NED
-from .estimation.euler import quat_to_euler
-from .estimation.quaternion import quat_multiply, quat_positive
+from .geometry.euler import quat_to_euler
+from .geometry.quaternion import quat_multiply, quat_positive
 from .types import FLAG_BAD_DT, FLAG_GATED, FLAG_MAG_USED, FLAG_SKIPPED, AttitudeTrack, EkfResult
 
 #: (name, unit, meaning) of every column, in output order.

@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from broad import DATA, score_trial, trial_paths  # noqa: E402
 
 from attlog.config_file import load_config  # noqa: E402
-from attlog.estimation.quaternion import quat_slerp  # noqa: E402
+from attlog.geometry.quaternion import quat_slerp  # noqa: E402
 from attlog.metrics import attitude_errors_deg, rmse  # noqa: E402
 from attlog.pipeline import estimate  # noqa: E402
 from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate  # noqa: E402

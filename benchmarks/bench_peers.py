@@ -53,7 +53,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_ekf import kernel_runner  # noqa: E402
 
 from attlog.conventions import Q_ENU_NED  # noqa: E402
-from attlog.estimation.quaternion import quat_multiply  # noqa: E402
+from attlog.geometry.quaternion import quat_multiply  # noqa: E402
 
 _S = np.sqrt(0.5)
 Q_NED_ENU = Q_ENU_NED * np.array([1.0, -1.0, -1.0, -1.0])  # conj(q_enu_ned)

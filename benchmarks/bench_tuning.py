@@ -23,7 +23,7 @@ from broad import DATA, score_trial, trial_paths  # noqa: E402
 
 from attlog.estimation.config import EkfConfig  # noqa: E402
 from attlog.estimation.ekf import run_ekf  # noqa: E402
-from attlog.estimation.quaternion import quat_angle  # noqa: E402
+from attlog.geometry.quaternion import quat_angle  # noqa: E402
 from attlog.estimation.smoother import smooth  # noqa: E402
 from attlog.estimation.tuning import DEFAULT_BOUNDS, DEFAULT_PARAMS, TUNABLE, tune  # noqa: E402
 from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate  # noqa: E402

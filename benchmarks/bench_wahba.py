@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from attlog.conventions import STANDARD_GRAVITY, magnetic_reference_ned
-from attlog.estimation.quaternion import quat_angle, quat_conj, quat_multiply, quat_normalize, quat_rotate
+from attlog.geometry.quaternion import quat_angle, quat_conj, quat_multiply, quat_normalize, quat_rotate
 from attlog.estimation.wahba import (
     ACCEL_MAG_METHODS,
     SIGMA_GRAVITY_RAD,

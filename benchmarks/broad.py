@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from attlog.conventions import Q_ENU_NED
-from attlog.estimation.quaternion import quat_multiply
+from attlog.geometry.quaternion import quat_multiply
 from attlog.metrics import attitude_errors_deg, rmse
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "broad-dev"

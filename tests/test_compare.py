@@ -6,8 +6,8 @@ import pytest
 
 from attlog.compare import compare_tracks, to_ned
 from attlog.conventions import Q_ENU_NED
-from attlog.estimation.euler import euler_to_quat
-from attlog.estimation.quaternion import quat_multiply
+from attlog.geometry.euler import euler_to_quat
+from attlog.geometry.quaternion import quat_multiply
 from attlog.types import AttitudeTrack
 
 

@@ -29,7 +29,7 @@ import pytest
 
 from attlog.estimation.config import EkfConfig
 from attlog.estimation.ekf import run_ekf
-from attlog.estimation.quaternion import quat_conj, quat_left_matrix, quat_multiply, quat_to_rotvec
+from attlog.geometry.quaternion import quat_conj, quat_left_matrix, quat_multiply, quat_to_rotvec
 from attlog.estimation.smoother import smooth
 from attlog.estimation.tuning import tune
 from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate

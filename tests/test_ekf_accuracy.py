@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from attlog.estimation.config import EkfConfig
-from attlog.estimation.quaternion import quat_conj, quat_multiply, quat_slerp
+from attlog.geometry.quaternion import quat_conj, quat_multiply, quat_slerp
 from attlog.pipeline import estimate
 from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate
 from attlog.types import FLAG_GATED, ImuLog, ImuSamples

@@ -7,7 +7,7 @@ import pytest
 from attlog.estimation import _ekf_kernel as kern
 from attlog.estimation.ekf import KernelOutputs, KernelSettings, kernel_state, run_kernel
 from attlog.estimation.ekf_model import norm_observation, transition_matrix
-from attlog.estimation.quaternion import quat_normalize
+from attlog.geometry.quaternion import quat_normalize
 
 from ekf_reference import reference_step
 

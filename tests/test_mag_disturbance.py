@@ -10,7 +10,7 @@ import pytest
 
 from attlog.estimation.config import EkfConfig
 from attlog.estimation.presets import preset_config
-from attlog.estimation.quaternion import quat_slerp
+from attlog.geometry.quaternion import quat_slerp
 from attlog.metrics import attitude_errors_deg
 from attlog.pipeline import estimate
 from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate
@@ -25,7 +25,7 @@ def flights():
     near = (t > 60.0) & (t < 80.0)  # during manoeuvres
     # a magnet fixed in the world near the flight path: a 15 µT field along a fixed world
     # direction, seen in the body through the true attitude (it bends field norm and dip)
-    from attlog.estimation.quaternion import quat_conj, quat_rotate
+    from attlog.geometry.quaternion import quat_conj, quat_rotate
 
     q_true = quat_slerp(t, clean.truth.t, clean.truth.q_nb)
     extra_n = np.array([10.0, -8.0, 8.0])

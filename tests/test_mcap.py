@@ -20,7 +20,7 @@ from mcap_ros2.writer import Writer as Ros2Writer
 
 from attlog.conventions import QUATERNION_CONVENTION, STANDARD_GRAVITY
 from attlog.errors import LogFormatError
-from attlog.estimation.euler import quat_to_euler
+from attlog.geometry.euler import quat_to_euler
 from attlog.io import mcap_reader, ros_cdr
 from attlog.io.convert import convert, write_log_parquet
 from attlog.io.csv_log import read_csv_log, write_log_csv
@@ -253,7 +253,7 @@ def test_flu_to_frd_hand_cases(tmp_path):
     h = np.sqrt(0.5)
     q_yaw = np.array([0, 0, h, h])  # x y z w
     q_pitch = np.array([0, s, 0, c])
-    from attlog.estimation.quaternion import quat_multiply
+    from attlog.geometry.quaternion import quat_multiply
 
     q = quat_multiply(np.r_[q_yaw[3], q_yaw[:3]], np.r_[q_pitch[3], q_pitch[:3]])  # w x y z
     p2 = _one_sample_file(tmp_path / "b.mcap", accel=(0, 0, G), gyro=(0, 0, 0), field_t=(0, 0, 0),

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from attlog.estimation.measurements import accel_mag_measurements, attach_to_imu, carry_field
-from attlog.estimation.quaternion import quat_slerp, quat_to_dcm
+from attlog.geometry.quaternion import quat_slerp, quat_to_dcm
 from attlog.simulation import simulate
 
 

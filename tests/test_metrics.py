@@ -1,14 +1,14 @@
 import numpy as np
 import pytest
 
-from attlog.estimation.euler import euler_to_quat
+from attlog.geometry.euler import euler_to_quat
 from attlog.metrics import attitude_errors_deg, rmse
 
 
 def test_pure_heading_error_is_heading_only():
     q_ref = euler_to_quat(np.radians([10.0, 20.0, 30.0]))
     q_est = euler_to_quat(np.radians([0, 0, 5.0]))  # world-frame yaw on the left
-    from attlog.estimation.quaternion import quat_multiply
+    from attlog.geometry.quaternion import quat_multiply
     total, head, incl = attitude_errors_deg(quat_multiply(q_est, q_ref), q_ref)
     assert total == pytest.approx(5.0)
     assert head == pytest.approx(5.0)
@@ -16,7 +16,7 @@ def test_pure_heading_error_is_heading_only():
 
 
 def test_pure_tilt_error_is_inclination_only_and_sign_invariant():
-    from attlog.estimation.quaternion import quat_multiply
+    from attlog.geometry.quaternion import quat_multiply
     q_ref = euler_to_quat(np.radians([0, 0, 70.0]))
     tilt = euler_to_quat(np.radians([3.0, 0, 0]))
     total, head, incl = attitude_errors_deg(-quat_multiply(tilt, q_ref), q_ref)

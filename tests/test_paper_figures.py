@@ -17,7 +17,7 @@ import pytest
 
 from attlog.conventions import STANDARD_GRAVITY
 from attlog.estimation.config import EkfConfig
-from attlog.estimation.euler import quat_to_euler
+from attlog.geometry.euler import quat_to_euler
 from attlog.paper_figures import (
     FIGURE_NAMES,
     default_sample_dir,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from attlog.estimation.euler import quat_to_euler
+from attlog.geometry.euler import quat_to_euler
 from attlog.report import (DEFAULT_MAX_POINTS, bucket_envelope, bucket_size, decimate_minmax, figure_attitude,
                            figure_gyro_calibration)
 from attlog.report.axes import CHUNK_SAMPLES, MAX_SPAN_PATCHES, decimate_computed, envelope_computed

@@ -6,8 +6,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from attlog.conventions import C_ENU_NED, Q_ENU_NED, magnetic_reference_ned
-from attlog.estimation.euler import euler_to_quat, quat_to_euler
-from attlog.estimation.quaternion import (
+from attlog.geometry.euler import euler_to_quat, quat_to_euler
+from attlog.geometry.quaternion import (
     dcm_to_quat, quat_angle, quat_conj, quat_multiply, quat_normalize, quat_rotate, quat_slerp, quat_step,
     quat_to_dcm, quat_to_rotvec, rotvec_to_quat,
 )

@@ -10,8 +10,8 @@ import pytest
 from matplotlib.figure import Figure
 
 from attlog.conventions import Q_ENU_NED
-from attlog.estimation.euler import euler_to_quat, quat_to_euler
-from attlog.estimation.quaternion import quat_multiply
+from attlog.geometry.euler import euler_to_quat, quat_to_euler
+from attlog.geometry.quaternion import quat_multiply
 from attlog.report import (
     break_wraps,
     bucket_envelope,

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from attlog.conventions import STANDARD_GRAVITY, magnetic_reference_ned
-from attlog.estimation.euler import euler_to_quat, quat_to_euler
-from attlog.estimation.quaternion import (
+from attlog.geometry.euler import euler_to_quat, quat_to_euler
+from attlog.geometry.quaternion import (
     quat_conj,
     quat_multiply,
     quat_rotate,

@@ -6,7 +6,7 @@ import pytest
 
 from attlog.estimation.config import EkfConfig
 from attlog.estimation.ekf import run_ekf
-from attlog.estimation.quaternion import quat_angle
+from attlog.geometry.quaternion import quat_angle
 from attlog.estimation.smoother import smooth
 from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate
 

@@ -1,6 +1,6 @@
 import numpy as np
 
-from attlog.io.timebase import is_bursty, regular_time_base
+from attlog.timebase import is_bursty, regular_time_base
 
 
 def test_bursty_host_stamps_get_their_steady_rate_back():

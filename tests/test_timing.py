@@ -5,7 +5,7 @@ import pytest
 
 from attlog.calibration.timing import mag_delay
 from attlog.estimation.config import EkfConfig
-from attlog.estimation.quaternion import quat_slerp
+from attlog.geometry.quaternion import quat_slerp
 from attlog.metrics import attitude_errors_deg, rmse
 from attlog.pipeline import estimate
 from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate

@@ -13,7 +13,7 @@ from attlog.estimation import _ekf_kernel as kern
 from attlog.estimation.config import EkfConfig
 from attlog.estimation.ekf import run_ekf
 from attlog.estimation.ekf_model import measurement_basis, norm_observation, process_noise, transition_matrix
-from attlog.estimation.quaternion import quat_angle
+from attlog.geometry.quaternion import quat_angle
 from attlog.estimation.tuning import (
     CHI2_95,
     Consistency,

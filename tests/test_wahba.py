@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from attlog.conventions import STANDARD_GRAVITY, magnetic_reference_ned
-from attlog.estimation.quaternion import (
+from attlog.geometry.quaternion import (
     dcm_to_quat,
     quat_conj,
     quat_multiply,

@@ -12,7 +12,7 @@ from attlog.cli import app
 from attlog.compare import declination_correction, load_attitude_declination, turn_world
 from attlog.errors import LogFormatError
 from attlog.estimation.config import EkfConfig
-from attlog.estimation.euler import euler_to_quat, quat_to_euler
+from attlog.geometry.euler import euler_to_quat, quat_to_euler
 from attlog.io.csv_log import read_attitude_table, read_csv_log, write_log_csv
 from attlog.simulation import simulate
 from attlog.types import AttitudeTrack, LogMeta

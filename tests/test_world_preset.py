@@ -6,7 +6,7 @@ import pytest
 
 from attlog.estimation.config import EkfConfig
 from attlog.estimation.presets import preset_config
-from attlog.estimation.quaternion import quat_rotate
+from attlog.geometry.quaternion import quat_rotate
 from attlog.pipeline import estimate
 from attlog.schema import result_columns
 from attlog.simulation import simulate

@@ -1,1 +1,1 @@
-"""Attitude estimation: quaternion and Euler primitives, Wahba solvers, gyro integration, the EKF."""
+"""Attitude estimation: Wahba solvers, gyro integration, the EKF."""

@@ -13,7 +13,7 @@ from .ekf_model import kernel_array
 from .initialisation import EkfInit, initialise
 from .logstats import LogStats
 from .measurements import AccelMagMeasurements, accel_mag_measurements, update_instants
-from .quaternion import quat_positive
+from ..geometry.quaternion import quat_positive
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from ..conventions import magnetic_reference_ned
 from ..types import ImuSamples, MagSamples
 from .config import EkfConfig
 from .ekf_model import N_STATE, measurement_basis
-from .quaternion import quat_normalize
+from ..geometry.quaternion import quat_normalize
 from .wahba import accel_mag_quaternion
 
 

@@ -10,7 +10,7 @@ has bursty host time stamps (it is then re-timed). :class:`LogStats` holds them.
 
 ``LogStats.of(imu, mag)`` computes them from whole arrays with the direct definitions
 (:func:`attlog.estimation.ekf.nominal_step`, :func:`attlog.estimation.ekf.saturation_levels`,
-:func:`attlog.io.timebase.is_bursty`). :class:`StatsAccumulator` computes the same numbers from a
+:func:`attlog.timebase.is_bursty`). :class:`StatsAccumulator` computes the same numbers from a
 first pass over the log's chunks, with bounded memory: the median step from a table of the
 distinct steps and their counts (a device clock in µs has a few hundred), the saturation levels
 from the distinct |rates| within 10 % of the running top per axis. Both are exact order
@@ -25,7 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..timebase import BURSTY_RATIO, is_bursty
 from ..types import ImuSamples, LogChunk, MagSamples
+from .measurements import attach_to_imu, update_instants
 
 
 class NotStreamable(Exception):
@@ -63,9 +65,7 @@ class LogStats:
     @classmethod
     def of(cls, imu: ImuSamples, mag: MagSamples | None, max_update_hz: float = np.inf) -> "LogStats":
         """The statistics of whole arrays (direct definitions); max_update_hz as EkfConfig's."""
-        from ..io.timebase import is_bursty
-        from .ekf import saturation_levels
-        from .measurements import attach_to_imu, update_instants
+        from .ekf import saturation_levels  # not at the top: ekf imports this module (LogStats)
 
         t = imu.t
         n = t.shape[0]
@@ -215,9 +215,7 @@ class _StreamClock:
         self.n += t.shape[0]
 
     def bursty(self) -> bool:
-        """io.timebase.is_bursty's rule on the counted steps."""
-        from ..io.timebase import BURSTY_RATIO
-
+        """timebase.is_bursty's rule on the counted steps."""
         if self.n < 10:
             return False
         mean = float(self.last - self.first) / (self.n - 1)
@@ -241,8 +239,6 @@ class StatsAccumulator:
         self.rows = 0
 
     def add(self, chunk: LogChunk) -> None:
-        from .measurements import update_instants
-
         imu, mag = chunk.imu, chunk.mag
         t = imu.t
         self.instants += int(np.count_nonzero(update_instants(t, self.max_update_hz, chunk.next_t_imu)))

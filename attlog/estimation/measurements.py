@@ -8,7 +8,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..types import AttitudeTrack, ImuSamples, MagSamples
-from .quaternion import quat_conj, quat_rotate, rotvec_to_quat
+from ..geometry.quaternion import quat_conj, quat_rotate, rotvec_to_quat
 from .wahba import accel_mag_quaternion
 
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .quaternion import dcm_to_quat, quat_conj, quat_multiply, quat_positive, quat_rotate
+from ..geometry.quaternion import dcm_to_quat, quat_conj, quat_multiply, quat_positive, quat_rotate
 
 __all__ = [
     "MIN_SIN_ANGLE",

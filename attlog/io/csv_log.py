@@ -760,7 +760,7 @@ def read_csv_log(path: PathLike, mapping: ColumnMapping | None = None) -> ImuLog
         if "quat" in streams and streams["quat"].kept_count:
             q_t, (q,) = streams["quat"].kept((4,))
             if rot is not None:  # q_wb = q_ws ⊗ q_sb, C_sb = C_bsᵀ
-                from attlog.estimation.quaternion import dcm_to_quat, quat_multiply
+                from attlog.geometry.quaternion import dcm_to_quat, quat_multiply
 
                 q = quat_multiply(q, dcm_to_quat(rot.T))
             reference = AttitudeTrack(times(q_t), q, source="reference", world=mapping.reference_world)

@@ -1110,7 +1110,7 @@ def _frame_convert(frame: str, vals: list[np.ndarray], quat: np.ndarray | None):
     for v in vals:
         v *= _FLU_SIGN
     if quat is not None:
-        from attlog.estimation.quaternion import quat_multiply
+        from attlog.geometry.quaternion import quat_multiply
 
         # sign kept as in the file (q and −q are one attitude), so that a round trip is exact
         quat = quat_multiply(quat_multiply(_Q_NED_ENU, quat), _Q_FLU_FRD)

@@ -104,7 +104,7 @@ FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
 
 
 def _quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    from attlog.estimation.quaternion import quat_multiply
+    from attlog.geometry.quaternion import quat_multiply
 
     return quat_multiply(p, q)
 

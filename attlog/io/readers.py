@@ -141,7 +141,7 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
     profile (a device profile path or DeviceModel) turns raw counts into SI (default: the
     paper's device); imu_topic, mag_topic, time ("header"|"log") and frame ("flu"|"frd") are
     for MCAP; retime gives bursty host-side time stamps back their steady sample rate
-    (attlog.io.timebase). Raises LogFormatError (one line naming the path) for a missing, unreadable, empty
+    (attlog.timebase). Raises LogFormatError (one line naming the path) for a missing, unreadable, empty
     or unrecognised file, for anything the format's reader refuses, and for a log with fewer
     than two IMU samples whose gyro and accelerometer values are all finite. label names the
     input in messages and metadata (default: the path, "<stdin>" for "-")."""
@@ -190,11 +190,11 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
 
 def _steady_time(log: ImuLog) -> ImuLog:
     """The log with bursty (host-side) time stamps replaced by steady ones, per stream
-    (attlog.io.timebase); meta.extra["retimed"] names the streams changed."""
+    (attlog.timebase); meta.extra["retimed"] names the streams changed."""
     from dataclasses import replace
 
     from ..types import ImuSamples, MagSamples
-    from .timebase import is_bursty, regular_time_base
+    from ..timebase import is_bursty, regular_time_base
 
     changed = []
     imu, mag = log.imu, log.mag

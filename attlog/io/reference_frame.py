@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..estimation.quaternion import quat_rotate
+from ..geometry.quaternion import quat_rotate
 from ..types import AttitudeTrack, ImuLog
 
 #: Mean world z of the rotated body "down" beyond which the frame is told (+1 NED, −1 ENU).

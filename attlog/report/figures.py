@@ -19,8 +19,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..conventions import Q_ENU_NED
-from ..estimation.euler import quat_to_euler
-from ..estimation.quaternion import quat_conj, quat_multiply, quat_normalize
+from ..geometry.euler import quat_to_euler
+from ..geometry.quaternion import quat_conj, quat_multiply, quat_normalize
 from ..types import AttitudeTrack, EkfResult
 from .axes import (
     DEFAULT_MAX_POINTS,

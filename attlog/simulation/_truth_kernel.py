@@ -3,7 +3,7 @@ period, chaining the periods, and advancing to magnetometer times.
 
 Every loop is sequential, sample after sample, and no fast-math is allowed, so a flight cut
 into chunks at any sample gives the same bits as one pass (the chain's last quaternion is
-carried from chunk to chunk). The formulas are those of attlog.estimation.quaternion.
+carried from chunk to chunk). The formulas are those of attlog.geometry.quaternion.
 """
 from __future__ import annotations
 

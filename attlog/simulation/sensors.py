@@ -34,7 +34,7 @@ import numpy as np
 
 from attlog.calibration.models import rows_times
 from attlog.conventions import STANDARD_GRAVITY
-from attlog.estimation.quaternion import quat_to_dcm
+from attlog.geometry.quaternion import quat_to_dcm
 
 
 @dataclass(frozen=True)

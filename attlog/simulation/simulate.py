@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 
 from attlog.conventions import STANDARD_GRAVITY, magnetic_reference_ned
-from attlog.estimation.quaternion import quat_normalize, quat_to_rotvec
+from attlog.geometry.quaternion import quat_normalize, quat_to_rotvec
 from attlog.types import ImuLog, ImuSamples, LogMeta, MagSamples
 from attlog.world import World
 

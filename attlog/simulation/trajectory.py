@@ -26,7 +26,7 @@ from typing import Any, Callable
 import numpy as np
 
 from attlog.conventions import STANDARD_GRAVITY
-from attlog.estimation.euler import euler_to_quat
+from attlog.geometry.euler import euler_to_quat
 
 ROLL, PITCH, YAW = 0, 1, 2
 _TWO_PI = 2.0 * np.pi
