@@ -508,7 +508,7 @@ def test_parquet_writer_failure_leaves_no_file(sim, tmp_path, monkeypatch):
 
 
 def test_unexpected_error_is_one_line(sim, tmp_path, monkeypatch):
-    import attlog.pipeline as pipeline
+    import attlog.pipeline.compose as pipeline
 
     def boom(*a, **k):
         raise TypeError("unexpected")
@@ -553,7 +553,7 @@ def test_python_dash_m():
 
 
 def test_keyboard_interrupt_exits_130_without_output(sim, tmp_path, monkeypatch):
-    import attlog.pipeline as pipeline
+    import attlog.pipeline.compose as pipeline
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt

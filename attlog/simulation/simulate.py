@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -69,6 +69,7 @@ from .sensors import (
     walk_rows,
     white_noise_sigma,
 )
+from . import disturbances as dis
 from ._truth_kernel import advance, chain, compose_substeps
 from .trajectory import SCENARIO_BUILDERS, build_profile, check_scenario
 
@@ -140,6 +141,10 @@ class _Carry:
     bias_sum: np.ndarray
     scale_sum: np.ndarray
     j0: int = 0
+    rng_bias_gm: np.random.Generator | None = None  # a harder scenario's Gauss–Markov drive
+    rng_jitter: np.random.Generator | None = None  # and its magnetometer time-stamp jitter
+    bias_gm: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    t_mag_last: float = 0.0
 
 
 def _substep_times(t_start: np.ndarray, h: float, substeps: int) -> np.ndarray:
@@ -221,12 +226,31 @@ class FlightStream:
             "world": World(float(declination_deg), float(inclination_deg), field_ut, float(gravity)),
         }
         extra |= _calibration_truth(spec)
+        self.disturbances = d = profile.disturbances
+        if d is not None:
+            self.draws = dis.draw(d, np.random.default_rng(self._disturbance_seeds()[0]))
+            extra["disturbances"] = d.metadata()
+            if d.gyro_range_dps is not None:
+                extra["gyro_range_dps"] = list(d.gyro_range_dps)
+            if d.accel_range_ms2 is not None:
+                extra["accel_range_ms2"] = d.accel_range_ms2
         self.meta = LogMeta(source=f"simulate:{scenario}", format="simulation", extra=extra)
 
     def _seeds(self) -> list[np.random.SeedSequence]:
         """One independent stream per error source: gyro parameters, bias walk, gyro noise,
         accelerometer noise, magnetometer noise, scale walk."""
         return np.random.SeedSequence(self.seed).spawn(6)
+
+    def _disturbance_seeds(self) -> list[np.random.SeedSequence]:
+        """Three more streams for the harder scenarios' effects (the first six are _seeds()'s, so
+        the other scenarios draw what they always drew): per-seed constants, the Gauss–Markov
+        bias drive, the time-stamp jitter."""
+        return np.random.SeedSequence(self.seed).spawn(9)[6:]
+
+    def _body_rate(self, t: np.ndarray) -> np.ndarray:
+        """(m, 3) true body rate (rad/s): the profile's, plus the coning motion of a harder scenario."""
+        w = self.profile.omega_b(t)
+        return w if self.disturbances is None else w + dis.coning_rate(self.disturbances, t)
 
     def bounds(self) -> list[tuple[int, int]]:
         """The chunks' IMU index ranges [k0, k1); the last one has at least two samples."""
@@ -240,6 +264,8 @@ class FlightStream:
         _, walk, gyro, accel, mag, scale = (np.random.default_rng(s) for s in self._seeds())
         q0 = quat_normalize(self.profile.q0)
         carry = _Carry(walk, gyro, accel, mag, scale, np.array(q0, dtype=float), np.zeros(3), np.zeros(3))
+        if self.disturbances is not None:
+            carry.rng_bias_gm, carry.rng_jitter = (np.random.default_rng(s) for s in self._disturbance_seeds()[1:])
         chunks = self.bounds()
         for i, (k0, k1) in enumerate(chunks):
             yield self._chunk(k0, k1, i == len(chunks) - 1, carry)
@@ -260,8 +286,9 @@ class FlightStream:
         t = np.arange(k0, k1) * dt
         # Truth attitude and error-free gyro: see the module docstring.
         dq = np.empty((t.shape[0], 4))
-        compose_substeps(self.profile.omega_b(_substep_times(t - dt, h, sub)), h, sub, dq)
-        omega_true = quat_to_rotvec(dq) / dt
+        compose_substeps(self._body_rate(_substep_times(t - dt, h, sub)), h, sub, dq)
+        d = self.disturbances
+        omega_true = self._body_rate(t) if d is not None and d.instant_gyro else quat_to_rotvec(dq) / dt
         q = np.empty_like(dq)
         chain(c.q, dq, 1 if k0 == 0 else 0, q)
 
@@ -271,12 +298,25 @@ class FlightStream:
                                         first=k0 == 0)
         scale_b = self.scale0 + walk_rows(c.rng_scale, noise * spec.gyro_scale_rw_per_rts, dt, n, c.scale_sum,
                                           first=k0 == 0)
+        if d is not None:
+            bias_b = bias_b + dis.warmup_bias(self.draws, d, t)
+            if d.bias_gm_dps > 0:
+                drive = c.rng_bias_gm.standard_normal((n, 3))
+                bias_b = bias_b + dis.gauss_markov(c.bias_gm, math.radians(d.bias_gm_dps), d.bias_gm_tau_s, dt, drive)
+            omega_true = omega_true @ self.draws.misalignment.T
         omega_meas = gyro_measure(omega_true, bias_b, scale_b, noise * self.gyro_sigma, c.rng_gyro)
 
         # Accelerometer: specific force at t[k].
         accel_b = self.profile.accel_b(t)
         f_meas = add_white_noise(distort(specific_force(q, accel_b, self.gravity), spec.accel_matrix),
                                  noise * self.accel_sigma, c.rng_accel, np.asarray(spec.accel_bias_ms2))
+        if d is not None:
+            f_meas = dis.clip_range(f_meas + dis.vibration(d.accel_vibration_ms2, d.vibration_hz, self.draws.vib_phase[0],
+                                                           t), d.accel_range_ms2)
+            omega_meas = omega_meas + dis.vibration(math.radians(d.gyro_vibration_dps), d.vibration_hz,
+                                                    self.draws.vib_phase[1], t)
+            if d.gyro_range_dps is not None:
+                omega_meas = dis.clip_range(omega_meas, np.radians(d.gyro_range_dps))
 
         # Magnetometer on its own time base, the truth advanced from the IMU sample before it.
         j1 = self.n_mag if last else self._mag_before(k1 * dt)
@@ -284,11 +324,33 @@ class FlightStream:
         c.j0 = j1
         k = np.clip(np.searchsorted(t, t_mag, side="right") - 1, 0, t.shape[0] - (2 if last else 1))
         q_mag = np.empty((t_mag.shape[0], 4))
-        advance(q[k], t_mag - t[k], self.profile.omega_b(_substep_times(t[k], h, sub)), h, sub, q_mag)
-        m_meas = add_white_noise(distort(mag_model(q_mag, self.m_ref_n), spec.mag_soft_iron), noise * spec.mag_noise_ut,
+        advance(q[k], t_mag - t[k], self._body_rate(_substep_times(t[k], h, sub)), h, sub, q_mag)
+        if d is None:
+            m_clean = mag_model(q_mag, self.m_ref_n)
+        else:
+            m_clean, t_mag = self._disturbed_field(q_mag, t_mag, c)
+        m_meas = add_white_noise(distort(m_clean, spec.mag_soft_iron), noise * spec.mag_noise_ut,
                                  c.rng_mag, np.asarray(spec.mag_hard_iron_ut))
         truth = Truth(t=t, q_nb=q, bias_b=bias_b, scale_b=scale_b, accel_b=accel_b, segments=self.segments)
         return FlightChunk(k0, ImuSamples(t=t, omega_b=omega_meas, f_b=f_meas), MagSamples(t=t_mag, m_b=m_meas), truth)
+
+    def _disturbed_field(self, q_mag: np.ndarray, t_mag: np.ndarray, c: _Carry) -> tuple[np.ndarray, np.ndarray]:
+        """The error-free magnetometer reading of a harder scenario and its time stamps: the field
+        (wandering, with the magnets') read mag_delay_s before each stamp, stamps jittered."""
+        d = self.disturbances
+        if d.mag_delay_s > 0:
+            q_mag = dis.delayed(q_mag, self._body_rate(t_mag), d.mag_delay_s)
+        t_read = t_mag - d.mag_delay_s
+        m_n = (np.broadcast_to(self.m_ref_n, (t_mag.shape[0], 3)) if d.wander is None
+               else dis.wander_field(d.wander, self.draws.wander_phase, self.m_ref_n, t_read))
+        world, body = dis.magnet_fields(d, self.draws, t_read)
+        m_b = dis.field_in_body(q_mag, m_n + world) + body
+        if d.mag_jitter_s > 0:
+            drive = c.rng_jitter.standard_normal(t_mag.shape[0])
+            t_mag = dis.jittered(t_mag, d.mag_jitter_s, drive, c.t_mag_last + 1e-6)
+            if t_mag.shape[0]:
+                c.t_mag_last = float(t_mag[-1])
+        return m_b, t_mag
 
     def collect(self) -> SimulatedFlight:
         """The whole flight in memory (simulate())."""

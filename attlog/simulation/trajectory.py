@@ -20,13 +20,15 @@ To add a scenario: write `def my_scenario(duration: float) -> Profile` and add i
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
 
 from attlog.conventions import STANDARD_GRAVITY
 from attlog.geometry.euler import euler_to_quat
+
+from .disturbances import Disturbances, FieldWander, Magnet
 
 ROLL, PITCH, YAW = 0, 1, 2
 _TWO_PI = 2.0 * np.pi
@@ -111,6 +113,7 @@ class Profile:
     accel_events: tuple[AccelEvent, ...] = ()
     segments: dict[str, tuple[float, float]] = field(default_factory=dict)
     sensor_overrides: dict[str, Any] = field(default_factory=dict)
+    disturbances: Disturbances | None = None  # effects outside the filter's model (disturbances.py)
 
     def __post_init__(self) -> None:
         # Completed steps contribute a constant offset after they end: tabulate per axis.
@@ -525,6 +528,74 @@ def inertial_accel(duration: float) -> Profile:
     )
 
 
+# ------------------------------------------------- harder scenarios (attlog.simulation.disturbances)
+
+#: Ranges of the paper's board: IDG300 ±500 °/s (x, y), ADXRS150 ±150 °/s (z); MMA7260QT at its
+#: 1.5 g setting.
+PAPER_GYRO_RANGE_DPS = (500.0, 500.0, 150.0)
+PAPER_ACCEL_RANGE_MS2 = 1.5 * STANDARD_GRAVITY
+
+
+def hard_flight(duration: float) -> Profile:
+    """paper-flight's motion with every effect outside the filter's model at once, at the levels
+    of a small UAV's board: coning 3 °/s at 7 Hz sampled at instants, 1 % axis misalignment,
+    bias instability 0.05 °/s (τ 30 s) and a 0.3 °/s warm-up drift (τ 150 s), mount vibration
+    at 31 Hz (0.8 m/s², 1 °/s), the magnetometer 15 ms late with 1 ms stamp jitter, and a field
+    whose heading, dip and strength wander by 4°, 2° and 3 %."""
+    return replace(paper_flight(duration), name="hard-flight", disturbances=Disturbances(
+        coning_dps=3.0, coning_hz=7.0, instant_gyro=True, gyro_misalignment=0.01, bias_gm_dps=0.05,
+        bias_gm_tau_s=30.0, warmup_drift_dps=0.3, warmup_tau_s=150.0, vibration_hz=31.0, accel_vibration_ms2=0.8,
+        gyro_vibration_dps=1.0, mag_delay_s=0.015, mag_jitter_s=0.001, wander=FieldWander(4.0, 2.0, 0.03)))
+
+
+def magnet_pass(duration: float) -> Profile:
+    """paper-flight with a magnet (0.05 A·m²) carried past the board twice, at 35 % and 70 % of
+    the flight, 6 cm away at the closest, at 0.2 m/s: a field as strong as the Earth's for about
+    a second each time, which the filter must reject and forget."""
+    d = float(duration)
+    passes = tuple(Magnet("pass", t_on=f * d, distance_m=0.06) for f in (0.35, 0.7))
+    return replace(paper_flight(d), name="magnet-pass", disturbances=Disturbances(magnets=passes))
+
+
+def magnet_attached(distance_m: float) -> Callable[[float], Profile]:
+    """Builder of paper-flight with a magnet (0.05 A·m²) fixed to the board `distance_m` from the
+    magnetometer from 40 % of the flight on (brought in over 1 s): a new hard iron that stays."""
+    name = f"magnet-attached-{round(distance_m * 100)}cm"
+
+    def build(duration: float) -> Profile:
+        d = float(duration)
+        magnet = Magnet("attached", t_on=0.4 * d, distance_m=distance_m)
+        return replace(paper_flight(d), name=name, disturbances=Disturbances(magnets=(magnet,)))
+
+    build.__doc__ = magnet_attached.__doc__
+    return build
+
+
+def room_change(duration: float) -> Profile:
+    """paper-flight that moves, at 40 % of the flight, next to a magnet fixed in the room (0.1
+    A·m², 12 cm) and turns in place there: the reference field changes by 6–12 µT in world axes
+    and stays changed."""
+    d = float(duration)
+    magnet = Magnet("room", t_on=0.4 * d, distance_m=0.12, moment_am2=0.1)
+    return replace(paper_flight(d), name="room-change", disturbances=Disturbances(magnets=(magnet,)))
+
+
+def saturation(duration: float) -> Profile:
+    """paper-flight with three fast yaw turns (360° in 1.2 s: 600 °/s at the peak) and two roll
+    flips (360° in 1 s: 720 °/s), beyond the paper board's gyro range (±500, ±500, ±150 °/s), and
+    a 0.4 s climb at 12 m/s² beyond its accelerometer's ±1.5 g: the readings are clipped there,
+    as the real sensors clip them (the ranges are in the log's metadata)."""
+    d = float(duration)
+    base = paper_flight(d)
+    spins = [AngleEvent(YAW, "step", f * d, 1.2, _TWO_PI) for f in (0.3, 0.55, 0.8)]
+    flips = [AngleEvent(ROLL, "step", f * d, 1.0, _TWO_PI) for f in (0.42, 0.68)]
+    climb = AccelEvent(0.6 * d, 0.6 * d + 0.4, 0.1, (0.0, 0.0, -12.0))
+    return replace(base, name="saturation", angle_events=base.angle_events + tuple(spins + flips),
+                   accel_events=base.accel_events + (climb,),
+                   disturbances=Disturbances(gyro_range_dps=PAPER_GYRO_RANGE_DPS,
+                                             accel_range_ms2=PAPER_ACCEL_RANGE_MS2))
+
+
 #: Scenario name → builder(duration) -> Profile. The one place to register a new scenario.
 SCENARIO_BUILDERS: dict[str, Callable[[float], Profile]] = {
     "static": static,
@@ -533,6 +604,13 @@ SCENARIO_BUILDERS: dict[str, Callable[[float], Profile]] = {
     "mag-sweep": mag_sweep,
     "wrong-bias": wrong_bias,
     "inertial-accel": inertial_accel,
+    "hard-flight": hard_flight,
+    "magnet-pass": magnet_pass,
+    "magnet-attached-4cm": magnet_attached(0.04),
+    "magnet-attached-8cm": magnet_attached(0.08),
+    "magnet-attached-15cm": magnet_attached(0.15),
+    "room-change": room_change,
+    "saturation": saturation,
 }
 
 
