@@ -64,7 +64,7 @@ def test_from_list_and_usage_errors(logs, tmp_path):
 
 
 def test_an_unexpected_error_fails_that_file_only(logs, tmp_path, monkeypatch):
-    import attlog.pipeline as pipeline
+    import attlog.pipeline.compose as pipeline
 
     real, calls = pipeline.estimate_stream, []
 

@@ -164,9 +164,9 @@ def short_dump(tmp_path_factory):
 @pytest.mark.parametrize("byte_chunk", [4096, 100_003])
 def test_serial_dump_streamed_in_chunks_is_the_dump_read_whole(dump, byte_chunk):
     from attlog.io.readers import read_log
-    from attlog.io.sources import SerialFileSource
+    from attlog.pipeline.sources import SerialFileSource
 
-    from attlog.io.sources import MemorySource
+    from attlog.pipeline.sources import MemorySource
 
     whole = read_log(str(dump))
     mem = MemorySource(whole, config=EkfConfig(), chunk_samples=1000)
@@ -223,7 +223,7 @@ def test_run_streamed_in_three_sample_chunks_writes_the_bytes_of_one_pass(short_
 
 
 def test_large_serial_dumps_are_streamed_others_read_whole(dump, tmp_path):
-    from attlog.io.sources import MemorySource, SerialFileSource, open_source
+    from attlog.pipeline.sources import MemorySource, SerialFileSource, open_source
 
     assert isinstance(open_source(str(dump), in_memory_bytes=0), SerialFileSource)
     cli_defaults = {"fmt": None, "layout": None, "profile": None, "imu_topic": None, "mag_topic": None,
@@ -308,7 +308,7 @@ def test_the_magnetometer_delay_is_removed_in_chunks_as_in_one_pass(late_dump, t
     from attlog import pipeline
     from attlog.io.csv_log import read_attitude_table
     from attlog.io.readers import read_log
-    from attlog.io.sources import open_source
+    from attlog.pipeline.sources import open_source
 
     if prefix is not None:
         monkeypatch.setattr(ekf, "MAG_DELAY_SAMPLES", prefix)

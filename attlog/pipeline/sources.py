@@ -26,9 +26,13 @@ from typing import Any
 
 import numpy as np
 
+from ..calibration.calfile import apply_calibration, calibrate_samples, check_si_calibration
 from ..errors import LogFormatError
 from ..estimation.config import EkfConfig
+from ..estimation.ekf import MAG_DELAY_SAMPLES, configured_mag_delay, magnetometer_delay, remove_mag_delay
 from ..estimation.logstats import LogStats, NotStreamable, StatsAccumulator
+from ..io.readers import _HEAD, read_log, sniff_format
+from ..io.serial_reader import SerialChunks, looks_like_serial, resolve_profile
 from ..types import AttitudeTrack, ImuLog, ImuSamples, LogChunk, LogMeta, MagSamples, ReadReport, log_chunks
 
 #: IMU samples per chunk: about 50 MB of working arrays in the pipeline (~800 bytes a sample).
@@ -73,8 +77,6 @@ class MemorySource(LogSource):
 
     def __init__(self, log: ImuLog, *, label: str = "", config: EkfConfig | None = None,
                  chunk_samples: int | None = None) -> None:
-        from ..estimation.ekf import remove_mag_delay
-
         config = config or EkfConfig()
         mag, delay = remove_mag_delay(log.imu, log.mag, config)
         self._mag = mag
@@ -96,17 +98,12 @@ class SerialFileSource(LogSource):
     def __init__(self, path: str | os.PathLike[str], *, label: str | None = None, profile: Any = None,
                  calibration: Any = None, config: EkfConfig | None = None, chunk_samples: int | None = None,
                  byte_chunk: int = 8 << 20) -> None:
-        from ..estimation.ekf import MAG_DELAY_SAMPLES, configured_mag_delay, magnetometer_delay
-        from .serial_reader import resolve_profile
-
         config = config or EkfConfig()
         self.path = Path(path)
         self.byte_chunk = byte_chunk
         self.calibration = calibration
         self.shift = 0.0
         if calibration is not None:
-            from ..calibration.calfile import check_si_calibration
-
             check_si_calibration(calibration, LogMeta().body_frame)
         label = label or str(path)
         self.model, name, notes = resolve_profile(profile, None)
@@ -143,8 +140,6 @@ class SerialFileSource(LogSource):
         self.mag_delay = delay
 
     def _decoded(self, label: str) -> "_Decoded":
-        from .serial_reader import SerialChunks
-
         return _Decoded(SerialChunks(self.path, chunk_size=self.byte_chunk, label=label), self.model, self.calibration,
                         self.shift)
 
@@ -166,8 +161,6 @@ class _Decoded:
         for imu_t, gyro, accel, mag_t, mag in self.chunks:
             imu, m = self.model.to_si(imu_t, gyro, accel, mag_t, mag)
             if self.calibration is not None:
-                from ..calibration.calfile import calibrate_samples
-
                 imu, m = calibrate_samples(imu, m, self.calibration)
             if m is not None and self.shift != 0.0:
                 m = MagSamples(m.t - self.shift, m.m_b)
@@ -220,7 +213,6 @@ def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, ca
     """The log at log_path ('-': standard input) as a LogSource: streamed when it is an attlog
     serial dump larger than in_memory_bytes (SerialFileSource), else read whole (read_log,
     then the calibration) and cut into chunks (MemorySource). read_options as for read_log."""
-    from .readers import _HEAD, read_log, sniff_format
 
     opts = dict(read_options or {})
     label = label or ("<stdin>" if log_path == "-" else str(log_path))
@@ -234,8 +226,6 @@ def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, ca
         stdin = getattr(sys.stdin, "buffer", None)
         peek = getattr(stdin, "peek", None)  # a look at the first bytes, leaving them in the stream
         if peek is not None:
-            from .serial_reader import looks_like_serial
-
             head = peek(_HEAD)[:_HEAD]
             if fmt == "attlog-serial" or (head and looks_like_serial(head)):
                 fd, tmp = tempfile.mkstemp(prefix="attlog-stdin-")
@@ -262,8 +252,6 @@ def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, ca
                     pass
         log = read_log(path, **opts, label=label)
         if calibration is not None:
-            from ..calibration.calfile import apply_calibration
-
             log = apply_calibration(log, calibration)
         src = MemorySource(log, label=label, config=config, chunk_samples=chunk_samples)
         src.cleanup = cleanup

@@ -1,0 +1,135 @@
+"""A run's outputs: the table (CSV, gzip CSV, Parquet, stdout) or MCAP file, its metadata and
+column selection, and the names derived from the input's (default output, figure stem)."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .. import __version__
+from ..conventions import QUATERNION_CONVENTION
+from ..errors import ConfigError
+from ..estimation.config import EkfConfig
+from ..io.csv_log import open_table
+from ..io.mcap_writer import write_mcap_result
+from ..schema import result_columns, select_columns
+from ..types import LogMeta
+from .chunks import EstimateChunk
+
+if TYPE_CHECKING:
+    from .estimate import Estimate
+
+
+def run_metadata(input_name: str, init_mode: str, meta: LogMeta, config: EkfConfig, smoothed: bool,
+                 world: str = "ned") -> dict[str, str]:
+    """Metadata written beside the output table: frames, quaternion convention, provenance."""
+    if init_mode == "ned":
+        world = world.upper()
+    else:
+        world = "start frame (attitude relative to the first sample)"
+    return {
+        "attlog_version": __version__,
+        "input": input_name,
+        "world_frame": world,
+        "body_frame": meta.body_frame,
+        "quaternion": QUATERNION_CONVENTION,
+        "euler": "ZYX aerospace: C_nb = Rz(yaw) Ry(pitch) Rx(roll), degrees",
+        "time": "seconds since the log's first sample",
+        "estimate": "RTS-smoothed EKF (uses the whole log)" if smoothed else "forward EKF (causal)",
+        "config": repr(config),
+    } | {k: str(v) for k, v in (("t0_utc_ns", meta.t0_utc_ns),
+                                ("t_first_s", meta.extra.get("t_first_s"))) if v is not None} | (
+        {"declination_deg": repr(float(config.declination_deg or 0.0))} if init_mode == "ned" else {})
+
+
+def output_metadata(est: Estimate, input_name: str, world: str = "ned") -> dict[str, str]:
+    """Metadata written beside the output table of an Estimate (run_metadata)."""
+    return run_metadata(input_name, est.ekf.init.mode, est.log.meta, est.config, est.smoothed is not None, world)
+
+
+def default_output_path(log_path: str) -> Path:
+    """`flight.csv.gz` → `flight.attlog.csv` beside the input (never the input itself)."""
+    p = Path(log_path)
+    name = p.name
+    for suffix in (".gz", ".csv", ".bin", ".txt", ".mcap", ".parquet"):
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+    return p.with_name(name + ".attlog.csv")
+
+
+def check_columns(columns: str | Sequence[str] | None, output: str | Path | None) -> tuple[str, ...] | None:
+    """The checked column selection (attlog.schema.select_columns) for an output path, or None
+    for all columns. ValueError for unknown names or a selection with an .mcap output."""
+    if columns is None:
+        return None
+    chosen = select_columns(columns)
+    if output is not None and str(output).endswith(".mcap"):
+        raise ValueError("a column selection is for .csv, .csv.gz, .parquet and stdout outputs, not .mcap")
+    return chosen
+
+
+class TableSink:
+    """The output table of a run, written chunk by chunk (attlog.io.csv_log.open_table)."""
+
+    def __init__(self, writer: Any, world: str, columns: Sequence[str] | None) -> None:
+        self.writer = writer
+        self.world = world
+        self.columns = columns
+
+    def add(self, piece: EstimateChunk) -> None:
+        meas = piece.measurements
+        cols = result_columns(piece.result, piece.gyro, piece.accel_mag,
+                              meas.imu_index if meas is not None else None, self.world)
+        if self.columns is not None:
+            cols = {name: cols[name] for name in self.columns}
+        self.writer.write(cols)
+
+
+def _check_world(world: str, init_mode: str) -> None:
+    if world == "enu" and init_mode != "ned":
+        raise ConfigError("--world enu needs an absolute attitude (init ned), not one relative to the start")
+
+
+#: Rows written per call when an estimate in memory is written out (bounded temporaries).
+WRITE_ROWS = 1 << 18
+
+
+def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include_raw: bool = False,
+                  world: str = "ned", columns: Sequence[str] | None = None, label: str | None = None) -> str:
+    """Write the output table (.csv, .csv.gz, .parquet, or '-' for CSV on stdout) or a
+    Foxglove-viewable .mcap (include_raw: copy an MCAP input's sensor channels), atomically.
+    input_name is the input's path (never overwritten); label, when given, names it in the
+    metadata instead. columns: write only these table columns, in this order
+    (attlog.schema.select_columns; not for .mcap)."""
+    columns = check_columns(columns, output)
+    _check_world(world, est.ekf.init.mode)
+    meta = output_metadata(est, input_name if label is None else label, world)
+    out = str(output)
+    protect = [input_name] if input_name and input_name != "-" else []
+    if out.endswith(".mcap"):
+        raw = input_name if include_raw else None
+        write_mcap_result(out, est, include_raw_from=raw, world=world, metadata=meta, protect=protect)
+        return out
+    with open_table(out, meta, protect=protect) as writer:
+        sink = TableSink(writer, world, columns)
+        for piece in est.pieces(WRITE_ROWS):
+            sink.add(piece)
+    return out
+
+
+
+#: Name endings output_stem removes: those of the logs attlog reads and writes, and `.attlog`.
+STEM_SUFFIXES = (".gz", ".csv", ".bin", ".txt", ".mcap", ".parquet", ".attlog")
+
+
+def output_stem(output: str | Path) -> str:
+    """The figures' name stem of an output (or input): its name without the known endings, any
+    case (`out/f.attlog.csv` → `f`, `f.v2.bin` → `f.v2`, `.a.bin` → `.a`; '-' → `attlog`)."""
+    if str(output) == "-":
+        return "attlog"
+    stem = Path(output).name
+    while True:
+        end = next((s for s in STEM_SUFFIXES if stem.lower().endswith(s) and len(stem) > len(s)), None)
+        if end is None:
+            return stem
+        stem = stem[: -len(end)]
