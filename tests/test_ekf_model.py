@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from attlog.estimation import _ekf_kernel as kern
-from attlog.estimation.ekf import KernelOutputs, KernelSettings, kernel_state, run_kernel
+from attlog.estimation.measurement_models import MODELS
+from attlog.estimation.stream import KernelOutputs, KernelSettings, kernel_state, run_kernel
 from attlog.estimation.ekf_model import norm_observation, transition_matrix
 from attlog.geometry.quaternion import quat_normalize
 
@@ -106,7 +107,7 @@ def test_kernel_step_matches_reference(with_meas):
         # run sample 0 (time origin, norm update only) separately so that sample 1 is one clean step
         state = kernel_state(x, P)
         state.clock[0] = 0.0
-        settings_k = KernelSettings(params, np.eye(3), np.array([1.0, 0, 0]), 1.0, decoupled=False, calibrate=True,
+        settings_k = KernelSettings(params, np.eye(3), np.array([1.0, 0, 0]), 1.0, model=MODELS["quaternion"], calibrate=True,
                                     use_mag=True)
         nan3 = np.full((1, 3), np.nan)
         f = np.array([[0.0, 0.0, -9.8]])

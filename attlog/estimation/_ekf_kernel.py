@@ -27,6 +27,15 @@ from .ekf_model import (
     norm_observation,
     predict_blocks,
 )
+from .measurement_models import (  # noqa: F401 - the MC_* bits are the kernel's inputs
+    DECOUPLED,
+    MC_HEADING,
+    MC_INVALID,
+    MC_MAG_DISTURBED,
+    MC_REST,
+    MC_TILT,
+    QUATERNION,
+)
 
 # Layout of the `params` vector handed to the kernel.
 P_GYRO_PSD = 0  # 3 entries: gyro white-noise density² per axis (rad²/s)
@@ -72,12 +81,7 @@ HEADING_OK = 0
 HEADING_UNDEFINED = 1  # field along the vertical
 HEADING_DIP_OFF = 2  # field dip differs from the reference's
 
-# Bits of the per-IMU-sample measurement code handed to the kernel.
-MC_TILT = 1  # a measurement instant for the tilt (the kernel gates the accelerometer itself)
-MC_HEADING = 2  # a magnetometer direction that passed the disturbance checks (heading measurable)
-MC_INVALID = 8  # a magnetometer sample arrived but no valid accel+mag attitude could be formed
-MC_MAG_DISTURBED = 16  # the field norm departed from the reference: heading not measured
-MC_REST = 32  # the body has been at rest for a while: the accelerometer sees gravity alone
+
 
 
 @njit(**HELPER_OPTIONS)
@@ -347,11 +351,30 @@ def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_
     return HEADING_OK
 
 
+@njit(**HELPER_OPTIONS)
+def quaternion_measurement(q_m: np.ndarray, x: np.ndarray, usable: bool, z: np.ndarray, use_row: np.ndarray) -> bool:
+    """The paper's accel+mag measurement (docs/ekf.md): the Wahba quaternion q_m as a whole,
+    flipped to the predicted hemisphere (z = −q_m if q_mᵀq < 0), all four rows; only when both
+    the tilt and the heading are usable. Returns whether there is a measurement."""
+    if not usable:
+        return False
+    dot = 0.0
+    for i in range(4):
+        z[i] = q_m[i]
+        dot += z[i] * x[i]
+    if dot < 0.0:
+        for i in range(4):
+            z[i] = -z[i]
+    for i in range(4):
+        use_row[i] = True
+    return True
+
+
 _V, _M = nbt.float64[::1], nbt.float64[:, ::1]
 #: The argument types ekf.run_kernel gives ekf_loop (C-contiguous, writeable; one compilation):
-#: t, omega_m, f_m, meas_q, m_dir, meas_code, x, P, clock, lp, params, calibrate, decoupled, E,
+#: t, omega_m, f_m, meas_q, m_dir, meas_code, x, P, clock, lp, params, calibrate, model, E,
 #: m_ref_h, out_x, out_sigma, out_flags, out_nis, out_rtilt, out_P, out_prop.
-EKF_LOOP_ARGS = (_V, _M, _M, _M, _M, nbt.int8[::1], _V, _M, _V, _V, _V, nbt.boolean, nbt.boolean, _M, _V,
+EKF_LOOP_ARGS = (_V, _M, _M, _M, _M, nbt.int8[::1], _V, _M, _V, _V, _V, nbt.boolean, nbt.int64, _M, _V,
                  _M, _M, nbt.uint16[::1], _V, _V, nbt.float64[:, :, ::1], _M)
 
 
@@ -361,6 +384,7 @@ _F = nbt.float64
 #: process starts on ekf_loop, which then finds them in the cache.
 LATE_HELPER_ARGS = {
     "turn_by": (_F, _F, _F, _F, _V, _V),
+    "quaternion_measurement": (_V, _V, nbt.boolean, _V, nbt.boolean[::1]),
     "lowpassed_gravity": (_V, _V, _V, _V),
     "scalar_update": (_V, _M, _V, _F, _F, _V, _V),
     "norm_observation": (_V, _V),
@@ -371,7 +395,7 @@ LATE_HELPER_ARGS = {
 @njit(**KERNEL_OPTIONS)
 def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.ndarray, m_dir: np.ndarray,
              meas_code: np.ndarray, x: np.ndarray, P: np.ndarray, clock: np.ndarray, lp: np.ndarray,
-             params: np.ndarray, calibrate: bool, decoupled: bool, E: np.ndarray, m_ref_h: np.ndarray,
+             params: np.ndarray, calibrate: bool, model: int, E: np.ndarray, m_ref_h: np.ndarray,
              out_x: np.ndarray, out_sigma: np.ndarray, out_flags: np.ndarray, out_nis: np.ndarray,
              out_rtilt: np.ndarray, out_P: np.ndarray, out_prop: np.ndarray) -> float:
     """Run the EKF over every IMU sample; x, P and clock are updated in place, so that a log can
@@ -517,11 +541,16 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
             else:
                 r_tilt = rvar[0] + params[P_TILT_DYN] * (nf - grav) ** 2 / 4.0
         have = False
+        whole = False
         if finite and (tilt_ok or head_ok):
             qnorm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
             for i in range(4):
                 qn[i] = x[i] / qnorm
-            if decoupled:
+            # the measurement model (measurement_models.py): z and the rows of it to apply
+            if model == QUATERNION:
+                have = quaternion_measurement(meas_q[k], x, tilt_ok and head_ok, z, use_row)
+                whole = True
+            elif model == DECOUPLED:
                 status = decoupled_measurement(qn, g_b, m_dir[k], tilt_ok, head_ok, E, m_ref_h,
                                                up_lo, up_hi, v3, tmp, z)
                 if head_ok and status == HEADING_DIP_OFF:
@@ -531,18 +560,6 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                 use_row[2] = head_ok and status == HEADING_OK
                 use_row[3] = False
                 have = tilt_ok or use_row[2]
-            elif tilt_ok and head_ok:
-                # the paper: the accel+mag quaternion as a whole, sign flipped to the prediction
-                dot = 0.0
-                for i in range(4):
-                    z[i] = meas_q[k, i]
-                    dot += z[i] * x[i]
-                if dot < 0.0:
-                    for i in range(4):
-                        z[i] = -z[i]
-                for i in range(4):
-                    use_row[i] = True
-                have = True
         if have:
             # re-acquiring is allowed only while the body turns slowly
             calm = (omega_m[k, 0] - x[4]) ** 2 + (omega_m[k, 1] - x[5]) ** 2 + (omega_m[k, 2] - x[6]) ** 2 < calm_rate2
@@ -595,9 +612,9 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                         flags |= FLAG_HEADING_REJECTED
                 else:
                     head_rejected_since = np.inf
-            if not decoupled and not (use_row[0] and use_row[2]):
+            if whole and flags & (FLAG_TILT_REJECTED | FLAG_HEADING_REJECTED):
                 for r in range(4):
-                    use_row[r] = False  # the paper's quaternion is used whole or not at all
+                    use_row[r] = False  # a measurement used whole or not at all (the paper's quaternion)
             nis = 0.0
             applied = False
             for r in range(4):

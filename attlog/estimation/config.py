@@ -5,11 +5,12 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from ..conventions import STANDARD_GRAVITY
+from .measurement_models import MODELS
 from .wahba import ACCEL_MAG_METHODS, DEFAULT_ACCEL_MAG_METHOD
 
 
-#: Accel+mag measurement models of the EKF (docs/ekf.md).
-MEASUREMENT_MODELS = ("quaternion", "decoupled")
+#: Accel+mag measurement models of the EKF (docs/ekf.md; measurement_models.MODELS).
+MEASUREMENT_MODELS = tuple(MODELS)
 
 #: The accepted closed range (low, high, unit) of each number setting (docs/config.md): what
 #: the setting can mean physically, and small enough that no square or product the filter forms
@@ -183,9 +184,10 @@ class EkfConfig:
         if self.measurement_model not in MEASUREMENT_MODELS:
             raise ValueError(f"measurement_model must be one of {', '.join(MEASUREMENT_MODELS)}, "
                              f"got {self.measurement_model!r}")
-        if self.measurement_model == "quaternion" and self.accel_lowpass_s > 0:
-            raise ValueError("accel_lowpass_s needs measurement_model = 'decoupled' (the paper's "
-                             "quaternion model measures from the raw sample): set it to 0")
+        raw_only = MODELS[self.measurement_model].raw_accel_only
+        if raw_only and self.accel_lowpass_s > 0:
+            others = " or ".join(repr(name) for name, m in MODELS.items() if not m.raw_accel_only)
+            raise ValueError(f"accel_lowpass_s needs measurement_model = {others} ({raw_only}): set it to 0")
         if self.wahba_method not in ACCEL_MAG_METHODS:
             raise ValueError(f"wahba_method must be triad, improved or davenport, got {self.wahba_method!r}")
         for name in RANGES:

@@ -9,8 +9,7 @@ saturation levels (a rail is only known once the whole log has been seen) and wh
 has bursty host time stamps (it is then re-timed). :class:`LogStats` holds them.
 
 ``LogStats.of(imu, mag)`` computes them from whole arrays with the direct definitions
-(:func:`attlog.estimation.ekf.nominal_step`, :func:`attlog.estimation.ekf.saturation_levels`,
-:func:`attlog.timebase.is_bursty`). :class:`StatsAccumulator` computes the same numbers from a
+(:func:`nominal_step`, :func:`saturation_levels`, :func:`attlog.timebase.is_bursty`). :class:`StatsAccumulator` computes the same numbers from a
 first pass over the log's chunks, with bounded memory: the median step from a table of the
 distinct steps and their counts (a device clock in µs has a few hundred), the saturation levels
 from the distinct |rates| within 10 % of the running top per axis. Both are exact order
@@ -28,6 +27,37 @@ import numpy as np
 from ..timebase import BURSTY_RATIO, is_bursty
 from ..types import ImuSamples, LogChunk, MagSamples
 from .measurements import attach_to_imu, update_instants
+
+
+def nominal_step(t: np.ndarray) -> float:
+    """The IMU's nominal sample step: the larger of the median and the mean step, so that a log
+    with bursty (host-side) timestamps is not read as full of gaps."""
+    if t.shape[0] < 2:
+        return 1.0
+    return max(float(np.median(np.diff(t))), float(t[-1] - t[0]) / (t.shape[0] - 1))
+
+
+def saturation_levels(omega_m: np.ndarray, min_repeats: int = 3) -> np.ndarray:
+    """Per gyro axis, the level at which it saturates (rad/s), or inf. A clipped signal piles up
+    on its rail: its largest |reading| recurs in at least `min_repeats` samples, more often than
+    all readings just below it (within 2 % of the top, or 5 quantisation steps) — a smooth peak
+    of a continuous or quantised signal does not."""
+    levels = np.full(3, np.inf)
+    with np.errstate(invalid="ignore"):
+        a = np.abs(omega_m)
+        for k in range(3):
+            col = a[:, k][np.isfinite(a[:, k])]
+            if col.size == 0:
+                continue
+            top = col.max()
+            at_top = np.count_nonzero(col >= top * (1 - 1e-9))
+            below = col[col < top * (1 - 1e-9)]
+            step = top - below.max() if below.size else 0.0
+            band = max(0.02 * top, 5.0 * step)
+            near = np.count_nonzero(below >= top - band)
+            if top > 0 and at_top >= min_repeats and at_top > near:
+                levels[k] = top * (1 - 1e-6)
+    return levels
 
 
 class NotStreamable(Exception):
@@ -57,7 +87,7 @@ class LogStats:
 
     @property
     def nominal_step(self) -> float:
-        """As ekf.nominal_step: the larger of the median and the mean step."""
+        """As nominal_step: the larger of the median and the mean step."""
         if self.n_imu < 2:
             return 1.0
         return max(self.dt_median, float(self.t_last - self.t_first) / (self.n_imu - 1))
@@ -65,8 +95,6 @@ class LogStats:
     @classmethod
     def of(cls, imu: ImuSamples, mag: MagSamples | None, max_update_hz: float = np.inf) -> "LogStats":
         """The statistics of whole arrays (direct definitions); max_update_hz as EkfConfig's."""
-        from .ekf import saturation_levels  # not at the top: ekf imports this module (LogStats)
-
         t = imu.t
         n = t.shape[0]
         dt_median = float(np.median(np.diff(t))) if n >= 2 else 1.0

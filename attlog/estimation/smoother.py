@@ -13,8 +13,9 @@ import numpy as np
 from ..types import EkfResult, ImuSamples
 from ._rts_kernel import rts_loop
 from .config import EkfConfig
-from .ekf import EkfRun, KernelOutputs, result_of_states
+from .ekf import EkfRun
 from .ekf_model import N_STATE, kernel_array
+from .stream import KernelOutputs, result_of_states
 
 _IU = np.triu_indices(N_STATE)
 #: One forward row on disk: x⁺ (10), the upper triangle of P⁺ (55), [Δt, gap variance] (2), ω_m (3).

@@ -36,7 +36,8 @@ from ..types import (
 )
 from . import _ekf_kernel as kern
 from .config import EkfConfig
-from .ekf import EkfRun, magnetometer_delay, measurement_inputs, run_ekf
+from .ekf import EkfRun, magnetometer_delay, run_ekf
+from .measurement_models import MC_HEADING, MC_TILT, measurement_inputs, measurement_model
 
 #: Settings `tune` can scale (each by one factor; the three gyro axes together).
 TUNABLE = {
@@ -142,24 +143,18 @@ def _basis(q: np.ndarray, E: np.ndarray) -> np.ndarray:
 
 def applied_rows(run: EkfRun, config: EkfConfig) -> np.ndarray:
     """(n, 4) bool: the accel+mag rows u₀…u₃ the kernel applied at each sample, from the
-    measurement codes and the FLAG_* bits (decoupled: u₀, u₁ tilt, u₂ heading; quaternion:
-    all four or none)."""
+    measurement codes and the FLAG_* bits (the model's applied_rows: decoupled u₀, u₁ tilt, u₂
+    heading; quaternion all four or none)."""
     fl = run.result.flags.astype(np.int64)
-    n = fl.shape[0]
-    code = measurement_inputs(run.result.t, run.measurements, config.measurement_model == "decoupled",
-                              max_update_hz=config.max_update_hz)[2]
+    model = measurement_model(config.measurement_model)
+    code = measurement_inputs(run.result.t, run.measurements, model, max_update_hz=config.max_update_hz)[2]
     upd = np.isfinite(run.nis)
-    tilt = ((code & kern.MC_TILT) != 0) & ((fl & FLAG_GATED) == 0)
-    head = (code & kern.MC_HEADING) != 0
+    tilt = ((code & MC_TILT) != 0) & ((fl & FLAG_GATED) == 0)
+    head = (code & MC_HEADING) != 0
     t_rej = (fl & FLAG_TILT_REJECTED) != 0
     h_rej = (fl & FLAG_HEADING_REJECTED) != 0
-    rows = np.zeros((n, 4), dtype=bool)
-    if config.measurement_model == "decoupled":
-        rows[:, 0] = rows[:, 1] = tilt & ~t_rej
-        # the dip check in the kernel sets FLAG_MAG_DISTURBED and drops the heading row
-        rows[:, 2] = head & ~h_rej & ((fl & FLAG_MAG_DISTURBED) == 0)
-    else:
-        rows[:] = (tilt & head & ~t_rej & ~h_rej)[:, None]
+    # the dip check in the kernel sets FLAG_MAG_DISTURBED and drops the heading row
+    rows = model.applied_rows(tilt, head, t_rej, h_rej, (fl & FLAG_MAG_DISTURBED) != 0)
     rows &= upd[:, None]
     return rows
 
