@@ -730,6 +730,7 @@ def simulate(
         raise typer.BadParameter(f"{fmt!r} is not csv, bin or txt", param_hint="'--format'")
     if faults is not None and fmt != "bin":
         raise typer.BadParameter("faults are injected into bin dumps only", param_hint="'--faults'")
+    _check_sim_options(scenario, duration, rate, mag_rate, faults)
     if fmt == "csv":
         _check_suffix(str(output), SIM_OUTPUT_SUFFIXES, "'-o' / '--output'")
     if truth is not None:
@@ -758,6 +759,37 @@ def simulate(
         written = write_simulation(output, truth, scenario=scenario, duration=duration, rate=rate,
                                    mag_rate=mag_rate, seed=seed, fmt=fmt)
     typer.echo("wrote " + ", ".join(str(p) for p in written))
+
+
+def _check_sim_options(scenario: str, duration: float, rate: float, mag_rate: float, faults: Optional[str]) -> None:
+    """Usage error (exit 2) naming the option for a scenario, a number or a fault spec the
+    simulator would refuse (or could not hold in memory: a magnetometer faster than the IMU)."""
+    from .errors import ConfigError
+    from .simulation import SCENARIOS
+
+    if scenario not in SCENARIOS:
+        raise typer.BadParameter(f"{scenario!r} is not one of {', '.join(SCENARIOS)}", param_hint="'--scenario'")
+    for value, option in ((duration, "'--duration'"), (rate, "'--rate'"), (mag_rate, "'--mag-rate'")):
+        if not (math.isfinite(value) and value > 0):
+            raise typer.BadParameter(f"{value:g} is not a positive finite number", param_hint=option)
+    if mag_rate > rate:
+        raise typer.BadParameter(f"{mag_rate:g} Hz is faster than the IMU ({rate:g} Hz); the magnetometer is "
+                                 "sampled between IMU samples", param_hint="'--mag-rate'")
+    n = duration * rate
+    if not math.isfinite(n):
+        raise typer.BadParameter(f"{duration:g} s at {rate:g} Hz is more samples than can be counted",
+                                 param_hint="'--duration'")
+    if n + 1e-9 < 1:
+        raise typer.BadParameter(f"{duration:g} s at {rate:g} Hz is less than two IMU samples",
+                                 param_hint="'--duration'")
+    if faults is not None:
+        from .simulation.faults import parse_fault_spec
+
+        try:
+            parse_fault_spec(faults)
+        except (ConfigError, ValueError) as exc:
+            raise typer.BadParameter(_one_line(exc).removeprefix(f"--faults {faults!r}: "),
+                                     param_hint="'--faults'") from None
 
 
 def _check_sim_space(output: Path, truth: Optional[Path], fmt: str, duration: float, rate: float,

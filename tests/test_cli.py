@@ -580,8 +580,8 @@ def test_keyboard_interrupt_exits_130_without_output(sim, tmp_path, monkeypatch)
         (["-o", "s.csv", "--truth", "s.csv"], 2),
         (["-o", "s.csv", "--seed", "-1"], 2),
         (["-o", "s.csv", "--duration", "1e9"], 2),
-        (["-o", "s.csv", "--duration", "-5"], 1),
-        (["-o", "s.csv", "--scenario", "moon"], 1),
+        (["-o", "s.csv", "--duration", "-5"], 2),
+        (["-o", "s.csv", "--scenario", "moon"], 2),
         (["-o", "afile/s.csv", "--scenario", "static", "--duration", "5"], 1),
     ],
 )
