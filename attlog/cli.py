@@ -570,13 +570,21 @@ def calibrate(
 
     check_not_input(output, check_inputs)
     _check_can_create(output)
+    if plots is not None:
+        from .io.atomic import check_not_inputs
+        from .report.calibration_figures import calibration_figure_paths
+
+        _check_plot_dir(plots)
+        check_not_inputs(calibration_figure_paths(plots, plot_format), check_inputs)  # before any work
     site = None
     if all(site_given):
         import datetime as _dt
 
+        from .errors import ConfigError
+
         try:
             site = Site(lat, lon, alt, _dt.date.fromisoformat(date))
-        except ValueError as exc:
+        except (ConfigError, ValueError) as exc:  # a site out of range, a date that is none
             raise typer.BadParameter(str(exc), param_hint="'--lat/--lon/--date'") from None
     read = [read_log(p) for p in logs]
     result = run_calibration(read, what=what, site=site, strict=only is not None, sources=list(logs))
@@ -663,6 +671,13 @@ def compare(
     if not (max_offset >= 0 and math.isfinite(max_offset)):
         raise typer.BadParameter("must be a finite number >= 0", param_hint="'--max-offset'")
     spans = _parse_spans(mask) if mask else None
+    plot_path = None
+    if plots is not None:
+        from .io.atomic import check_not_inputs
+
+        plot_path = plots / f"{Path(est).name.split('.')[0]}_errors.png"
+        _check_plot_dir(plots)
+        check_not_inputs([plot_path], [est, ref])  # before any work
     e, d_est = load_attitude_declination(est, world_est)
     r, d_ref = load_attitude_declination(ref, world_ref)
     turn = 0.0 if no_declination_correction else declination_correction(d_est, d_ref)
@@ -679,7 +694,7 @@ def compare(
     c = compare_tracks(e, r, align_heading=align_heading, max_time_offset_s=max_offset, mask=rows)
     out = {"est": est, "ref": ref, **c.to_dict(), "declination_est_deg": d_est, "declination_ref_deg": d_ref,
            "declination_correction_deg": turn, "world_est": e.world, "world_ref": r.world}
-    if plots is not None:
+    if plot_path is not None:
         from .report import figure_errors, save_figure
         import numpy as np
 
@@ -687,7 +702,7 @@ def compare(
                                   (("total", c.total_deg), ("heading", c.heading_deg), ("inclination", c.inclination_deg))},
                             groups={"total": ["total"], "heading and inclination": ["heading", "inclination"]},
                             title=f"{Path(est).name} against {Path(ref).name}")
-        out["plot"] = str(save_figure(fig, plots / f"{Path(est).name.split('.')[0]}_errors.png"))
+        out["plot"] = str(save_figure(fig, plot_path))
     if as_json:
         typer.echo(json.dumps(_json_safe(out), indent=2))
         return

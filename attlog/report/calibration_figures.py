@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from .axes import add_legend, style_axes
 from .figures import save_figure
 
-__all__ = ["calibration_report_figures", "figure_accel_residuals", "figure_allan", "figure_mag_calibration"]
+__all__ = ["calibration_figure_paths", "calibration_report_figures", "figure_accel_residuals", "figure_allan", "figure_mag_calibration"]
 
 _AXES = ("x", "y", "z")
 _COLORS = ("tab:red", "tab:green", "tab:blue")
@@ -107,16 +107,22 @@ def figure_allan(noise: dict[str, Any], *, title: str | None = None) -> Figure:
     return fig
 
 
+def calibration_figure_paths(directory: str | os.PathLike[str], fmt: str = "png") -> list[Path]:
+    """Every figure calibration_report_figures may write into `directory` (mag_calibration,
+    accel_residuals, allan), whether or not it applies: what must not be an input."""
+    fmt = fmt.lower().lstrip(".")
+    return [Path(directory) / f"{name}.{fmt}" for name in ("mag_calibration", "accel_residuals", "allan")]
+
+
 def calibration_report_figures(result: Any, directory: str | os.PathLike[str], fmt: str = "png") -> list[Path]:
     """Write the figures that apply to `result` (a CalibrationResult) into `directory`:
     mag_calibration, accel_residuals, allan (each .{fmt}: png, svg or pdf). Returns the paths."""
-    d = Path(directory)
-    fmt = fmt.lower().lstrip(".")
+    mag_path, accel_path, allan_path = calibration_figure_paths(directory, fmt)
     paths = []
     if result.mag is not None:
-        paths.append(save_figure(figure_mag_calibration(result.mag), d / f"mag_calibration.{fmt}"))
+        paths.append(save_figure(figure_mag_calibration(result.mag), mag_path))
     if result.accel is not None:
-        paths.append(save_figure(figure_accel_residuals(result.accel), d / f"accel_residuals.{fmt}"))
+        paths.append(save_figure(figure_accel_residuals(result.accel), accel_path))
     if result.noise:
-        paths.append(save_figure(figure_allan(result.noise), d / f"allan.{fmt}"))
+        paths.append(save_figure(figure_allan(result.noise), allan_path))
     return paths

@@ -298,15 +298,18 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, fmt: str | None = 
         fmt = fmt.lower().lstrip(".")
         if fmt not in _FORMATS.values():
             raise ValueError(f"unsupported figure format {fmt!r}; use png, svg or pdf")
-    parent = path.parent
-    parent.mkdir(parents=True, exist_ok=True)
-    try:
-        mode = path.stat().st_mode & 0o777
-    except FileNotFoundError:
-        mode = 0o644
+    from ..errors import AttlogError
     from ..io.atomic import new_temporary, release_temporary  # on save only: drawing needs no io
 
-    tmp = new_temporary(path)  # .NAME.HOST-PID.RANDOM.tmp: a killed run's is removed by the next
+    try:
+        _make_parent(path)
+        try:
+            mode = path.stat().st_mode & 0o777
+        except FileNotFoundError:
+            mode = 0o644
+        tmp = new_temporary(path)  # .NAME.HOST-PID.RANDOM.tmp: a killed run's is removed by the next
+    except OSError as exc:
+        raise AttlogError(f"cannot write {path}: {exc.strerror or exc}") from None
     try:
         with open(tmp, "wb") as fh:
             fig.savefig(fh, format=fmt, dpi=dpi if dpi is not None else fig.dpi)
@@ -314,12 +317,25 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, fmt: str | None = 
             os.fsync(fh.fileno())
         os.chmod(tmp, mode)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
-        except FileNotFoundError:
+        except OSError:
             pass
+        if isinstance(exc, OSError):
+            raise AttlogError(f"cannot write {path}: {exc.strerror or exc}") from None
         raise
     finally:
         release_temporary(tmp)
     return path
+
+
+def _make_parent(path: Path) -> None:
+    """Create ``path``'s directory; an OSError saying which ancestor is a file, if one is."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        anc = path.parent
+        while anc != anc.parent and not anc.exists():
+            anc = anc.parent
+        raise NotADirectoryError(0, f"{anc} is not a directory") from None
