@@ -10,6 +10,7 @@ aim is at least 50 % on every run). Simulated errors are scored after the still 
 BROAD's over the movement rows.
 
     python benchmarks/bench_robustness.py [--seeds 101 102 103] [--duration 300] [--skip-broad]
+        [--set reacquire_s=2 ...]
 """
 from __future__ import annotations
 
@@ -62,14 +63,14 @@ HEADER = (f"{'log':<34} {'total':>6} {'head.':>6} {'incl.':>6} {'worst':>6} {'1Ï
           f"{'RTS smoother':^36}")
 
 
-def simulated(seeds: list[int], duration: float) -> None:
+def simulated(seeds: list[int], duration: float, settings: dict[str, float]) -> None:
     print(f"harder simulated scenarios, {duration:g} s, held-out seeds {' '.join(map(str, seeds))} "
           "(RMSE in Â°, after the still start-up)")
     print(HEADER)
     for scenario in SCENARIOS:
         for seed in seeds:
             flight = simulate(scenario, duration=duration, seed=seed)
-            est = attlog.run(flight.log, smooth=True)
+            est = attlog.run(flight.log, smooth=True, **settings)
             still_end = flight.truth.segments.get("still", (0.0, 0.0))[1]
             rows = flight.truth.t > still_end
             c = scores(est.ekf.result.q_nb, flight.truth.q_nb, est.ekf.result.sigma_att, rows)
@@ -78,7 +79,7 @@ def simulated(seeds: list[int], duration: float) -> None:
             sys.stdout.flush()
 
 
-def broad() -> None:
+def broad(settings: dict[str, float]) -> None:
     paths = trial_paths()
     if not paths:
         print(f"\nBROAD dev trials not found at {DATA}: skipped")
@@ -86,7 +87,7 @@ def broad() -> None:
     print("\nBROAD dev trials (in-sample: the defaults were chosen on them; RMSE over movement rows)")
     print(HEADER)
     for p in paths:
-        est = attlog.run(p, smooth=True)
+        est = attlog.run(p, smooth=True, **settings)
         ref = est.log.reference
         t = est.ekf.result.t
         idx = np.searchsorted(t, ref.t)
@@ -107,13 +108,15 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=300.0)
     ap.add_argument("--skip-broad", action="store_true")
     ap.add_argument("--skip-simulated", action="store_true")
+    ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE", help="filter settings (EkfConfig fields)")
     args = ap.parse_args()
+    settings = {k: float(v) for k, _, v in (a.partition("=") for a in args.set)}
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"attlog {attlog.__version__}")
     if not args.skip_simulated:
-        simulated(args.seeds, args.duration)
+        simulated(args.seeds, args.duration, settings)
     if not args.skip_broad:
-        broad()
+        broad(settings)
 
 
 if __name__ == "__main__":
