@@ -18,9 +18,12 @@ import numpy as np
 from .conventions import Q_ENU_NED
 from .errors import LogFormatError
 from .geometry.quaternion import quat_conj, quat_multiply, quat_normalize, quat_slerp
+from .io.csv_log import read_attitude_table
+from .io.readers import read_log
 from .metrics import attitude_errors_deg
 from .toml_file import shown
 from .types import AttitudeTrack
+from .world import table_declination, world_of
 
 _Q_NED_ENU = quat_conj(Q_ENU_NED)
 
@@ -77,9 +80,6 @@ def load_attitude(path: str, world: str | None = None) -> AttitudeTrack:
 def load_attitude_declination(path: str, world: str | None = None) -> tuple[AttitudeTrack, float | None]:
     """load_attitude's track and the declination (°) its north refers to, None when the file
     does not record one (attlog.world.table_declination; a sensor log's world metadata)."""
-    from .io.csv_log import read_attitude_table
-    from .io.readers import read_log
-    from .world import table_declination, world_of
 
     cols, meta = read_attitude_table(path)
     if all(c in cols for c in ("t", *_Q_COLUMNS)):

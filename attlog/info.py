@@ -5,6 +5,11 @@ from typing import Any
 
 import numpy as np
 
+from .calibration.still_periods import detect_still_periods
+from .estimation.config import EkfConfig
+from .estimation.ekf import magnetometer_delay
+from .io.mcap_reader import mcap_info
+from .io.readers import read_log, sniff_format
 from .types import ImuLog
 
 
@@ -33,10 +38,6 @@ def log_info(path: str, **read_options: Any) -> dict[str, Any]:
     still periods and the magnetometer's delay behind the gyro (as `attlog run` estimates it:
     estimation.ekf.magnetometer_delay) of a log; MCAP files add their channels, CRC and index
     status."""
-    from .calibration.still_periods import detect_still_periods
-    from .estimation.config import EkfConfig
-    from .estimation.ekf import magnetometer_delay
-    from .io.readers import read_log, sniff_format
 
     log: ImuLog = read_log(path, **read_options)
     out: dict[str, Any] = {
@@ -60,7 +61,5 @@ def log_info(path: str, **read_options: Any) -> dict[str, Any]:
         with open(path, "rb") as fh:
             head = fh.read(65536)
         if sniff_format(head) == "mcap":
-            from .io.mcap_reader import mcap_info
-
             out["mcap"] = mcap_info(path)
     return out

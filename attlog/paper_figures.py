@@ -32,9 +32,24 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .estimation.config import EkfConfig
+from .estimation.presets import preset_config
 from .geometry.quaternion import quat_normalize
+from .io.readers import read_log
 from .metrics import attitude_errors_deg
 from .pipeline import Estimate, estimate
+from .report import attitude_deg, figure_attitude, figure_gyro_calibration, save_figure
+from .report.axes import (
+    add_legend,
+    flag_spans,
+    is_reference_source,
+    plot_band,
+    plot_line,
+    shade_spans,
+    source_style,
+    style_axes,
+)
+from .simulation.dump import write_simulation_dump
+from .simulation.files import read_truth
 from .simulation.simulate import DEFAULT_DECLINATION_DEG, Truth, simulate
 from .types import FLAG_GATED, AttitudeTrack, ImuLog
 
@@ -110,7 +125,6 @@ def default_sample_dir() -> Path | None:
 def paper_config(log: ImuLog, *, online_calibration: bool = True, preset: str = "paper") -> EkfConfig:
     """The figures' EKF settings: `preset` with the log's declination (simulated logs record it;
     otherwise the simulator's default site, where every sample log was made)."""
-    from .estimation.presets import preset_config
 
     extra = log.meta.extra or {}
     decl = float(extra.get("declination_deg", DEFAULT_DECLINATION_DEG))
@@ -125,15 +139,12 @@ def load_paper_flight(sample_dir: str | Path | None = None) -> tuple[ImuLog, Tru
     """The Fig. 5/6 flight: (log, truth, source). sample_dir/flight.bin (default directory:
     `default_sample_dir()`) with its truth file; simulated with make_samples.sh's call when
     either is missing."""
-    from .io.readers import read_log
-    from .simulation.files import read_truth
 
     spec = PAPER_FLIGHT_SAMPLE
     d = _sample_dir(sample_dir)
     if d is not None and (d / spec["file"]).is_file() and (d / spec["truth"]).is_file():
         path = d / spec["file"]
         return read_log(str(path)), read_truth(d / spec["truth"]), str(path)
-    from .simulation.dump import write_simulation_dump
 
     with tempfile.TemporaryDirectory(prefix="attlog-fig-") as tmp:
         dump, truth_file = Path(tmp) / spec["file"], Path(tmp) / spec["truth"]
@@ -155,9 +166,6 @@ def paper_flight_runs(sample_dir: str | Path | None = None, *, preset: str = "pa
 
 
 def _scenario_run(key: str, sample_dir: str | Path | None, preset: str) -> PaperRun:
-    from .io.readers import read_log
-    from .simulation.files import read_truth
-
     stem, scenario, duration, seed = SAMPLES[key]
     d = _sample_dir(sample_dir)
     log_file = d / f"{stem}.csv.gz" if d is not None else None
@@ -185,8 +193,6 @@ def inertial_accel_run(sample_dir: str | Path | None = None, *, preset: str = "p
 
 
 def _gated_spans(est: Estimate) -> list[tuple[float, float]]:
-    from .report.axes import flag_spans
-
     meas = est.ekf.measurements
     if meas is None:
         return []
@@ -196,8 +202,6 @@ def _gated_spans(est: Estimate) -> list[tuple[float, float]]:
 
 def _attitude_panels(axes: Any, tracks: list[AttitudeTrack], gated: list[tuple[float, float]] | None = None) -> None:
     """Roll, pitch, yaw of tracks on three axes (as figure_attitude draws them)."""
-    from .report import attitude_deg
-    from .report.axes import is_reference_source, plot_line, shade_spans, source_style, style_axes
 
     names = ("roll φ (°)", "pitch θ (°)", "yaw ψ (°)")
     if gated:
@@ -223,7 +227,6 @@ def figure_wrong_bias(run: PaperRun) -> Figure:
     """Fig. 7: left, roll/pitch/yaw of gyro integration (started with the wrong biases), the EKF
     and the truth; right, the EKF's gyro bias estimate (±σ) per axis from the wrong start, the
     bias gyro integration keeps, and the true bias."""
-    from .report.axes import add_legend, plot_band, plot_line, source_style, style_axes
 
     est = run.estimate
     r = est.ekf.result
@@ -255,7 +258,6 @@ def figure_inertial_accel(run: PaperRun) -> Figure:
     """Fig. 8: roll/pitch/yaw of accel+mag alone, the EKF and the truth, and the tilt
     (inclination) error of accel+mag and of the EKF against the truth; the spans where the
     accelerometer gate rejected the measurement are shaded."""
-    from .report.axes import add_legend, plot_line, shade_spans, source_style, style_axes
 
     est = run.estimate
     fig = Figure(figsize=(11.0, 9.0), dpi=120, layout="tight")
@@ -289,7 +291,6 @@ def make_paper_figures(out_dir: str | Path, *, fmt: str = "png", sample_dir: str
     returns their paths in order. sample_dir holds the sample logs (default: the repository's
     sample_logs/); what is not there is simulated. preset names the EKF settings
     (attlog.estimation.presets; default "paper", the method as published)."""
-    from .report import figure_attitude, figure_gyro_calibration, save_figure
 
     fmt = fmt.lower().lstrip(".")
     if fmt not in _FORMATS:

@@ -2,7 +2,6 @@
 noise figures, the filter settings derived from them, the source logs and the date.
 
 Layout (version 1; docs/calibration.md has an example)::
-
     [calibration]            format = "attlog-calibration", version, created (UTC), attlog_version
     [[source]]               path, sensors = [...], duration_s, imu_samples, mag_samples
     [gyro] [accel] [mag]     unit, input ("si" | "raw"), frame, date, sources,
@@ -28,10 +27,12 @@ from typing import Any
 
 import numpy as np
 
+from ..config_file import check_setting
 from ..errors import CalibrationError, ConfigError
+from ..estimation.config import EkfConfig
+from ..toml_file import read_toml
 from ..types import ImuLog, ImuSamples, MagSamples, RawImuLog
 from .models import DeviceModel, LinearSensorModel, rows_times
-from ..toml_file import read_toml
 
 
 __all__ = ["FORMAT", "VERSION", "Calibration", "SensorEntry", "apply_calibration", "calibration_to_toml",
@@ -259,8 +260,6 @@ def calibration_from_dict(data: dict[str, Any], source: str = "calibration") -> 
 def _check_filter(filt: dict[str, Any], source: str) -> None:
     """ConfigError naming the file and the key for a [filter] setting that EkfConfig does not
     have or whose value has the wrong type or is out of its range (docs/config.md)."""
-    from ..config_file import check_setting
-    from ..estimation.config import EkfConfig
 
     known = EkfConfig.field_names()
     for key, value in filt.items():

@@ -24,8 +24,8 @@ import numpy as np
 
 from ..conventions import STANDARD_GRAVITY
 from ..errors import ConfigError
-from .models import DeviceModel, LinearSensorModel, rows_times
 from ..toml_file import parse_toml, read_toml, shown
+from .models import DeviceModel, LinearSensorModel, rows_times
 
 
 __all__ = [
@@ -322,7 +322,6 @@ def device_model_from_counts(
     DeviceModel.to_imu_log does, on bare arrays."""
     if isinstance(model, DeviceProfile):
         model = model.model
-    from .models import rows_times
 
     r = np.asarray(model.body_from_sensor, dtype=np.float64)
     w = rows_times(model.gyro.apply(gyro), r)

@@ -163,7 +163,7 @@ def triad(
     min_sin: float = MIN_SIN_ANGLE,
 ) -> tuple[np.ndarray, np.ndarray]:
     """TRIAD (Black 1964; Shuster & Oh 1981): v1 is matched exactly, v2 only fixes the rotation about v1."""
-    from ._wahba_kernel import triad_rows
+    from ._wahba_kernel import triad_rows  # numba: estimation.config imports this module, and info does not need numba
 
     batch, rows = _prepare(v1_b, v2_b, v1_n, v2_n)
     b1, b2, r1, r2 = (np.array(a, order="C") for a in rows)  # own, writeable copies (no broadcast views)

@@ -16,6 +16,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from ..calibration.device_profile import device_model_to_counts, load_device_profile_info, quantisation_steps
+from ..io.atomic import atomic_output
+from ..io.serial_protocol import HeaderInfo
+from ..io.serial_writer import SerialEncoder
+from ..types import RawImuLog
+from .faults import FaultInjector, parse_fault_spec
 from .files import truth_writer
 from .simulate import CHUNK_SAMPLES, FlightChunk, FlightStream, truth_to_frame
 
@@ -64,10 +70,6 @@ def write_simulation_dump(
     here; other formats raise ValueError."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown dump format {fmt!r} (write_simulation_dump writes: {', '.join(FORMATS)})")
-    from ..calibration.device_profile import load_device_profile_info, quantisation_steps
-    from ..io.serial_protocol import HeaderInfo
-    from ..io.serial_writer import SerialEncoder
-    from .faults import FaultInjector, parse_fault_spec
 
     fault_kw = parse_fault_spec(faults) if faults is not None else None  # bad spec: fail before work
     info = load_device_profile_info(profile)
@@ -103,8 +105,6 @@ def write_simulation_dump(
 
 def _counts(info: Any, chunk: FlightChunk, saturated: dict[str, int]) -> Any:
     """A chunk's readings as the device's counts (RawImuLog); adds its clipped values to saturated."""
-    from ..calibration.device_profile import device_model_to_counts
-    from ..types import RawImuLog
 
     counts = device_model_to_counts(info, chunk.imu.omega_b, chunk.imu.f_b, chunk.mag.m_b)
     for k, v in counts.saturated.items():
@@ -115,7 +115,6 @@ def _counts(info: Any, chunk: FlightChunk, saturated: dict[str, int]) -> Any:
 @contextlib.contextmanager
 def _dump_file(path: str | Path) -> Iterator[BinaryIO]:
     """A binary file written atomically (attlog.io.atomic), or stdout for "-"."""
-    from ..io.atomic import atomic_output
 
     if str(path) == "-":
         out = getattr(sys.stdout, "buffer", None)

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..io.serial_reader import frame_spans
 
 __all__ = ["FaultInjector", "FaultLog", "inject_faults", "parse_fault_spec"]
 
@@ -174,7 +175,6 @@ class FaultInjector:
 
     def feed(self, data: bytes | np.ndarray) -> bytes:
         """Damage the next piece of the clean dump (whole frames); returns the bytes to write."""
-        from ..io.serial_reader import frame_spans
 
         src = np.frombuffer(bytes(data), dtype=np.uint8) if not isinstance(data, np.ndarray) else data
         if not src.shape[0]:

@@ -13,6 +13,17 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import LogFormatError
+from ..io.csv_log import (
+    log_metadata,
+    log_table,
+    open_table,
+    read_attitude_table,
+    world_metadata,
+    write_attitude_csv,
+)
+from ..io.text_dump import write_text_dump
+from ..types import ImuLog
 from .simulate import CHUNK_SAMPLES, FlightStream, SimulatedFlight, Truth, simulate, truth_to_frame
 
 #: Simulated samples a text dump (held whole in memory, ~0.5 kB per sample) may have.
@@ -35,7 +46,6 @@ def truth_metadata(scenario: str, seed: int, m_ref_n: np.ndarray, meta: Any,
                    segments: dict[str, tuple[float, float]]) -> dict[str, str]:
     """The leading metadata of a truth file: scenario, seed, frames, the field, the world
     (attlog.world, from the log's LogMeta `meta`) and the segments."""
-    from ..io.csv_log import world_metadata
 
     out = {
         "scenario": scenario,
@@ -50,7 +60,6 @@ def truth_metadata(scenario: str, seed: int, m_ref_n: np.ndarray, meta: Any,
 def write_truth(truth_path: str | Path, flight: SimulatedFlight, scenario: str, seed: int) -> Path:
     """Write a flight's truth (t, q_nb, biases in °/s, scale factors; its world and segments in
     the metadata)."""
-    from ..io.csv_log import write_attitude_csv
 
     meta = truth_metadata(scenario, seed, flight.m_ref_n, flight.log.meta, flight.truth.segments)
     return Path(write_attitude_csv(truth_path, truth_to_frame(flight.truth), meta))
@@ -60,7 +69,6 @@ def write_truth(truth_path: str | Path, flight: SimulatedFlight, scenario: str, 
 def truth_writer(truth_path: str | Path | None, stream: FlightStream, scenario: str, seed: int) -> Iterator[Any]:
     """A TableWriter for a stream's truth file (rows: truth_to_frame of each chunk's truth),
     written atomically; None (and nothing written) when truth_path is None."""
-    from ..io.csv_log import open_table
 
     if truth_path is None:
         yield None
@@ -81,8 +89,6 @@ def write_simulation(output: str | Path, truth_path: str | Path | None = None, *
     if fmt == "txt":
         return _write_text(output, truth_path, scenario=scenario, duration=duration, rate=rate,
                            mag_rate=mag_rate, seed=seed)
-    from ..io.csv_log import log_metadata, log_table, open_table
-    from ..types import ImuLog
 
     stream = FlightStream(scenario, duration, rate, mag_rate, seed, chunk_samples=chunk_samples)
     with open_table(output, log_metadata(stream.meta), background=True) as log_w, \
@@ -97,7 +103,6 @@ def write_simulation(output: str | Path, truth_path: str | Path | None = None, *
 def _write_text(output: str | Path, truth_path: str | Path | None, *, scenario: str, duration: float,
                 rate: float, mag_rate: float, seed: int) -> list[Path]:
     """The text dump of a whole simulated flight (and its truth)."""
-    from ..io.text_dump import write_text_dump
 
     n = duration * max(rate, mag_rate)
     if n > MAX_TEXT_SAMPLES:
@@ -113,8 +118,6 @@ def _write_text(output: str | Path, truth_path: str | Path | None, *, scenario: 
 
 def read_truth(path: str | Path) -> Truth:
     """Read a truth file written by write_simulation (t, q_nb, biases in °/s, scale factors)."""
-    from ..errors import LogFormatError
-    from ..io.csv_log import read_attitude_table
 
     cols, meta = read_attitude_table(path)
     need = ["t", "q_w", "q_x", "q_y", "q_z", "bias_x_dps", "bias_y_dps", "bias_z_dps", "scale_x", "scale_y", "scale_z"]
