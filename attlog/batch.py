@@ -128,16 +128,21 @@ def _first_line(exc: BaseException) -> str:
 def run_file(log_path: str, out: str, plots_dir: str | None, kwargs: dict[str, Any],
              name: str | None = None) -> FileOutcome:
     """The per-file job of a batch: attlog.pipeline.run(log_path, out, plots_dir, **kwargs),
-    its errors (bad input, OS errors) as a failed outcome. name: how the input is called in
-    the outcome, the summary and the output's metadata (default log_path)."""
-    from .errors import AttlogError
+    its errors (bad input, OS errors) as a failed outcome; any other exception is a bug,
+    reported as an internal error of that file (ATTLOG_DEBUG=1 lets it through). name: how the
+    input is called in the outcome, the summary and the output's metadata (default log_path)."""
+    from .errors import AttlogError, internal_error_message
     from .pipeline import run
 
     label = log_path if name is None else name
     try:
         summary = run(log_path, out, plots_dir, name=name, **kwargs)
-    except (AttlogError, OSError, ValueError) as exc:
+    except (AttlogError, OSError) as exc:
         return FileOutcome(label, False, error=_first_line(exc))
+    except Exception as exc:  # noqa: BLE001 - a bug: the other files still run
+        if os.environ.get("ATTLOG_DEBUG"):
+            raise
+        return FileOutcome(label, False, error=internal_error_message(exc))
     return FileOutcome(label, True, tuple(summary.outputs), summary=summary.to_dict())
 
 
@@ -237,15 +242,17 @@ def _kill_workers(pool: Any) -> None:
 
 
 def check_scheduler_address(address: str) -> str:
-    """The normalised address of a Dask scheduler ("host:8786" → "tcp://host:8786"); ValueError
+    """The normalised address of a Dask scheduler ("host:8786" → "tcp://host:8786"); ConfigError
     for one that cannot be an address (no port, unknown scheme). Needs Dask (ImportError)."""
     from distributed.comm.addressing import get_address_host_port, normalize_address
+
+    from .errors import ConfigError
 
     try:
         normal = normalize_address(address.strip())
         get_address_host_port(normal)
     except ValueError as exc:
-        raise ValueError(f"{address!r} is not a Dask scheduler address like tcp://host:8786: {_first_line(exc)}") from None
+        raise ConfigError(f"{address!r} is not a Dask scheduler address like tcp://host:8786: {_first_line(exc)}") from None
     return normal
 
 
@@ -263,10 +270,7 @@ def _run_dask(tasks: list[tuple[str, str]], scheduler: str, plots_dir: str | Non
         from distributed import Client, as_completed
     except ImportError:
         raise AttlogError(DASK_MISSING) from None
-    try:
-        scheduler = check_scheduler_address(scheduler)
-    except ValueError as exc:  # before any Client exists (a failed one hangs on exit)
-        raise AttlogError(str(exc)) from None
+    scheduler = check_scheduler_address(scheduler)  # before any Client exists (a failed one hangs on exit)
     kwargs = dict(run_kwargs)
     if kwargs.get("truth_path") is not None:
         kwargs["truth_path"] = _absolute(kwargs["truth_path"])

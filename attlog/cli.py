@@ -97,9 +97,11 @@ def _silence_stdout() -> None:
 
 
 def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """The single error boundary: AttlogError, OS and value errors become one line and exit 1;
-    KeyboardInterrupt exits 130; anything unexpected is reported as an internal error (one line,
-    exit 1; ATTLOG_DEBUG=1 re-raises it). Usage errors (click exceptions) pass through."""
+    """The single error boundary: AttlogError (bad input, settings or data) and OS errors (a
+    missing file, a full disk) become one line and exit 1; KeyboardInterrupt exits 130; anything
+    else (a ValueError, KeyError … escaping the library) is a bug and reported as an internal
+    error (one line, exit 1; ATTLOG_DEBUG=1 re-raises it). Usage errors (click exceptions) pass
+    through."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -120,7 +122,7 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
         except BrokenPipeError:
             _silence_stdout()  # the reader went away (`attlog run x -o - | head`)
             raise typer.Exit(1) from None
-        except (AttlogError, ValueError) as exc:
+        except AttlogError as exc:  # bad input, settings or data: the user's to fix
             _err(f"attlog: error: {_one_line(exc)}")
             raise typer.Exit(1) from None
         except OSError as exc:
@@ -133,8 +135,9 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
         except Exception as exc:  # noqa: BLE001 - the promise is: never a traceback
             if os.environ.get("ATTLOG_DEBUG"):
                 raise
-            _err(f"attlog: error: internal error ({type(exc).__name__}: {_one_line(exc)}); "
-                 "please report it (ATTLOG_DEBUG=1 shows the traceback)")
+            from .errors import internal_error_message
+
+            _err(f"attlog: error: {internal_error_message(exc)}")
             raise typer.Exit(1) from None
 
     return wrapper
@@ -296,11 +299,12 @@ def run(
         raise typer.BadParameter("cannot be combined with '-o -' (stdout carries the table); "
                                  "write the table to a file", param_hint="'--json'")
     if columns is not None:
+        from .errors import ConfigError
         from .pipeline import check_columns
 
         try:
             columns_sel = check_columns(columns, out_format if batch else out)
-        except ValueError as exc:
+        except ConfigError as exc:
             raise typer.BadParameter(str(exc), param_hint="'--columns'") from None
     else:
         columns_sel = None
@@ -399,9 +403,11 @@ def _run_batch(paths: list[str], out_dir: str, *, jobs: int, out_format: str, st
         _quiet_dask_logging()
         from .batch import check_scheduler_address
 
+        from .errors import ConfigError
+
         try:
             scheduler = check_scheduler_address(scheduler)
-        except ValueError as exc:
+        except ConfigError as exc:
             raise typer.BadParameter(str(exc), param_hint="'--scheduler'") from None
     outcomes = []
     with progress_bar(is_terminal() and not quiet, total=len(paths), what="files") as bar:

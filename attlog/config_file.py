@@ -67,7 +67,7 @@ def check_setting(name: str, value: Any) -> Any:
         for v in value if isinstance(value, tuple) else (value,):
             try:
                 check_range(name, v)
-            except ValueError as exc:
+            except ConfigError as exc:
                 raise ConfigError(f"{name}: {str(exc).removeprefix(name + ' ')}") from None
     return value
 
@@ -95,7 +95,7 @@ def config_from_mapping(table: dict, source: str = "config", base: EkfConfig | N
             raise ConfigError(f"{source}: [filter] {exc}") from None
     try:
         return dataclasses.replace(base, **values) if base is not None else EkfConfig(**values)
-    except (TypeError, ValueError) as exc:
+    except ConfigError as exc:  # EkfConfig's own checks (one field against another)
         raise ConfigError(f"{source}: {exc}") from None
 
 

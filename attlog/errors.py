@@ -115,4 +115,13 @@ class NothingToTune(AttlogError):
     why; any other error while tuning is not caught."""
 
 
-__all__ = ["AttlogError", "CalibrationError", "ConfigError", "InputError", "LogFormatError", "NothingToTune"]
+def internal_error_message(exc: BaseException) -> str:
+    """The one line that reports `exc`, an exception attlog did not raise on purpose, as a bug
+    of attlog (what the CLI prints after ``attlog: error: ``)."""
+    text = _one_line(str(exc)) or type(exc).__name__
+    return (f"internal error ({type(exc).__name__}: {text}); "
+            "please report it (ATTLOG_DEBUG=1 shows the traceback)")
+
+
+__all__ = ["AttlogError", "CalibrationError", "ConfigError", "InputError", "LogFormatError", "NothingToTune",
+           "internal_error_message"]

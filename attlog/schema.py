@@ -6,6 +6,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .conventions import Q_ENU_NED
+from .errors import ConfigError
 from .geometry.euler import quat_to_euler
 from .geometry.quaternion import quat_multiply, quat_positive
 from .types import FLAG_BAD_DT, FLAG_GATED, FLAG_MAG_USED, FLAG_SKIPPED, AttitudeTrack, EkfResult
@@ -122,12 +123,12 @@ def select_columns(names: str | Sequence[str]) -> tuple[str, ...]:
     items = names.split(",") if isinstance(names, str) else list(names)
     chosen = tuple(str(n).strip() for n in items if str(n).strip())
     if not chosen:
-        raise ValueError("no column named; valid: " + ",".join(COLUMN_NAMES))
+        raise ConfigError("no column named; valid: " + ",".join(COLUMN_NAMES))
     unknown = [n for n in chosen if n not in COLUMN_NAMES]
     if unknown:
-        raise ValueError(f"unknown column{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; "
-                         "valid: " + ",".join(COLUMN_NAMES))
+        raise ConfigError(f"unknown column{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; "
+                          "valid: " + ",".join(COLUMN_NAMES))
     repeated = sorted({n for n in chosen if chosen.count(n) > 1})
     if repeated:
-        raise ValueError(f"column{'s' if len(repeated) > 1 else ''} {', '.join(repeated)} named twice")
+        raise ConfigError(f"column{'s' if len(repeated) > 1 else ''} {', '.join(repeated)} named twice")
     return chosen

@@ -16,7 +16,7 @@ from attlog.calibration.mag import FitError, Site, calibrate_mag, field_at_site,
 from attlog.calibration.noise import allan_deviation, analyse_noise
 from attlog.calibration.still_periods import detect_still_periods
 from attlog.conventions import STANDARD_GRAVITY
-from attlog.errors import CalibrationError
+from attlog.errors import CalibrationError, ConfigError
 from attlog.simulation import simulate
 from attlog.simulation.trajectory import MAG_SWEEP_HARD_IRON_UT, SIX_POSITION_ACCEL_BIAS
 from uncalibrated_device import DEVICE
@@ -330,7 +330,7 @@ def test_wmm_site_field():
     f = field_at_site(Site(52.52, 13.40, 50.0, datetime.date(2025, 6, 1)))  # Berlin
     assert f.model.startswith("WMM-20")
     assert 49.0 < f.field_ut < 51.0 and 67.0 < f.inclination_deg < 69.0 and 3.5 < f.declination_deg < 6.5
-    with pytest.raises(ValueError, match="WMM: Invalid year"):
+    with pytest.raises(CalibrationError, match="WMM: Invalid year"):
         field_at_site(Site(52.52, 13.40, 50.0, datetime.date(2013, 6, 1)))
 
 
@@ -352,11 +352,11 @@ def test_wmm_missing_package_is_one_clear_message(monkeypatch, sweep):
 
     monkeypatch.setitem(sys.modules, "wmm", None)
     site = Site(52.52, 13.40, 50.0, datetime.date(2025, 6, 1))
-    with pytest.raises(ValueError, match=r"pip install 'attlog\[wmm\]'"):
+    with pytest.raises(CalibrationError, match=r"pip install 'attlog\[wmm\]'"):
         field_at_site(site)
     with pytest.raises(CalibrationError, match=r"attlog\[wmm\]"):
         calibrate([sweep.log], what=["mag"], site=site)
-    with pytest.raises(ValueError, match="latitude"):
+    with pytest.raises(ConfigError, match="latitude"):
         Site(91.0, 0.0)
 
 

@@ -13,6 +13,7 @@ from attlog.cli import app
 from attlog.io.csv_log import read_attitude_table
 from attlog.schema import COLUMN_NAMES, select_columns
 from attlog.simulation.files import write_simulation
+from attlog.errors import ConfigError
 
 PICK = "t,q_w,q_x,q_y,q_z,roll_deg,pitch_deg,yaw_deg"
 
@@ -89,5 +90,5 @@ def test_mcap_output_refuses_a_selection(log, tmp_path):
 def test_select_columns_function():
     assert select_columns(["t", "q_w"]) == ("t", "q_w")
     assert select_columns(" t , flags ") == ("t", "flags")
-    with pytest.raises(ValueError, match="valid: t,q_w"):
+    with pytest.raises(ConfigError, match="valid: t,q_w"):
         select_columns("nope")

@@ -71,14 +71,14 @@ def test_python_config_checks_the_same_ranges() -> None:
     for name, (lo, hi, _) in RANGES.items():
         for v in (lo, hi):
             EkfConfig().updated(**{name: v})
-        with pytest.raises(ValueError, match=rf"^{name} must be within"):
+        with pytest.raises(ConfigError, match=rf"^{name} must be within"):
             EkfConfig().updated(**{name: 1e308})
-        with pytest.raises(ValueError, match=rf"^{name} must be within"):
+        with pytest.raises(ConfigError, match=rf"^{name} must be within"):
             EkfConfig().updated(**{name: math.nan})
         if name in INF_MEANS_OFF:
             EkfConfig().updated(**{name: math.inf})
         else:
-            with pytest.raises(ValueError, match=rf"^{name} must be within"):
+            with pytest.raises(ConfigError, match=rf"^{name} must be within"):
                 EkfConfig().updated(**{name: math.inf})
     for name in PRESETS:
         preset_config(name)

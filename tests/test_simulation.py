@@ -17,6 +17,7 @@ from attlog.geometry.quaternion import (
 from attlog.simulation import PAPER_SENSORS, SCENARIOS, simulate, truth_to_frame
 from attlog.simulation.sensors import mag_model, specific_force
 from attlog.simulation.trajectory import build_profile
+from attlog.errors import ConfigError
 
 G = STANDARD_GRAVITY
 
@@ -308,12 +309,12 @@ def test_schedule_for_300_s():
 
 
 def test_invalid_arguments():
-    with pytest.raises(ValueError, match="static.*paper-flight|paper-flight.*static"):
+    with pytest.raises(ConfigError, match="static.*paper-flight|paper-flight.*static"):
         simulate("loop-the-loop")
     for kw in ({"duration": 0.0}, {"duration": -1.0}, {"rate": 0.0}, {"rate": float("nan")}, {"mag_rate": -5.0}):
-        with pytest.raises(ValueError):
+        with pytest.raises(ConfigError):
             simulate("static", **kw)
-    with pytest.raises(ValueError, match="60"):
+    with pytest.raises(ConfigError, match="60"):
         simulate("paper-flight", duration=30.0)
     with pytest.raises(ValueError):
         simulate("static", duration=10.0, noise=-1.0)

@@ -24,6 +24,7 @@ from attlog.estimation.tuning import (
     tune,
 )
 from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate
+from attlog.errors import NothingToTune
 
 
 @pytest.fixture(scope="module")
@@ -197,10 +198,10 @@ def test_tune_argument_errors(short_flight):
         tune(imu, mag, _cfg(), bounds=(2.0, 3.0))
     with pytest.raises(ValueError, match="objective"):
         tune(imu, mag, _cfg(), objective="magic")
-    with pytest.raises(ValueError, match="is 0"):
+    with pytest.raises(NothingToTune, match="is 0"):
         tune(imu, mag, _cfg(bias_rw_dps_rts=0.0), params=("bias_rw_dps_rts",))
     # without a magnetometer only the decoupled model has (tilt) updates
-    with pytest.raises(ValueError, match="accel\\+mag updates"):
+    with pytest.raises(NothingToTune, match="accel\\+mag updates"):
         tune(imu, None, _cfg(measurement_model="quaternion"))
 
 

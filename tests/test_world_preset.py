@@ -10,6 +10,7 @@ from attlog.geometry.quaternion import quat_rotate
 from attlog.pipeline import estimate
 from attlog.schema import result_columns
 from attlog.simulation import simulate
+from attlog.errors import ConfigError
 
 
 @pytest.fixture(scope="module")
@@ -38,5 +39,5 @@ def test_paper_preset_is_the_published_method():
     assert cfg.accel_lowpass_s == 0 and np.isinf(cfg.tilt_gate_deg) and np.isinf(cfg.dip_tol_deg)
     assert cfg.online_calibration  # the paper's filter calibrates; its Fig. 5 ran with it off
     assert preset_config("default") == EkfConfig()
-    with pytest.raises(ValueError):
+    with pytest.raises(ConfigError):
         preset_config("fastest")

@@ -37,7 +37,7 @@ from ..types import ImuLog, RawImuLog
 from .accel import AccelCalibration, calibrate_accel
 from .calfile import Calibration, SensorEntry
 from .gyro import GyroCalibration, calibrate_gyro
-from .mag import MIN_COVERAGE, MagCalibration, Site, calibrate_mag, sweep_coverage
+from .mag import MIN_COVERAGE, FitError, MagCalibration, Site, calibrate_mag, sweep_coverage
 from .models import DeviceModel, LinearSensorModel
 from .noise import SensorNoise, analyse_noise
 from .still_periods import StillInfo, detect_still_periods
@@ -262,7 +262,7 @@ def calibrate(
         try:
             accel = calibrate_accel([(s.source, p) for s in summaries for p in s.still], gravity=gravity,
                                     method=accel_method)
-        except ValueError as exc:
+        except FitError as exc:
             skipped["accel"] = str(exc)
 
     mag = None
@@ -286,9 +286,7 @@ def calibrate(
             try:
                 mag = calibrate_mag(streams, site=site)
                 notes.extend(mag.warnings)
-            except ValueError as exc:
-                if site is not None and str(exc).startswith(("WMM", "the WMM")):
-                    raise CalibrationError(str(exc)) from None
+            except FitError as exc:  # (a WMM check that cannot run is a CalibrationError, not skipped)
                 skipped["mag"] = str(exc)
 
     noise: dict[str, SensorNoise] = {}

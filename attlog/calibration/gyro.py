@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import CalibrationError
 from .models import LinearSensorModel
 from .still_periods import StillInfo
 
@@ -191,7 +192,7 @@ def calibrate_gyro(
             times.append((source, s.t_start, s.t_end))
             ns.append(n)
     if not pb:
-        raise ValueError("no still period")
+        raise CalibrationError("no still period")
     period_bias = np.array(pb)
     period_sigma = np.array(ps)
     w = 1.0 / period_sigma**2

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import CalibrationError, ConfigError
 from .models import LinearSensorModel
 
 __all__ = [
@@ -64,7 +65,7 @@ MAX_SPHERE_SCATTER = 0.2
 _N_BANDS, _N_SECTORS = 6, 12
 
 
-class FitError(ValueError):
+class FitError(CalibrationError):
     """The data do not determine the requested fit (message says why)."""
 
 
@@ -303,7 +304,8 @@ def cell_weights(u: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class Site:
     """Where and when a log was recorded, for the WMM check: latitude and longitude in degrees
-    (north, east positive), altitude in m above the WGS-84 ellipsoid, and the date."""
+    (north, east positive), altitude in m above the WGS-84 ellipsoid, and the date. ConfigError
+    for a latitude, longitude or altitude out of range."""
 
     lat_deg: float
     lon_deg: float
@@ -312,11 +314,11 @@ class Site:
 
     def __post_init__(self) -> None:
         if not -90.0 <= float(self.lat_deg) <= 90.0:
-            raise ValueError(f"latitude must be in [-90, 90] degrees, got {self.lat_deg!r}")
+            raise ConfigError(f"latitude must be in [-90, 90] degrees, got {self.lat_deg!r}")
         if not -180.0 <= float(self.lon_deg) <= 360.0:
-            raise ValueError(f"longitude must be in [-180, 360] degrees, got {self.lon_deg!r}")
+            raise ConfigError(f"longitude must be in [-180, 360] degrees, got {self.lon_deg!r}")
         if not np.isfinite(float(self.alt_m)):
-            raise ValueError(f"altitude must be finite, got {self.alt_m!r}")
+            raise ConfigError(f"altitude must be finite, got {self.alt_m!r}")
 
 
 @dataclass(frozen=True)
@@ -337,15 +339,15 @@ class SiteField:
 
 def field_at_site(site: Site) -> SiteField:
     """The World Magnetic Model's field at `site` (needs the optional `wmm-calculator` package:
-    ``pip install 'attlog[wmm]'``; its coefficients ship with it, no network). ValueError with
-    a one-line reason when the package is missing or the date is outside the model's span."""
+    ``pip install 'attlog[wmm]'``; its coefficients ship with it, no network). CalibrationError
+    with a one-line reason when the package is missing or the date is outside the model's span."""
     try:
         from wmm import wmm_calc  # NOAA's World Magnetic Model (package wmm-calculator)
     except ImportError:
-        raise ValueError("the WMM check needs the optional package wmm-calculator: "
-                         "pip install 'attlog[wmm]'") from None
+        raise CalibrationError("the WMM check needs the optional package wmm-calculator: "
+                               "pip install 'attlog[wmm]'") from None
     if site.date is None:
-        raise ValueError("the WMM check needs the date of the recording (--date YYYY-MM-DD)")
+        raise CalibrationError("the WMM check needs the date of the recording (--date YYYY-MM-DD)")
     model = wmm_calc()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -354,7 +356,7 @@ def field_at_site(site: Site) -> SiteField:
             model.setup_time(site.date.year, site.date.month, site.date.day)
             bx, by, bz = (float(np.ravel(v)[0]) for v in model.forward_base())
         except ValueError as exc:
-            raise ValueError(f"WMM: {str(exc).splitlines()[0]}") from None
+            raise CalibrationError(f"WMM: {str(exc).splitlines()[0]}") from None
     f = float(np.sqrt(bx * bx + by * by + bz * bz))
     inc = float(np.degrees(np.arctan2(bz, np.hypot(bx, by))))
     dec = float(np.degrees(np.arctan2(by, bx)))
@@ -472,9 +474,9 @@ def calibrate_mag(
     site: Site | None = None,
 ) -> MagCalibration:
     """Hard and soft iron from one or more magnetometer streams (t, m_raw, imu_t, f_b, omega_b),
-    the IMU parts optional (for the dip). Raises FitError (a ValueError) with a one-line
+    the IMU parts optional (for the dip). Raises FitError (a CalibrationError) with a one-line
     reason when the sweep does not determine the fit (too few samples, one plane, poor
-    coverage) and ValueError for a failed WMM look-up."""
+    coverage) and CalibrationError for a failed WMM look-up."""
     ts, xs = [], []
     for t, m, *_ in streams:
         m = np.asarray(m, dtype=float)

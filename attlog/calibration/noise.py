@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import CalibrationError
+
 __all__ = ["AllanCurve", "MAX_GAP_FACTOR", "NoiseTerms", "SensorNoise", "allan_deviation", "analyse_noise",
            "fit_noise_terms", "longest_regular_run"]
 
@@ -190,7 +192,7 @@ def analyse_noise(t: np.ndarray, y: np.ndarray, sensor: str, *, source: str = ""
     a, b = longest_regular_run(t)
     t, y = t[a:b], y[a:b]
     if t.shape[0] < 100:
-        raise ValueError("the noise analysis needs a still stretch of at least 100 samples")
+        raise CalibrationError("the noise analysis needs a still stretch of at least 100 samples")
     tau0 = float((t[-1] - t[0]) / (t.shape[0] - 1))
     curve = allan_deviation(y - y.mean(axis=0), tau0)
     terms = tuple(fit_noise_terms(curve, i) for i in range(3))

@@ -5,6 +5,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from ..conventions import STANDARD_GRAVITY
+from ..errors import ConfigError
 from .measurement_models import MODELS
 from .wahba import ACCEL_MAG_METHODS, DEFAULT_ACCEL_MAG_METHOD
 
@@ -73,12 +74,12 @@ def range_text(name: str) -> str:
 
 
 def check_range(name: str, value: float) -> None:
-    """ValueError, starting with the setting's name, when value is outside its RANGES range."""
+    """ConfigError, starting with the setting's name, when value is outside its RANGES range."""
     lo, hi, _ = RANGES[name]
     if lo <= value <= hi or (value == float("inf") and name in INF_MEANS_OFF):
         return
     shown = f"{value:g}" if isinstance(value, float) else repr(value)
-    raise ValueError(f"{name} must be within {range_text(name)}, got {shown}")
+    raise ConfigError(f"{name} must be within {range_text(name)}, got {shown}")
 
 
 @dataclass(frozen=True)
@@ -165,7 +166,7 @@ class EkfConfig:
         if isinstance(g, (int, float)):
             object.__setattr__(self, "gyro_noise_dps_rthz", (float(g),) * 3)
         elif len(g) != 3:
-            raise ValueError("gyro_noise_dps_rthz needs 1 or 3 values")
+            raise ConfigError("gyro_noise_dps_rthz needs 1 or 3 values")
         else:
             object.__setattr__(self, "gyro_noise_dps_rthz", tuple(float(v) for v in g))
         for f in fields(self):
@@ -173,23 +174,23 @@ class EkfConfig:
             if f.name == "gyro_noise_dps_rthz":
                 continue
             if f.type in ("bool",) and not isinstance(value, bool):
-                raise ValueError(f"{f.name} must be true or false, got {value!r}")
+                raise ConfigError(f"{f.name} must be true or false, got {value!r}")
             if f.type == "str" and not isinstance(value, str):
-                raise ValueError(f"{f.name} must be a string, got {value!r}")
+                raise ConfigError(f"{f.name} must be a string, got {value!r}")
             if f.type in ("float", "float | None") and value is not None and (
                     isinstance(value, bool) or not isinstance(value, (int, float))):
-                raise ValueError(f"{f.name} must be a number, got {value!r}")
+                raise ConfigError(f"{f.name} must be a number, got {value!r}")
         if self.init not in ("ned", "relative"):
-            raise ValueError(f"init must be 'ned' or 'relative', got {self.init!r}")
+            raise ConfigError(f"init must be 'ned' or 'relative', got {self.init!r}")
         if self.measurement_model not in MEASUREMENT_MODELS:
-            raise ValueError(f"measurement_model must be one of {', '.join(MEASUREMENT_MODELS)}, "
-                             f"got {self.measurement_model!r}")
+            raise ConfigError(f"measurement_model must be one of {', '.join(MEASUREMENT_MODELS)}, "
+                              f"got {self.measurement_model!r}")
         raw_only = MODELS[self.measurement_model].raw_accel_only
         if raw_only and self.accel_lowpass_s > 0:
             others = " or ".join(repr(name) for name, m in MODELS.items() if not m.raw_accel_only)
-            raise ValueError(f"accel_lowpass_s needs measurement_model = {others} ({raw_only}): set it to 0")
+            raise ConfigError(f"accel_lowpass_s needs measurement_model = {others} ({raw_only}): set it to 0")
         if self.wahba_method not in ACCEL_MAG_METHODS:
-            raise ValueError(f"wahba_method must be triad, improved or davenport, got {self.wahba_method!r}")
+            raise ConfigError(f"wahba_method must be triad, improved or davenport, got {self.wahba_method!r}")
         for name in RANGES:
             value = getattr(self, name)
             for v in value if isinstance(value, tuple) else (value,):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..errors import ConfigError
 from .config import EkfConfig
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -31,5 +32,5 @@ PRESETS: dict[str, dict[str, Any]] = {
 def preset_config(name: str, base: EkfConfig | None = None) -> EkfConfig:
     """The settings of preset `name` applied over `base` (default: EkfConfig())."""
     if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+        raise ConfigError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
     return (base or EkfConfig()).updated(**PRESETS[name])

@@ -26,6 +26,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..errors import NothingToTune
 from ..types import (
     FLAG_GATED,
     FLAG_HEADING_REJECTED,
@@ -367,7 +368,7 @@ def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = Non
             raise ValueError(f"cannot tune {name!r}; tunable: {', '.join(TUNABLE)}")
         v = getattr(config, name)
         if not all(float(u) > 0 for u in (v if isinstance(v, tuple) else (v,))):
-            raise ValueError(f"{name} is 0 in the config: a factor cannot tune it")
+            raise NothingToTune(f"{name} is 0 in the config: a factor cannot tune it")
     if len(set(params)) != len(params):
         raise ValueError("each setting may be tuned once")
     if objective not in OBJECTIVES:
@@ -419,8 +420,8 @@ def tune(imu: ImuSamples, mag: MagSamples | None, config: EkfConfig | None = Non
     first = stats_at(x)[1]
     before = Consistency.of(first)
     if before.rows == 0:
-        raise ValueError("noise tuning needs accel+mag updates, and this log gives none "
-                         "(no magnetometer, or every sample gated or rejected)")
+        raise NothingToTune("noise tuning needs accel+mag updates, and this log gives none "
+                            "(no magnetometer, or every sample gated or rejected)")
     # a candidate may not gate away much more of the data than the given config does
     max_rejected = max(REJECTED_GROWTH * first.rejected_fraction(), first.rejected_fraction() + REJECTED_SLACK)
     # sweep 1 over the whole bounds, then brackets of ±0.5, ±0.2, ±0.08 … (in ln factor) around

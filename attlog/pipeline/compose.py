@@ -6,6 +6,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
+from ..errors import NothingToTune
 from ..estimation.config import EkfConfig
 from ..estimation.tuning import tune as tune_noise
 from ..io.csv_log import open_table
@@ -133,7 +134,7 @@ def _run_whole(log: ImuLog, out: str, plots_dir: str | None, config: EkfConfig, 
         try:
             tuned = tune_noise(log.imu, log.mag, config)
             config, tuning = tuned.config, tuned.to_dict()
-        except ValueError as exc:  # nothing to tune against (no magnetometer updates)
+        except NothingToTune as exc:  # nothing to tune against (no magnetometer updates); a bug is not caught
             tune_skipped = f"--tune skipped: {exc}"
     stage("filtering")
     est = estimate(log, config, smooth=smooth, name=label)

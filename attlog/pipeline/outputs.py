@@ -64,7 +64,7 @@ def check_columns(columns: str | Sequence[str] | None, output: str | Path | None
         return None
     chosen = select_columns(columns)
     if output is not None and str(output).endswith(".mcap"):
-        raise ValueError("a column selection is for .csv, .csv.gz, .parquet and stdout outputs, not .mcap")
+        raise ConfigError("a column selection is for .csv, .csv.gz, .parquet and stdout outputs, not .mcap")
     return chosen
 
 

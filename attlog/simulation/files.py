@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import LogFormatError
+from ..errors import ConfigError, LogFormatError
 from ..io.csv_log import (
     log_metadata,
     log_table,
@@ -106,8 +106,8 @@ def _write_text(output: str | Path, truth_path: str | Path | None, *, scenario: 
 
     n = duration * max(rate, mag_rate)
     if n > MAX_TEXT_SAMPLES:
-        raise ValueError(f"a text dump is made in memory: {duration:g} s at {max(rate, mag_rate):g} Hz is "
-                         f"{n:.3g} samples, at most {MAX_TEXT_SAMPLES:,} (csv and bin have no limit)")
+        raise ConfigError(f"a text dump is made in memory: {duration:g} s at {max(rate, mag_rate):g} Hz is "
+                          f"{n:.3g} samples, at most {MAX_TEXT_SAMPLES:,} (csv and bin have no limit)")
     flight = simulate(scenario, duration=duration, rate=rate, mag_rate=mag_rate, seed=seed)
     write_text_dump(output, flight.log, None, banner=True, noise_lines=5, seed=seed)
     written = [Path(output)]

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from attlog.conventions import STANDARD_GRAVITY, magnetic_reference_ned
+from attlog.errors import ConfigError
 from attlog.geometry.quaternion import quat_normalize, quat_to_rotvec
 from attlog.types import ImuLog, ImuSamples, LogMeta, MagSamples
 from attlog.world import World
@@ -153,10 +154,10 @@ def _substep_times(t_start: np.ndarray, h: float, substeps: int) -> np.ndarray:
 
 
 def _positive_finite(name: str, value: float) -> float:
-    """value as a float; ValueError naming it unless it is positive and finite."""
+    """value as a float; ConfigError naming it unless it is positive and finite."""
     v = float(value)
     if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        raise ConfigError(f"{name} must be a positive finite number, got {value!r}")
     return v
 
 
@@ -188,7 +189,7 @@ class FlightStream:
         self.chunk_samples = int(chunk_samples)
         self.n_imu = n = int(math.floor(duration * rate + 1e-9)) + 1
         if n < 2:
-            raise ValueError(f"duration × rate must give at least two IMU samples (got {duration} s at {rate} Hz)")
+            raise ConfigError(f"duration × rate must give at least two IMU samples (got {duration} s at {rate} Hz)")
         self.seed, self.gravity = seed, float(gravity)
         self.profile = profile = build_profile(scenario, duration)
         self.spec = spec = replace(sensors if sensors is not None else PAPER_SENSORS, **profile.sensor_overrides)

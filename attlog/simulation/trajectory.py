@@ -26,6 +26,7 @@ from typing import Any, Callable
 import numpy as np
 
 from attlog.conventions import STANDARD_GRAVITY
+from attlog.errors import ConfigError
 from attlog.geometry.euler import euler_to_quat
 
 from .disturbances import Disturbances, FieldWander, Magnet
@@ -273,7 +274,7 @@ def paper_flight(duration: float) -> Profile:
     """
     d = float(duration)
     if not d >= 60.0:
-        raise ValueError(f"scenario 'paper-flight' needs duration >= 60 s, got {duration}")
+        raise ConfigError(f"scenario 'paper-flight' needs duration >= 60 s, got {duration}")
     t_still = float(np.clip(0.1 * d, 20.0, 60.0))
     accel_len = min(12.0, 0.2 * (d - t_still))
     mid = 0.5 * (t_still + d)
@@ -328,7 +329,7 @@ def six_position(duration: float) -> Profile:
     n_hold = len(SIX_POSITIONS_DEG) + 4
     fixed = len(SIX_POSITIONS_DEG) * _SIX_TRANSITION + 3 * _SIX_TURN
     if not d >= 120.0:
-        raise ValueError(f"scenario 'six-position' needs duration >= 120 s, got {duration}")
+        raise ConfigError(f"scenario 'six-position' needs duration >= 120 s, got {duration}")
     hold = (d - fixed) / n_hold
     events: list[AngleEvent] = []
     segments: dict[str, tuple[float, float]] = {}
@@ -388,7 +389,7 @@ def mag_sweep(duration: float) -> Profile:
     d = float(duration)
     n = len(MAG_SWEEP_STATIONS_DEG)
     if not d >= 60.0:
-        raise ValueError(f"scenario 'mag-sweep' needs duration >= 60 s, got {duration}")
+        raise ConfigError(f"scenario 'mag-sweep' needs duration >= 60 s, got {duration}")
     turn = (d - _SWEEP_STILL - _SWEEP_TAIL - (n + 1) * _SWEEP_TRANSITION) / n
     events: list[AngleEvent] = []
     segments: dict[str, tuple[float, float]] = {"still": (0.0, _SWEEP_STILL)}
@@ -443,7 +444,7 @@ def wrong_bias(duration: float) -> Profile:
     """
     d = float(duration)
     if not d >= 30.0:
-        raise ValueError(f"scenario 'wrong-bias' needs duration >= 30 s, got {duration}")
+        raise ConfigError(f"scenario 'wrong-bias' needs duration >= 30 s, got {duration}")
     t_s = _WRONG_BIAS_STARTUP
     events, _, m_a, m_b = _fill(t_s, d - _TAIL, 0)
     return Profile(
@@ -495,7 +496,7 @@ def inertial_accel(duration: float) -> Profile:
     gravity = STANDARD_GRAVITY
     d = float(duration)
     if not d >= 60.0:
-        raise ValueError(f"scenario 'inertial-accel' needs duration >= 60 s, got {duration}")
+        raise ConfigError(f"scenario 'inertial-accel' needs duration >= 60 s, got {duration}")
     t_s = float(np.clip(0.1 * d, 10.0, 30.0))
     accel_len = float(round(np.clip(0.15 * (d - t_s), 8.0, 30.0)))
     turn_len = _TURN_RAMP * round(np.clip(0.2 * (d - t_s), 10.0, 40.0) / _TURN_RAMP)
@@ -615,13 +616,13 @@ SCENARIO_BUILDERS: dict[str, Callable[[float], Profile]] = {
 
 
 def check_scenario(scenario: str) -> None:
-    """ValueError naming the valid scenarios unless `scenario` is registered."""
+    """ConfigError naming the valid scenarios unless `scenario` is registered."""
     if not isinstance(scenario, str) or scenario not in SCENARIO_BUILDERS:
         valid = ", ".join(SCENARIO_BUILDERS)
-        raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {valid}")
+        raise ConfigError(f"unknown scenario {scenario!r}; valid scenarios: {valid}")
 
 
 def build_profile(scenario: str, duration: float) -> Profile:
-    """The Profile of a registered scenario; ValueError naming the valid ones otherwise."""
+    """The Profile of a registered scenario; ConfigError naming the valid ones otherwise."""
     check_scenario(scenario)
     return SCENARIO_BUILDERS[scenario](duration)
