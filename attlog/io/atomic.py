@@ -10,6 +10,10 @@ What a killed process (SIGKILL, a crash, a power cut) left behind is removed by 
 of the same NAME in that directory, once no process of that PID runs on this machine
 (:func:`remove_temporaries`); a live writer's temporary file is never touched.
 
+Standard input copied to a file (:func:`spool_stdin`, for readers that need a file or read it
+twice) is a temporary file of the same kind, ``.attlog-stdin.HOST-PID.RANDOM.tmp`` in the
+system's temporary directory: a killed reader's spool is removed by the next spool.
+
 ``protect`` lists input paths that must not be overwritten (``attlog run in.csv -o in.csv``):
 writing onto one of them raises :class:`~attlog.errors.AttlogError` before anything is touched.
 OS failures (permission denied, disk full, ...) are re-raised as ``AttlogError`` naming the path.
@@ -28,8 +32,8 @@ from typing import IO, Any
 from attlog.errors import AttlogError
 
 __all__ = ["atomic_output", "atomic_write", "check_not_input", "check_not_inputs", "new_temporary",
-           "pid_running", "release_temporary", "remove_own_temporaries", "remove_temporaries",
-           "temporary_prefix"]
+           "discard_spool", "pid_running", "release_temporary", "remove_own_temporaries", "remove_temporaries",
+           "spool_stdin", "stdin_spool_name", "temporary_prefix"]
 
 #: The temporary files this process is writing (path → PID of the process that created it).
 _LIVE: dict[str, int] = {}
@@ -168,6 +172,40 @@ def remove_own_temporaries() -> list[Path]:
                 removed.append(Path(name))
             _LIVE.pop(name, None)
     return removed
+
+
+def stdin_spool_name() -> Path:
+    """The name standard input's spools are temporary files of (``TMPDIR/attlog-stdin``): they are
+    ``.attlog-stdin.HOST-PID.RANDOM.tmp`` beside it, swept as temporary outputs are."""
+    return Path(tempfile.gettempdir()) / "attlog-stdin"
+
+
+def spool_stdin(stream: IO[bytes]) -> Path:
+    """Copy ``stream`` (standard input) to a new temporary file named for this process, after
+    removing the spools of killed processes; hand the path to :func:`discard_spool` when done (a
+    signal's cleanup, :func:`remove_own_temporaries`, removes it too). OS errors: AttlogError."""
+    import shutil
+
+    try:
+        tmp = new_temporary(stdin_spool_name())
+    except OSError as exc:
+        raise AttlogError(f"cannot spool standard input in {tempfile.gettempdir()}: {exc.strerror or exc}") from exc
+    try:
+        with open(tmp, "wb") as out:
+            shutil.copyfileobj(stream, out, 1 << 20)
+    except BaseException as exc:
+        discard_spool(tmp)
+        if isinstance(exc, OSError) and not isinstance(exc, BrokenPipeError):
+            raise AttlogError(f"cannot spool standard input to {tmp}: {exc.strerror or exc}") from exc
+        raise
+    return tmp
+
+
+def discard_spool(tmp: str | os.PathLike[str]) -> None:
+    """Remove a spool of :func:`spool_stdin` (gone already is fine)."""
+    with contextlib.suppress(OSError):
+        os.unlink(tmp)
+    release_temporary(tmp)
 
 
 def _umask() -> int:

@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import io
 import os
-import shutil
 import sys
-import tempfile
 import zlib
 from pathlib import Path
 from typing import IO, Any
@@ -231,10 +229,9 @@ def _spooled(source: Any, label: str) -> tuple[str, bool]:
     """A path for readers that need a file: the path itself, or stdin copied to a temporary file."""
     if isinstance(source, (str, os.PathLike)):
         return str(source), False
-    fd, tmp = tempfile.mkstemp(prefix="attlog-stdin-")
-    with os.fdopen(fd, "wb") as out:
-        shutil.copyfileobj(source, out, 1 << 20)
-    return tmp, True
+    from .atomic import spool_stdin
+
+    return str(spool_stdin(source)), True
 
 
 def _read_as(source: Any, label: str, fmt: str, **opts: Any) -> ImuLog:
@@ -261,7 +258,9 @@ def _read_as(source: Any, label: str, fmt: str, **opts: Any) -> ImuLog:
                                  time=opts["time"], frame=opts["frame"])
         finally:
             if temporary:
-                os.unlink(path)
+                from .atomic import discard_spool
+
+                discard_spool(path)
     from .csv_log import read_csv_log
 
     if isinstance(source, (str, os.PathLike)):

@@ -16,9 +16,7 @@ dump, so that it can be read twice.
 from __future__ import annotations
 
 import os
-import shutil
 import sys
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +29,7 @@ from ..errors import LogFormatError
 from ..estimation.config import EkfConfig
 from ..estimation.ekf import MAG_DELAY_SAMPLES, configured_mag_delay, magnetometer_delay, remove_mag_delay
 from ..estimation.logstats import LogStats, NotStreamable, StatsAccumulator
+from ..io.atomic import discard_spool, spool_stdin
 from ..io.readers import _HEAD, read_log, sniff_format
 from ..io.serial_reader import SerialChunks, looks_like_serial, resolve_profile
 from ..types import AttitudeTrack, ImuLog, ImuSamples, LogChunk, LogMeta, MagSamples, ReadReport, log_chunks
@@ -64,10 +63,7 @@ class LogSource:
 
     def close(self) -> None:
         for p in self.cleanup:
-            try:
-                p.unlink()
-            except OSError:
-                pass
+            discard_spool(p)
         self.cleanup.clear()
 
 
@@ -228,15 +224,9 @@ def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, ca
         if peek is not None:
             head = peek(_HEAD)[:_HEAD]
             if fmt == "attlog-serial" or (head and looks_like_serial(head)):
-                fd, tmp = tempfile.mkstemp(prefix="attlog-stdin-")
-                cleanup.append(Path(tmp))
-                try:
-                    with os.fdopen(fd, "wb") as out:  # spooled: a dump is read twice (statistics, then chunks)
-                        shutil.copyfileobj(stdin, out, 1 << 20)
-                except BaseException:
-                    Path(tmp).unlink(missing_ok=True)
-                    raise
-                path, fmt = tmp, "attlog-serial"
+                tmp = spool_stdin(stdin)  # spooled: a dump is read twice (statistics, then chunks)
+                cleanup.append(tmp)
+                path, fmt = str(tmp), "attlog-serial"
     try:
         if streamable_opts and path != "-" and os.path.isfile(path) and os.path.getsize(path) > in_memory_bytes:
             if fmt is None:
@@ -258,8 +248,5 @@ def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, ca
         return src
     except BaseException:
         for p in cleanup:
-            try:
-                p.unlink()
-            except OSError:
-                pass
+            discard_spool(p)
         raise
