@@ -1,10 +1,34 @@
-"""A slow, obviously correct plain-numpy EKF step (dense matrices, batch update, textbook
-Joseph form) that the compiled kernel must reproduce."""
+"""Slow, obviously correct plain-numpy EKF steps (dense matrices, textbook Joseph form, the
+formulas of docs/ekf.md with their trigonometry) that the compiled kernel must reproduce.
+
+`reference_step` is one predict + batch update of the paper's model with the gates off.
+`reference_run` is the whole filter over prepared kernel inputs, step by step, each part its
+own function: `reference_predict` (F P Fᵀ + Q, the saturation term), `reference_inflate` (gaps,
+re-acquisition),
+`reference_scalar_update` (one row, Joseph form, the 3σ clip of the calibration states),
+`reference_lowpass_step` (the specific-force low-passes in the non-turning frame),
+`reference_tilt_gravity` (the accelerometer gate on the low-passed force),
+`reference_quaternion_measurement` and `reference_decoupled_measurement` (the two models),
+`reference_innovation_gates` (tilt and heading gates, re-acquisition).
+"""
 from __future__ import annotations
 
 import numpy as np
 
+from attlog.estimation import _ekf_kernel as kern
 from attlog.estimation.ekf_model import measurement_covariance, process_noise, transition_matrix
+from attlog.types import (
+    FLAG_BAD_DT,
+    FLAG_GATED,
+    FLAG_HEADING_REJECTED,
+    FLAG_INVALID_MEAS,
+    FLAG_MAG_DISTURBED,
+    FLAG_MAG_USED,
+    FLAG_REACQUIRED,
+    FLAG_SATURATED,
+    FLAG_SKIPPED,
+    FLAG_TILT_REJECTED,
+)
 
 
 def reference_step(x, P, omega_m, dt, z, *, gyro_psd, bias_rw_var, scale_rw_var, norm_rw_var,
@@ -35,3 +59,347 @@ def reference_step(x, P, omega_m, dt, z, *, gyro_psd, bias_rw_var, scale_rw_var,
     I_KH = np.eye(10) - K @ H
     P_new = I_KH @ P_pred @ I_KH.T + K @ R @ K.T
     return x_new, P_new
+
+
+# ---------------------------------------------------------------- quaternion algebra, dense
+
+
+def quat_mul(p, q):
+    """Hamilton product p ⊗ q."""
+    w0, v0 = p[0], np.asarray(p[1:4])
+    w1, v1 = q[0], np.asarray(q[1:4])
+    return np.concatenate([[w0 * w1 - v0 @ v1], w0 * v1 + w1 * v0 + np.cross(v0, v1)])
+
+
+def left_matrix(q):
+    """L(q): q ⊗ p = L(q) p."""
+    w, x, y, z = q
+    return np.array([[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]])
+
+
+def dcm(q):
+    """C(q) (body → world) by the unit-quaternion formula (also used for a nearly unit q, as the kernel)."""
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def rotation(r):
+    """exp(r): the unit quaternion of rotation vector r, [cos(|r|/2), sin(|r|/2)·r/|r|]."""
+    a = np.linalg.norm(r)
+    if a == 0.0:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    return np.concatenate([[np.cos(a / 2)], np.sin(a / 2) * r / a])
+
+
+def basis(z, E):
+    """The whitened measurement basis (rows): [0, e_i] ⊗ z for the world axes e_i (rows of E), then z."""
+    return np.vstack([quat_mul(np.concatenate([[0.0], E[i]]), z) for i in range(3)] + [z])
+
+
+# ---------------------------------------------------------------- the filter's parts
+
+
+def reference_predict(x, P, omega_m, dt, params, calibrate):
+    """x⁻ = f(x, ω̃, Δt) and P⁻ = F P Fᵀ + Q (dense), plus the attitude variance of every gyro
+    axis at its saturation level: ¼(½·level·Δt)²/‖q‖² · ℓℓᵀ with ℓ = L(q⁻) e_a."""
+    x_pred, F = transition_matrix(x, omega_m, dt)
+    gyro_psd = params[kern.P_GYRO_PSD:kern.P_GYRO_PSD + 3]
+    rw_b, rw_s = (params[kern.P_BIAS_RW], params[kern.P_SCALE_RW]) if calibrate else (0.0, 0.0)
+    if not calibrate:
+        F[0:4, 4:10] = 0.0  # b and s held: their columns multiply a zero covariance
+    Q = process_noise(x, omega_m, dt, gyro_psd, rw_b, rw_s, params[kern.P_NORM_RW])
+    P_pred = F @ P @ F.T + Q
+    q = x_pred[:4]
+    for a in range(3):
+        level = params[kern.P_SAT + a]
+        if abs(omega_m[a]) >= level:
+            ell = left_matrix(q)[:, a + 1]
+            P_pred[:4, :4] += 0.25 * (0.5 * level * dt) ** 2 / (q @ q) * np.outer(ell, ell)
+    return x_pred, P_pred
+
+
+def reference_inflate(P, rows, angle_var):
+    """P_qq += ¼·angle_var·Σ u uᵀ over the basis rows u: attitude variance about those world axes."""
+    P = P.copy()
+    for u in rows:
+        P[:4, :4] += 0.25 * angle_var * np.outer(u, u)
+    return P
+
+
+def reference_scalar_update(x, P, h, innov, r):
+    """One scalar row H = [h, 0] with variance r: K = P Hᵀ/S, x + Kν with each bias and scale
+    correction limited to 3σ of P, P = (I − K H) P (I − K H)ᵀ + r K Kᵀ; returns x, P, ν²/S."""
+    H = np.concatenate([h, np.zeros(6)])
+    S = H @ P @ H + r
+    K = P @ H / S
+    dx = K * innov
+    for i in range(4, 10):
+        if dx[i] ** 2 > 9.0 * P[i, i]:
+            dx[i] = np.copysign(3.0 * np.sqrt(max(P[i, i], 0.0)), dx[i])
+    I_KH = np.eye(10) - np.outer(K, H)
+    return x + dx, I_KH @ P @ I_KH.T + r * np.outer(K, K), innov * innov / S
+
+
+def reference_norm_update(x, P, r):
+    """The norm pseudo-observation (paper eq. 3): ν = 1 − ‖q‖, h = qᵀ/‖q‖."""
+    nq = np.linalg.norm(x[:4])
+    x, P, _ = reference_scalar_update(x, P, x[:4] / nq, 1.0 - nq, r)
+    return x, P
+
+
+def reference_lowpass_step(lp, f, dq, a_long, a_quiet):
+    """The specific-force low-passes in the non-turning frame q_s (docs/ekf.md): q_s ← q_s ⊗ Δq
+    brought back to unit norm to first order (q·(3 − ‖q‖²)/2; Δq NaN: not turned, a NaN q_s
+    starts at identity), then, for a finite f, f̄ ← f̄ + α(C(q_s) f − f̄) for the quiet one and
+    twice in cascade for the long one; α ≥ 1 or an empty filter restarts them at C(q_s) f."""
+    lp = lp.copy()
+    if np.isnan(lp[0]):
+        lp[0:4] = [1.0, 0.0, 0.0, 0.0]
+    elif not np.isnan(dq[0]):
+        q = quat_mul(lp[0:4], dq)
+        lp[0:4] = q * (1.5 - 0.5 * (q @ q))
+    if not np.all(np.isfinite(f)):
+        return lp
+    v = dcm(lp[0:4]) @ f
+    if np.isnan(lp[4]):
+        a_long = a_quiet = 1.0
+    if a_long >= 1.0:
+        lp[17:20] = v
+        lp[4:7] = v
+    else:
+        lp[17:20] = lp[17:20] + a_long * (v - lp[17:20])
+        lp[4:7] = lp[4:7] + a_long * (lp[17:20] - lp[4:7])
+    lp[7:10] = v if a_quiet >= 1.0 else lp[7:10] + a_quiet * (v - lp[7:10])
+    return lp
+
+
+def reference_lowpass(lp, f, x, omega_m, dt_used, gap_var, params):
+    """The low-pass part of one step: turned by the gyro with the frame's own calibration after
+    a propagated step (its bias then follows the estimate's, its scale every 16 steps with the
+    lag P_LP_CAL_TAU), restarted after a gap, only fed otherwise."""
+    nan4 = np.full(4, np.nan)
+    if dt_used > 0.0:
+        inv = [1.0 / params[i] if params[i] > 0.0 else np.inf for i in (kern.P_LP_TAU, kern.P_LP_QUIET)]
+        dq = np.concatenate([[1.0], 0.5 * dt_used * (omega_m - lp[10:13]) * lp[13:16]])
+        lp = reference_lowpass_step(lp, f, dq, dt_used * inv[0], dt_used * inv[1])
+        lp[10:13] = x[4:7]
+        lp[16] += 1.0
+        if lp[16] >= 16.0:
+            inv_cal = 1.0 / params[kern.P_LP_CAL_TAU] if params[kern.P_LP_CAL_TAU] > 0.0 else np.inf
+            beta = min(1.0, 16.0 * dt_used * inv_cal)
+            lp[13:16] = lp[13:16] + beta * (1.0 / x[7:10] - lp[13:16])
+            lp[16] = 0.0
+        return lp
+    if gap_var > 0.0:
+        return reference_lowpass_step(lp, f, nan4, 1.0, 1.0)
+    a0 = 1.0 if np.isnan(lp[4]) else 0.0
+    return reference_lowpass_step(lp, f, nan4, a0, a0)
+
+
+def reference_tilt_gravity(lp, params):
+    """The accelerometer's gravity direction and gate (paper §3 on the low-passed force): the
+    quiet low-pass while it passes (‖f̄‖ − g)² ≤ ε², else the long one; g_b = −C(q_s)ᵀ f̄/‖f̄‖
+    (an empty low-pass has ‖f̄‖ = 0). Returns (usable, gated, g_b, tilt variance per update)."""
+    g, gate2 = params[kern.P_GRAVITY], params[kern.P_GATE] ** 2
+
+    def norm(v):
+        n = np.linalg.norm(v)
+        return n if n > 0.0 else 0.0
+
+    f_bar = lp[7:10]
+    if not (norm(f_bar) - g) ** 2 <= gate2:
+        f_bar = lp[4:7]
+    nf = norm(f_bar)
+    if not nf > 0.0:
+        return False, False, None, None
+    if (nf - g) ** 2 > gate2:
+        return False, True, None, None
+    r = params[kern.P_TILT] / 4.0 + params[kern.P_TILT_DYN] * (nf - g) ** 2 / 4.0
+    return True, False, -dcm(lp[0:4]).T @ f_bar / nf, r
+
+
+def reference_quaternion_measurement(q_m, x):
+    """The paper's model: the Wahba quaternion as a whole in the predicted hemisphere, four rows."""
+    return (q_m if q_m @ x[:4] >= 0.0 else -q_m), np.ones(4, dtype=bool)
+
+
+def reference_decoupled_measurement(qn, g_b, m_b, use_tilt, use_heading, E, m_ref_h, dip_ref, dip_tol):
+    """The decoupled model with its trigonometry (docs/ekf.md): z = exp(ψ e₃) ⊗ exp(δθ_t) ⊗ q̂,
+    δθ_t the rotation taking d = C(q̂) g_b onto e₃ (axis d × e₃, angle atan2(‖d × e₃‖, d·e₃)), ψ
+    the angle about e₃ from the horizontal part of C(q̂) m_b to m_ref_h, after the dip check
+    |arcsin(C(q̂) m_b · e₃) − δ_ref| ≤ dip_tol. Returns z, the rows and whether the dip was off."""
+    e3 = E[2]
+    z = qn.copy()
+    if use_tilt:
+        d = dcm(qn) @ g_b
+        axis = np.cross(d, e3)
+        s = np.linalg.norm(axis)
+        if s * s > 1e-30 and d @ e3 > -1.0 + 1e-12:
+            z = quat_mul(rotation(np.arctan2(s, d @ e3) * axis / s), z)
+    heading = False
+    dip_off = False
+    if use_heading:
+        v = dcm(qn) @ m_b
+        up = v @ e3
+        if dip_tol < np.pi and abs(np.arcsin(np.clip(up, -1.0, 1.0)) - dip_ref) > dip_tol:
+            dip_off = True
+        else:
+            h = v - up * e3
+            if np.linalg.norm(h) >= 1e-6:
+                psi = np.arctan2(e3 @ np.cross(h, m_ref_h), h @ m_ref_h)
+                z = quat_mul(rotation(psi * e3), z)
+                heading = True
+    return z, np.array([use_tilt, use_tilt, heading, False]), dip_off
+
+
+def reference_innovation_gates(x, P, z, U, rows, t, clock, at_rest, calm, params):
+    """The tilt and heading innovation gates (once every gyro bias is known to GATE_BIAS_VAR): a
+    rotation angle 2‖U(z − q)‖ about the tilt axes beyond tilt_gate + 3σ of P, about e₃ beyond
+    heading_gate + 3σ, rejects those rows, unless the rejection is re-acquired (at rest or after
+    P_REACQUIRE while calm for the tilt; after min(P_HEAD_REACQUIRE, P_REACQUIRE while calm) for
+    the heading), which widens P about those axes by the angle² and keeps the rows.
+    Returns rows, P, flags; clock [.., tilt rejected since, heading rejected since] is updated."""
+    rows = rows.copy()
+    flags = 0
+    nu = U @ (z - x[:4])
+    sig = np.array([2.0 * np.sqrt(max(U[r] @ P[:4, :4] @ U[r], 0.0)) for r in range(3)])
+    known = max(P[4, 4], P[5, 5], P[6, 6]) < kern.GATE_BIAS_VAR
+    reacquire = params[kern.P_REACQUIRE]
+    if rows[0]:
+        ang = 2.0 * np.hypot(nu[0], nu[1])
+        if known and ang > params[kern.P_TILT_GATE] + 3.0 * np.hypot(sig[0], sig[1]):
+            if clock[1] == np.inf:
+                clock[1] = t
+            if at_rest or (t - clock[1] > reacquire and calm):
+                P = reference_inflate(P, U[0:2], ang * ang)
+                flags |= FLAG_REACQUIRED
+                clock[1] = np.inf
+            else:
+                rows[0] = rows[1] = False
+                flags |= FLAG_TILT_REJECTED
+        else:
+            clock[1] = np.inf
+    if rows[2]:
+        ang = abs(2.0 * nu[2])
+        if known and ang > params[kern.P_HEAD_GATE] + 3.0 * sig[2]:
+            if clock[2] == np.inf:
+                clock[2] = t
+            if t - clock[2] > min(params[kern.P_HEAD_REACQUIRE], reacquire if calm else np.inf):
+                P = reference_inflate(P, U[2:3], ang * ang)
+                flags |= FLAG_REACQUIRED
+                clock[2] = np.inf
+            else:
+                rows[2] = False
+                flags |= FLAG_HEADING_REJECTED
+        else:
+            clock[2] = np.inf
+    return rows, P, flags
+
+
+def reference_sigmas(x, P):
+    """1σ of [attitude about body x, y, z, b, s]: 2√(ℓᵀP_qqℓ)/‖q‖² with ℓ = L(q) e_i; √P_ii."""
+    q = x[:4]
+    L = left_matrix(q)
+    att = [2.0 * np.sqrt(max(L[:, i] @ P[:4, :4] @ L[:, i], 0.0)) / (q @ q) for i in (1, 2, 3)]
+    return np.concatenate([att, np.sqrt(np.maximum(np.diag(P)[4:], 0.0))])
+
+
+def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate, model, E, m_ref_h,
+                  clock=None, lp=None):
+    """The filter over prepared kernel inputs (as _ekf_kernel.ekf_loop takes them), one sample
+    at a time with the functions above. Returns per sample x, P (after all updates), flags,
+    NIS (NaN where no accel+mag row) and the tilt variance used (NaN where none)."""
+    n = t.shape[0]
+    x = np.array(x, dtype=float)
+    P = np.array(P, dtype=float)
+    clock = np.array([-np.inf, np.inf, np.inf]) if clock is None else np.array(clock, dtype=float)
+    if lp is None:
+        lp = np.full(kern.N_LP, np.nan)
+        lp[10:13] = x[4:7]
+        lp[13:16] = 1.0 / x[7:10]
+        lp[16] = 0.0
+    out_x, out_P = np.empty((n, 10)), np.empty((n, 10, 10))
+    out_sigma = np.empty((n, 9))
+    out_flags = np.zeros(n, dtype=np.uint16)
+    out_nis, out_rtilt = np.full(n, np.nan), np.full(n, np.nan)
+    rvar = np.array([params[kern.P_TILT] / 4, params[kern.P_TILT] / 4, params[kern.P_HEADING] / 4,
+                     params[kern.P_MEAS_NORM]])
+    for k in range(n):
+        flags = 0
+        dt_used = 0.0
+        gap_var = 0.0
+        finite = bool(np.all(np.isfinite(omega_m[k])))
+        if not finite:
+            flags |= FLAG_SKIPPED
+        elif clock[0] == -np.inf:
+            clock[0] = t[k]
+        else:
+            dt = t[k] - clock[0]
+            if dt <= 0.0:
+                flags |= FLAG_BAD_DT
+            elif dt > params[kern.P_MAX_DT]:
+                flags |= FLAG_BAD_DT
+                var = min(params[kern.P_GAP_RATE] * dt * dt, 1.0)
+                P = reference_inflate(P, basis(x[:4], E)[0:3], var)
+                gap_var = var
+                clock[0] = t[k]
+            else:
+                x, P = reference_predict(x, P, omega_m[k], dt, params, calibrate)
+                dt_used = dt
+                clock[0] = t[k]
+                if np.any(np.abs(omega_m[k]) >= params[kern.P_SAT:kern.P_SAT + 3]):
+                    flags |= FLAG_SATURATED
+        if finite:
+            lp = reference_lowpass(lp, f_m[k], x, omega_m[k], dt_used, gap_var, params)
+        x, P = reference_norm_update(x, P, params[kern.P_NORM_OBS])
+        c = int(code[k])
+        if c & kern.MC_INVALID:
+            flags |= FLAG_INVALID_MEAS
+        if c & kern.MC_MAG_DISTURBED:
+            flags |= FLAG_MAG_DISTURBED
+        tilt_ok = bool(c & kern.MC_TILT)
+        head_ok = bool(c & kern.MC_HEADING)
+        r_tilt = rvar[0]
+        g_b = None
+        if tilt_ok:
+            tilt_ok, gated, g_b, r = reference_tilt_gravity(lp, params)
+            if gated:
+                flags |= FLAG_GATED
+            if tilt_ok:
+                r_tilt = r
+        z = None
+        if finite and (tilt_ok or head_ok):
+            if model == kern.QUATERNION and tilt_ok and head_ok:
+                z, rows = reference_quaternion_measurement(meas_q[k], x)
+            elif model == kern.DECOUPLED:
+                qn = x[:4] / np.linalg.norm(x[:4])
+                z, rows, dip_off = reference_decoupled_measurement(
+                    qn, g_b, m_dir[k], tilt_ok, head_ok, E, m_ref_h, params[kern.P_DIP_REF], params[kern.P_DIP_TOL])
+                if dip_off:
+                    flags |= FLAG_MAG_DISTURBED
+                if not rows.any():
+                    z = None
+        if z is not None:
+            U = basis(z, E)
+            calm = np.sum((omega_m[k] - x[4:7]) ** 2) < params[kern.P_CALM_RATE] ** 2
+            rows, P, gate_flags = reference_innovation_gates(x, P, z, U, rows, t[k], clock,
+                                                             bool(c & kern.MC_REST), calm, params)
+            flags |= gate_flags
+            if model == kern.QUATERNION and gate_flags & (FLAG_TILT_REJECTED | FLAG_HEADING_REJECTED):
+                rows[:] = False  # the paper's quaternion: whole or not at all
+            nis = 0.0
+            for r in np.flatnonzero(rows):
+                x, P, e = reference_scalar_update(x, P, U[r], U[r] @ (z - x[:4]), r_tilt if r < 2 else rvar[r])
+                nis += e
+            if rows.any():
+                out_nis[k] = nis
+                if rows[0]:
+                    out_rtilt[k] = r_tilt
+                flags |= FLAG_MAG_USED
+        out_x[k] = x
+        out_P[k] = P
+        out_sigma[k] = reference_sigmas(x, P)
+        out_flags[k] = flags
+    return out_x, out_P, out_sigma, out_flags, out_nis, out_rtilt

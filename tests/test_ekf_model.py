@@ -146,3 +146,86 @@ def test_saturation_detected_on_a_clipped_rail_not_on_a_quantised_peak():
     assert saturation_levels(clipped)[0] == pytest.approx(4.0, rel=1e-5)
     assert np.all(np.isinf(saturation_levels(clipped)[1:]))
     assert np.all(np.isinf(saturation_levels(quantised)))
+
+
+def _disturbed_flight():
+    """A minute of the paper flight with every path of the filter in it (with the tight gates of
+    _GATED): a gyro axis clipped at 70 °/s, a non-finite gyro and accelerometer sample, a 0.6 s
+    gap, an accelerometer reading 25 % high for 3 s (gated), the field turned 8° about the body
+    z for 6 s (heading rejected, then re-acquired) and tilted 8° towards it for 3 s (dip
+    check)."""
+    from attlog.simulation import simulate
+    from attlog.types import ImuSamples, MagSamples
+
+    log = simulate("paper-flight", duration=60.0, seed=4).log
+    t, w, f = log.imu.t.copy(), log.imu.omega_b.copy(), log.imu.f_b.copy()
+    w[:, 0] = np.clip(w[:, 0], -np.radians(70.0), np.radians(70.0))
+    w[2500, 1] = np.nan
+    f[2600, 2] = np.nan
+    f[(t > 30.0) & (t < 33.0)] *= 1.25
+    keep = np.ones(t.shape[0], dtype=bool)
+    keep[3500:3560] = False
+    tm, m = log.mag.t, log.mag.m_b.copy()
+    turned = (tm > 40.0) & (tm < 46.0)
+    c, s = np.cos(np.radians(8.0)), np.sin(np.radians(8.0))
+    m[turned] = m[turned] @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+    tilted = (tm > 50.0) & (tm < 53.0)
+    c, s = np.cos(np.radians(8.0)), np.sin(np.radians(8.0))
+    m[tilted] = m[tilted] @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]).T
+    return ImuSamples(t[keep], w[keep], f[keep]), MagSamples(tm, m)
+
+
+#: Gates tight enough to be crossed on a short flight, by corrections small enough (a few
+#: degrees) that the norm update after a re-acquisition stays well conditioned: after a 25°
+#: correction its S is 1e-9 out of a P of 0.2 rad², and two summation orders differ by 1e-8.
+_GATED = dict(tilt_gate_deg=1.0, heading_gate_deg=3.0, reacquire_s=3.0, heading_reacquire_s=4.0,
+              init_tilt_sigma_deg=0.2, gap_rate_dps=3.0, mag_delay_s=0.0)
+
+
+@pytest.mark.parametrize("model", ["quaternion", "decoupled"])
+def test_kernel_matches_the_dense_reference_over_a_flight(model):
+    """The compiled loop and the plain-numpy reference filter (tests/ekf_reference.py: dense
+    F P Fᵀ + Q, textbook Joseph updates, the measurement models with their trigonometry, the
+    low-pass, the accelerometer and innovation gates, re-acquisition, gaps, saturation) agree
+    to a few 1e-12 in state and covariance at every sample, flag for flag, for each measurement model
+    with the gates on; the start is 3° off in tilt (rejected, then re-acquired at rest)."""
+    from attlog.estimation.config import EkfConfig
+    from attlog.estimation.ekf import kernel_inputs
+    from attlog.estimation.initialisation import initialise
+    from attlog.types import (
+        FLAG_BAD_DT,
+        FLAG_GATED,
+        FLAG_HEADING_REJECTED,
+        FLAG_MAG_DISTURBED,
+        FLAG_MAG_USED,
+        FLAG_REACQUIRED,
+        FLAG_SATURATED,
+        FLAG_SKIPPED,
+        FLAG_TILT_REJECTED,
+    )
+
+    from ekf_reference import quat_mul, reference_run, rotation
+
+    imu, mag = _disturbed_flight()
+    extra = dict(measurement_model="quaternion", accel_lowpass_s=0.0) if model == "quaternion" else {}
+    cfg = EkfConfig(**_GATED, **extra)
+    init = initialise(imu, mag, cfg)
+    inputs, settings = kernel_inputs(imu, mag, cfg, init)
+    x0 = init.x0.copy()
+    x0[:4] = quat_mul(rotation(np.radians([3.0, 0.0, 0.0])), x0[:4])
+    n = len(imu)
+    state = kernel_state(x0, init.P0)
+    out = KernelOutputs.allocate(n, np.empty((n, 10, 10)))
+    run_kernel(state, settings, imu.t, imu.omega_b, imu.f_b, inputs.meas_q, inputs.m_dir, inputs.code, out)
+    ref_x, ref_P, ref_sigma, ref_flags, ref_nis, ref_rtilt = reference_run(
+        imu.t, imu.omega_b, imu.f_b, inputs.meas_q, inputs.m_dir, inputs.code, x0, init.P0, settings.params,
+        settings.calibrate, settings.model.code, settings.world_axes, settings.m_ref_h)
+    np.testing.assert_array_equal(out.flags, ref_flags)
+    for bit in (FLAG_BAD_DT, FLAG_GATED, FLAG_HEADING_REJECTED, FLAG_MAG_USED, FLAG_REACQUIRED, FLAG_SATURATED,
+                FLAG_SKIPPED, FLAG_TILT_REJECTED) + ((FLAG_MAG_DISTURBED,) if model == "decoupled" else ()):
+        assert np.any(out.flags & bit), bit  # every path was taken
+    np.testing.assert_allclose(out.x, ref_x, atol=5e-12, rtol=0)
+    np.testing.assert_allclose(out.P, ref_P, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(out.sigma, ref_sigma, atol=1e-12, rtol=1e-9)
+    np.testing.assert_allclose(out.nis, ref_nis, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(out.rtilt, ref_rtilt, rtol=1e-12, atol=0)
