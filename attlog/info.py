@@ -8,7 +8,7 @@ import numpy as np
 from .calibration.still_periods import detect_still_periods
 from .estimation.config import EkfConfig
 from .estimation.ekf import magnetometer_delay
-from .io.mcap_reader import mcap_info
+from .io.mcap.info import mcap_info
 from .io.readers import read_log, sniff_format
 from .types import ImuLog
 

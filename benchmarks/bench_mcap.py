@@ -3,7 +3,7 @@
     python benchmarks/bench_mcap.py [--messages 1000000] [--generic 100000] [--keep DIR]
 
 Writes ROS 2 bags (zstd chunks of 1 MiB, as rosbag2 / mcap_ros2 write them; payloads from
-attlog.io.ros_cdr.encode_batch, byte-identical to mcap_ros2's encoder) of N Imu messages at
+attlog.io.mcap.ros_cdr.encode_batch, byte-identical to mcap_ros2's encoder) of N Imu messages at
 400 Hz plus MagneticField at 1/8 of that, then times, each in a fresh subprocess so that peak
 RSS (ru_maxrss) belongs to that run alone:
 
@@ -34,12 +34,12 @@ def hwm():  # peak RSS of this process image, MB (VmHWM resets at exec, unlike r
         if line.startswith("VmHWM:"):
             return int(line.split()[1]) / 1024
 mode, path = sys.argv[1], sys.argv[2]
-import numpy, mcap.reader, attlog.io.mcap_reader as mr
+import numpy, mcap.reader, attlog.io.mcap.reader as mr, attlog.io.mcap.ros_cdr as ros_cdr
 base = hwm()
 t = time.perf_counter()
 if mode in ("fast", "generic"):
     if mode == "generic":
-        mr.ros_cdr.fast_layout = lambda *a: None
+        ros_cdr.fast_layout = lambda *a: None
     log = mr.read_mcap_log(path)
     n = len(log.imu) + (len(log.mag) if log.mag is not None else 0)
 elif mode == "nonseeking":
@@ -61,7 +61,7 @@ def make_bag(path: Path, n: int, seed: int = 0) -> float:
     """A ROS 2 bag with n Imu messages (400 Hz) and n/8 MagneticField messages; returns seconds."""
     from mcap.writer import CompressionType, Writer
 
-    from attlog.io import ros_cdr
+    from attlog.io.mcap import ros_cdr
 
     t = time.perf_counter()
     rng = np.random.default_rng(seed)

@@ -1,4 +1,4 @@
-"""MCAP in and out (attlog.io.mcap_reader / mcap_writer / ros_cdr / convert; docs/mcap.md).
+"""MCAP in and out (attlog.io.mcap: reader, writer, ros_cdr; attlog.io.convert; docs/mcap.md).
 
 Fixture files are generated in tmp_path with the official writers: mcap_ros2.writer.Writer for
 ROS 2 CDR, mcap.writer.Writer for JSON channels, mcap_protobuf.writer.Writer for protobuf.
@@ -21,11 +21,14 @@ from mcap_ros2.writer import Writer as Ros2Writer
 from attlog.conventions import QUATERNION_CONVENTION, STANDARD_GRAVITY
 from attlog.errors import LogFormatError
 from attlog.geometry.euler import quat_to_euler
-from attlog.io import mcap_reader, ros_cdr
+from attlog.io.mcap import ros_cdr
 from attlog.io.convert import convert, write_log_parquet
 from attlog.io.csv_log import read_csv_log, write_log_csv
-from attlog.io.mcap_reader import JSON_SCHEMAS, looks_like_mcap, mcap_info, read_mcap_log
-from attlog.io.mcap_writer import (
+from attlog.io.mcap.decoders import JSON_SCHEMAS
+from attlog.io.mcap.info import mcap_info
+from attlog.io.mcap.reader import read_mcap_log
+from attlog.io.mcap.records import looks_like_mcap
+from attlog.io.mcap.writer import (
     FRAME_BODY_FRD, FRAME_NED, TOPIC_POSE, TOPIC_STATE, TOPIC_TF, TOPIC_TF_STATIC, write_mcap_log, write_mcap_result,
 )
 from attlog.types import AttitudeTrack, EkfResult, ImuLog, ImuSamples, LogMeta, MagSamples
@@ -221,7 +224,7 @@ def test_every_encoding_gives_the_same_log(tmp_path):
 def test_fast_path_and_generic_decoder_give_the_same_log(tmp_path, monkeypatch):
     p = str(write_ros2(tmp_path / "a.mcap", _data()))
     fast = read_mcap_log(p)
-    monkeypatch.setattr(mcap_reader.ros_cdr, "fast_layout", lambda *a: None)
+    monkeypatch.setattr(ros_cdr, "fast_layout", lambda *a: None)
     slow = read_mcap_log(p)
     _same_log(fast, slow)
     assert slow.report.counts["imu messages (generic decoder)"] == 60

@@ -1,5 +1,5 @@
 """Damaged and hostile MCAP input: decompression bombs, impossible time stamps, terminal escapes
-in file text, and random damage (attlog.io.mcap_reader; docs/mcap.md, "What each kind of damage
+in file text, and random damage (attlog.io.mcap; docs/mcap.md, "What each kind of damage
 does").
 
 Files are written with the mcap package's Writer, then taken apart into top-level records and
@@ -26,8 +26,11 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
 from attlog.errors import LogFormatError
-from attlog.io import ros_cdr
-from attlog.io.mcap_reader import JSON_SCHEMAS, MCAP_MAGIC, mcap_info, read_mcap_log
+from attlog.io.mcap import ros_cdr
+from attlog.io.mcap.decoders import JSON_SCHEMAS
+from attlog.io.mcap.info import mcap_info
+from attlog.io.mcap.reader import read_mcap_log
+from attlog.io.mcap.records import MCAP_MAGIC
 from attlog.io.text import printable
 
 T0 = 1_700_000_000_000_000_000
@@ -161,7 +164,7 @@ def _times(k: np.ndarray | range) -> np.ndarray:
 _READ_ALL = r"""
 import json, resource, sys
 from attlog.errors import LogFormatError
-from attlog.io.mcap_reader import read_mcap_log
+from attlog.io.mcap.reader import read_mcap_log
 out = {}
 for path in sys.argv[1:]:
     try:
@@ -244,9 +247,9 @@ def test_legit_chunks_are_not_refused(tmp_path):
 
 
 def test_records_too_large_to_load_are_stepped_over(tmp_path, monkeypatch):
-    from attlog.io import mcap_reader
+    from attlog.io.mcap import records as mcap_records
 
-    monkeypatch.setattr(mcap_reader, "MAX_RECORD_BYTES", 20_000)
+    monkeypatch.setattr(mcap_records, "MAX_RECORD_BYTES", 20_000)
 
     def attachment(w):
         w.add_attachment(T0, T0, "video.bin", "application/octet-stream", bytes(50_000))

@@ -1,10 +1,10 @@
 """`attlog convert`: any log attlog reads → CSV, CSV.gz, Parquet or MCAP (docs/mcap.md, "convert").
 
 Reading goes through :func:`attlog.io.readers.read_log` (format detection by content), or
-straight to :func:`attlog.io.mcap_reader.read_mcap_log` when MCAP reader options are given and
+straight to :func:`attlog.io.mcap.reader.read_mcap_log` when MCAP reader options are given and
 the dispatcher does not take them. Writing is chosen by the destination's name:
 
-* ``.mcap`` — :func:`attlog.io.mcap_writer.write_mcap_log` (ROS 2 bag, sensor_msgs CDR);
+* ``.mcap`` — :func:`attlog.io.mcap.writer.write_mcap_log` (ROS 2 bag, sensor_msgs CDR);
 * ``.parquet`` — :func:`write_log_parquet`: the columns of the CSV default schema;
 * anything else (``.csv``, ``.csv.gz``, ``-`` for stdout) — :func:`attlog.io.csv_log.write_log_csv`.
 
@@ -70,7 +70,7 @@ def convert(src: str, dst: str, *, fmt: str | None = None, **reader_options: Any
     if kind == "mcap":
         if dst == "-":
             raise LogFormatError("MCAP output needs a file path, not '-'")
-        from attlog.io.mcap_writer import write_mcap_log
+        from attlog.io.mcap.writer import write_mcap_log
 
         _, written = write_mcap_log(dst, log, protect=protect)
     elif kind == "parquet":

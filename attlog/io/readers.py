@@ -55,7 +55,7 @@ def _is_text(text: bytes) -> bool:
 
 def sniff_format(head: bytes) -> str | None:
     """Format of a log from its first bytes (gzip is looked through), or None."""
-    from .mcap_reader import looks_like_mcap
+    from .mcap.records import looks_like_mcap
     from .serial_reader import looks_like_serial
     from .text_dump import looks_like_text_dump
 
@@ -250,7 +250,7 @@ def _read_as(source: Any, label: str, fmt: str, **opts: Any) -> ImuLog:
 
         return _to_si(read_text_dump(_bytes_or_path(source), opts["layout"]), opts["profile"])
     if fmt == "mcap":
-        from .mcap_reader import read_mcap_log
+        from .mcap.reader import read_mcap_log
 
         path, temporary = _spooled(source, label)
         try:

@@ -11,7 +11,7 @@ from ..conventions import QUATERNION_CONVENTION
 from ..errors import ConfigError
 from ..estimation.config import EkfConfig
 from ..io.csv_log import open_table
-from ..io.mcap_writer import write_mcap_result
+from ..io.mcap.writer import write_mcap_result
 from ..schema import result_columns, select_columns
 from ..types import LogMeta
 from .chunks import EstimateChunk

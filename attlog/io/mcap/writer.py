@@ -35,6 +35,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import struct
 from collections.abc import Mapping, Sequence
 from fractions import Fraction
 from pathlib import Path
@@ -42,11 +43,15 @@ from typing import Any
 
 import numpy as np
 
-from attlog.conventions import C_FRD_FLU, Q_ENU_NED, Q_FRD_FLU, QUATERNION_CONVENTION
-from attlog.errors import AttlogError
-from attlog.io import ros_cdr
-from attlog.io.atomic import atomic_output
-from attlog.types import ImuLog
+from ... import __version__
+from ...conventions import C_FRD_FLU, Q_ENU_NED, Q_FRD_FLU, QUATERNION_CONVENTION
+from ...errors import AttlogError
+from ...geometry.quaternion import quat_multiply
+from ...schema import COLUMNS, result_columns
+from ...types import ImuLog
+from ..atomic import atomic_output
+from . import ros_cdr
+from .records import ATTLOG_METADATA, walk_mcap
 
 __all__ = [
     "FRAME_MAP", "FRAME_NED", "FRAME_BODY_FRD", "FRAME_BODY_FLU",
@@ -103,12 +108,6 @@ FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
 }
 
 
-def _quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    from attlog.geometry.quaternion import quat_multiply
-
-    return quat_multiply(p, q)
-
-
 def source_time_ns(t: np.ndarray, t0_utc_ns: int | None, t_first_s: float | None) -> np.ndarray:
     """Integer-ns record times of the source clock for times t (s since the log's start):
     t0_utc_ns + round(t·1e9), or round(t_first_s·1e9) + round(t·1e9) when the UTC start is
@@ -137,9 +136,7 @@ def _num(x: float) -> str:
 
 
 def _new_writer(fh: Any, profile: str = "", library: str = "") -> Any:
-    from mcap.writer import CompressionType, IndexType, Writer
-
-    from attlog import __version__
+    from mcap.writer import CompressionType, IndexType, Writer  # mcap: only when an MCAP file is written
 
     w = Writer(fh, chunk_size=1024 * 1024, compression=CompressionType.ZSTD, index_types=IndexType.ALL,
                repeat_channels=True, repeat_schemas=True, use_chunking=True, use_statistics=True,
@@ -154,8 +151,6 @@ def _json_channel(w: Any, topic: str, schema_name: str, schema: Mapping[str, Any
 
 
 def _state_schema() -> dict[str, Any]:
-    from attlog.schema import COLUMNS
-
     props: dict[str, Any] = {"timestamp": _TIME_SCHEMA}
     for name, unit, meaning in COLUMNS:
         kind = ["integer"] if name in ("mag_used", "gated", "skipped", "flags") else ["number", "null"]
@@ -173,8 +168,6 @@ class _RawCopy:
         self.count = 0
 
     def take_chunk(self, buf: bytes, log_ns: list[int], offsets: list[int], lengths: list[int]) -> None:
-        import struct
-
         head = struct.Struct("<HIQQ").unpack_from
         for o, k in zip(offsets, lengths):
             _, seq, lt, pt = head(buf, o - 22)
@@ -199,8 +192,6 @@ def write_mcap_result(path: str | os.PathLike[str], est: Any, *, include_raw_fro
     pipeline.output_metadata). include_raw_from: an MCAP file (normally the input) whose sensor
     channels are copied byte for byte — raw_topics, default the IMU and magnetometer topics the
     log was read from (else every IMU/magnetometer channel). Atomic. Returns the path."""
-    from attlog.schema import result_columns
-
     if world not in ("ned", "enu"):
         raise AttlogError(f"world must be 'ned' or 'enu', got {world!r}")
     r = getattr(est, "result", est.ekf.result)  # the smoothed estimate when there is one
@@ -216,7 +207,7 @@ def write_mcap_result(path: str | os.PathLike[str], est: Any, *, include_raw_fro
         parent, child = FRAME_NED, FRAME_BODY_FRD
     else:
         parent, child = FRAME_MAP, FRAME_BODY_FLU
-        q = _quat_mul(_quat_mul(Q_ENU_NED, q), Q_FRD_FLU)
+        q = quat_multiply(quat_multiply(Q_ENU_NED, q), Q_FRD_FLU)
     qx, qy, qz, qw = (q[:, i].tolist() for i in (1, 2, 3, 0))
     init_mode = getattr(getattr(est.ekf, "init", None), "mode", "ned")
     world_text = "NED" if init_mode == "ned" else "start frame (attitude relative to the first sample)"
@@ -248,7 +239,7 @@ def write_mcap_result(path: str | os.PathLike[str], est: Any, *, include_raw_fro
     with atomic_output(target, protect=protect) as tmp:
         with open(tmp, "wb") as fh:
             w = _new_writer(fh)
-            w.add_metadata("attlog", meta)
+            w.add_metadata(ATTLOG_METADATA, meta)
             ch_tf = _json_channel(w, TOPIC_TF, "foxglove.FrameTransform", FOXGLOVE_SCHEMAS["foxglove.FrameTransform"])
             ch_static = _json_channel(w, TOPIC_TF_STATIC, "foxglove.FrameTransform",
                                       FOXGLOVE_SCHEMAS["foxglove.FrameTransform"])
@@ -300,8 +291,6 @@ def write_mcap_result(path: str | os.PathLike[str], est: Any, *, include_raw_fro
 
 
 def _copy_raw(w: Any, src: str, log: ImuLog, raw_topics: Sequence[str] | None, emit: Any) -> None:
-    from attlog.io.mcap_reader import walk_mcap
-
     if raw_topics is None:
         wanted = {t for t in (log.meta.extra.get("imu_topic"), log.meta.extra.get("mag_topic")) if t}
     else:
@@ -352,8 +341,8 @@ def write_mcap_log(path: str | os.PathLike[str], log: ImuLog, *, protect: Sequen
         hit = imu.t[idx_c] == ref.t
         q = ref.q_nb[hit]
         if ref.world == "ned":
-            q = _quat_mul(Q_ENU_NED, q)
-        q = _quat_mul(q, Q_FRD_FLU)  # q_ENU_FLU = q_ENU_NED ⊗ q_NED_FRD ⊗ q_FRD_FLU
+            q = quat_multiply(Q_ENU_NED, q)
+        q = quat_multiply(q, Q_FRD_FLU)  # q_ENU_FLU = q_ENU_NED ⊗ q_NED_FRD ⊗ q_FRD_FLU
         rows = idx_c[hit]
         orient[rows] = q[:, [1, 2, 3, 0]]
         ocov[rows, 0] = 0.0
@@ -380,15 +369,13 @@ def write_mcap_log(path: str | os.PathLike[str], log: ImuLog, *, protect: Sequen
         "source": str(meta.source),
         "body_frame": str(meta.body_frame),
     }
-    from mcap_ros2 import __version__ as ros2_version
+    from mcap_ros2 import __version__ as ros2_version  # mcap_ros2: only for a ROS 2 bag (start-up)
 
     target = Path(path)
     with atomic_output(target, protect=protect) as tmp:
         with open(tmp, "wb") as fh:
-            from attlog import __version__
-
             w = _new_writer(fh, profile="ros2", library=f"attlog {__version__}; mcap-ros2-support/{ros2_version} layout")
-            w.add_metadata("attlog", att)
+            w.add_metadata(ATTLOG_METADATA, att)
             chans = []
             for topic, sname, msgdef, _, _ in streams:
                 sid = w.register_schema(sname, "ros2msg", msgdef.encode())
