@@ -25,6 +25,7 @@ from .io.csv_log import ACCEL_UNITS, GYRO_UNITS, MAG_UNITS
 from .io.units import check_units
 from .io.validity import invalid_readings
 from .pipeline import Estimate, estimate
+from .settings import layered_config
 from .types import ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
 
 if TYPE_CHECKING:
@@ -114,31 +115,6 @@ def from_dataframe(df: pd.DataFrame, *, units: Mapping[str, str] | None = None, 
         if mrows.any():
             mag, mag_t = m[mrows], t[mrows]
     return from_arrays(t[rows], imu[rows, :3], imu[rows, 3:], mag, mag_t, units=units, name=name or "<DataFrame>")
-
-
-def layered_config(config: EkfConfig | str | PathLike | None = None, *, calibration: Calibration | None = None,
-                   preset: str | None = None, **overrides: Any) -> EkfConfig:
-    """The filter settings of a run, each layer over the one before: the defaults, the
-    calibration's measured noise, a named preset (attlog.estimation.presets), a config (an
-    EkfConfig, or a TOML file: docs/config.md), then the overrides (EkfConfig field names,
-    e.g. declination_deg=-21; None values are ignored)."""
-    from .config_file import config_from_mapping, load_config
-
-    base = None
-    if calibration is not None:
-        base = config_from_mapping(calibration.filter_settings, "calibration")
-    if preset is not None:
-        from .estimation.presets import PRESETS, preset_config
-
-        if preset not in PRESETS:
-            raise ConfigError(f"unknown preset {preset!r} (one of {', '.join(PRESETS)})")
-        base = preset_config(preset, base)
-    if isinstance(config, EkfConfig):
-        cfg = config
-    else:
-        cfg = load_config(config, base)
-    changes = {k: v for k, v in overrides.items() if v is not None}
-    return cfg.updated(**changes) if changes else cfg
 
 
 def run(source: Source, *, smooth: bool = False, config: EkfConfig | str | PathLike | None = None,

@@ -128,10 +128,10 @@ def _first_line(exc: BaseException) -> str:
 def run_file(log_path: str, out: str, plots_dir: str | None, kwargs: dict[str, Any],
              name: str | None = None) -> FileOutcome:
     """The per-file job of a batch: attlog.pipeline.run(log_path, out, plots_dir, **kwargs),
-    its errors (bad input, OS errors) as a failed outcome; any other exception is a bug,
-    reported as an internal error of that file (ATTLOG_DEBUG=1 lets it through). name: how the
-    input is called in the outcome, the summary and the output's metadata (default log_path)."""
-    from .errors import AttlogError, internal_error_message
+    its errors (bad input, OS errors) as a failed outcome. Any other exception is a bug and
+    propagates: the executor reports it as that file's internal error. name: how the input is
+    called in the outcome, the summary and the output's metadata (default log_path)."""
+    from .errors import AttlogError
     from .pipeline import run
 
     label = log_path if name is None else name
@@ -139,10 +139,6 @@ def run_file(log_path: str, out: str, plots_dir: str | None, kwargs: dict[str, A
         summary = run(log_path, out, plots_dir, name=name, **kwargs)
     except (AttlogError, OSError) as exc:
         return FileOutcome(label, False, error=_first_line(exc))
-    except Exception as exc:  # noqa: BLE001 - a bug: the other files still run
-        if os.environ.get("ATTLOG_DEBUG"):
-            raise
-        return FileOutcome(label, False, error=internal_error_message(exc))
     return FileOutcome(label, True, tuple(summary.outputs), summary=summary.to_dict())
 
 

@@ -27,13 +27,11 @@ from typer.core import TyperGroup
 UsageError = typer.BadParameter.__bases__[0]
 ClickException = UsageError.__bases__[0]
 
-#: Output tables `attlog run` writes, by name ending ('-' is CSV on stdout).
-RUN_OUTPUT_SUFFIXES = (".csv", ".csv.gz", ".parquet", ".mcap")
+#: Outputs `attlog convert` writes (`attlog run`'s: attlog.settings.RUN_OUTPUT_SUFFIXES).
 CONVERT_OUTPUT_SUFFIXES = (".csv", ".csv.gz", ".parquet", ".mcap")
 #: Logs `attlog simulate` writes.
 SIM_OUTPUT_SUFFIXES = (".csv", ".csv.gz")
 PLOT_FORMATS = ("png", "svg", "pdf")
-INIT_MODES = ("ned", "relative")
 
 
 def _err(msg: str) -> None:
@@ -105,7 +103,7 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        from .errors import AttlogError
+        from .errors import AttlogError, OptionError
 
         try:
             return fn(*args, **kwargs)
@@ -122,6 +120,8 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
         except BrokenPipeError:
             _silence_stdout()  # the reader went away (`attlog run x -o - | head`)
             raise typer.Exit(1) from None
+        except OptionError as exc:  # an option's value no run could take: a usage error (exit 2)
+            raise typer.BadParameter(exc.message, param_hint=exc.option) from None
         except AttlogError as exc:  # bad input, settings or data: the user's to fix
             _err(f"attlog: error: {_one_line(exc)}")
             raise typer.Exit(1) from None
@@ -146,41 +146,28 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
 def _read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[Path], imu_topic: Optional[str],
                   mag_topic: Optional[str], time_source: str, frame: Optional[str]) -> dict[str, Any]:
     """Reader options of `attlog.io.readers.read_log`, checked (usage errors exit 2)."""
-    from .io.readers import FORMATS
+    from .settings import read_options
 
-    if fmt is not None and fmt not in FORMATS:
-        raise typer.BadParameter(f"{fmt!r} is not one of {', '.join(FORMATS)}", param_hint="'--format'")
-    if time_source not in ("header", "log"):
-        raise typer.BadParameter(f"{time_source!r} is not header or log", param_hint="'--time'")
-    if frame is not None and frame not in ("flu", "frd"):
-        raise typer.BadParameter(f"{frame!r} is not flu or frd", param_hint="'--frame'")
-    return {"fmt": fmt, "layout": str(layout) if layout else None, "profile": str(profile) if profile else None,
-            "imu_topic": imu_topic, "mag_topic": mag_topic, "time": time_source, "frame": frame}
+    return read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame)
 
 
 # ------------------------------------------------------------------------------------------
 # Checks done before any work, so that a bad path fails in a second, not after the EKF
+# (attlog.settings; an OptionError there is a usage error here)
 # ------------------------------------------------------------------------------------------
 
 
 def _check_suffix(value: str, allowed: tuple[str, ...], option: str) -> None:
-    if not any(value.endswith(s) for s in allowed):
-        raise typer.BadParameter(f"{value!r} must end in {', '.join(allowed)}", param_hint=option)
+    from .settings import check_suffix
+
+    check_suffix(value, allowed, option)
 
 
 def _check_can_create(path: Path) -> None:
     """Raise AttlogError unless a file could be created at `path` (parents may be missing)."""
-    from .errors import AttlogError
+    from .settings import check_can_create
 
-    if path.is_dir():
-        raise AttlogError(f"cannot write {path}: it is a directory")
-    anc = path.parent
-    while not anc.exists() and anc != anc.parent:
-        anc = anc.parent
-    if anc.exists() and not anc.is_dir():
-        raise AttlogError(f"cannot write {path}: {anc} is not a directory")
-    if anc.is_dir() and not os.access(anc, os.W_OK | os.X_OK):
-        raise AttlogError(f"cannot write {path}: no write permission in {anc}")
+    check_can_create(path)
 
 
 def _same_path(a: Path, b: Path) -> bool:
@@ -193,24 +180,9 @@ def _same_path(a: Path, b: Path) -> bool:
 
 
 def _check_plot_dir(d: Path) -> None:
-    from .errors import AttlogError
+    from .settings import check_plot_dir
 
-    try:
-        _check_can_create(d / "plot")
-    except AttlogError as exc:
-        raise AttlogError(f"cannot write plots to {d}: {str(exc).split(': ', 1)[-1]}") from None
-
-
-def _check_degrees(name: str, value: Optional[float], option: str) -> None:
-    from .config_file import check_setting
-    from .errors import ConfigError
-
-    if value is None:
-        return
-    try:
-        check_setting(name, value)
-    except ConfigError as exc:
-        raise typer.BadParameter(str(exc).split(": ", 1)[-1], param_hint=option) from None
+    check_plot_dir(d)
 
 
 # ------------------------------------------------------------------------------------------
@@ -254,111 +226,30 @@ def run(
     columns: Annotated[Optional[str], typer.Option("--columns", help="Write only these output columns, in this order: a comma list of names from docs/output.md, e.g. t,q_w,q_x,q_y,q_z,roll_deg,pitch_deg,yaw_deg (.csv, .csv.gz, .parquet, stdout).")] = None,
 ) -> None:
     """Estimate attitude from LOG with the EKF; write the filtered log and the figures."""
-    from .io.atomic import check_not_input, check_not_inputs
-    from .pipeline import default_output_path, output_stem, plot_paths, run as run_pipeline
+    from .pipeline import run as run_pipeline
+    from .settings import read_log_list, run_settings
 
-    paths = list(logs or [])
-    if from_list is not None:
-        text = sys.stdin.read() if from_list == "-" else Path(from_list).read_text(encoding="utf-8")
-        paths += [line.strip() for line in text.splitlines() if line.strip() and not line.startswith("#")]
-    if not paths:
-        raise typer.BadParameter("give at least one log (or --from-list)", param_hint="'LOGS'")
-    batch = len(paths) > 1 or from_list is not None or (output is not None and output.endswith(("/", os.sep)))
-    if not batch and (jobs != 1 or strict or scheduler is not None):
-        raise typer.BadParameter("-j, --strict and --scheduler are for batches of logs (-o OUTDIR/)",
-                                 param_hint="'-j/--strict/--scheduler'")
-    if scheduler is not None and jobs != 1:
-        raise typer.BadParameter("the cluster decides how many files run at once: give -j or --scheduler",
-                                 param_hint="'-j/--scheduler'")
-    if scheduler is not None and not scheduler.strip():
-        raise typer.BadParameter("empty address", param_hint="'--scheduler'")
-    log = paths[0]
-    if batch and "-" in paths:
-        raise typer.BadParameter("'-' (stdin) cannot be part of a batch", param_hint="'LOGS'")
-    if batch and output is None:
-        raise typer.BadParameter("a batch needs an output directory: -o OUTDIR/", param_hint="'-o'")
-    # usage (exit 2) ---------------------------------------------------------------------
-    plot_format = plot_format.lower()
-    if plot_format not in PLOT_FORMATS:
-        raise typer.BadParameter(f"{plot_format!r} is not one of {', '.join(PLOT_FORMATS)}", param_hint="'--plot-format'")
-    if init is not None:
-        init = init.lower()
-        if init not in INIT_MODES:
-            raise typer.BadParameter(f"{init!r} is not one of {', '.join(INIT_MODES)}", param_hint="'--init'")
-    _check_degrees("declination_deg", declination, "'--declination'")
-    _check_degrees("inclination_deg", inclination, "'--inclination'")
-    if not log:
-        raise typer.BadParameter("empty path", param_hint="'LOG'")
-    out = output if output is not None else (str(default_output_path(log)) if log != "-" else "-")
-    if batch:
-        if out_format not in RUN_OUTPUT_SUFFIXES:
-            raise typer.BadParameter(f"{out_format!r} is not one of {', '.join(RUN_OUTPUT_SUFFIXES)}", param_hint="'--out-format'")
-    elif out != "-":
-        _check_suffix(out, RUN_OUTPUT_SUFFIXES, "'-o' / '--output'")
-    if out == "-" and as_json:
-        raise typer.BadParameter("cannot be combined with '-o -' (stdout carries the table); "
-                                 "write the table to a file", param_hint="'--json'")
-    if columns is not None:
-        from .errors import ConfigError
-        from .pipeline import check_columns
-
-        try:
-            columns_sel = check_columns(columns, out_format if batch else out)
-        except ConfigError as exc:
-            raise typer.BadParameter(str(exc), param_hint="'--columns'") from None
-    else:
-        columns_sel = None
-
-    # settings and paths (exit 1) ----------------------------------------------------------
-    calib = None
-    if calibration is not None:
-        from .calibration.calfile import load_calibration
-
-        calib = load_calibration(calibration)
-    if preset is not None:
-        from .estimation.presets import PRESETS
-
-        if preset not in PRESETS:
-            raise typer.BadParameter(f"{preset!r} is not one of {', '.join(PRESETS)}", param_hint="'--preset'")
-    if world not in ("ned", "enu"):
-        raise typer.BadParameter(f"{world!r} is not ned or enu", param_hint="'--world'")
-    from .api import layered_config
-
-    cfg = layered_config(config, calibration=calib, preset=preset, declination_deg=declination,
-                         inclination_deg=inclination, init=init)
-    read_options = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame)
-    inputs = [str(p) for p in (log, truth, config, calibration, layout, profile) if p is not None]
-    if batch:
-        _run_batch(paths, out, jobs=jobs, out_format=out_format, strict=strict, quiet=quiet, as_json=as_json,
-                   plots_dir=None if no_plots or plots is None else str(plots), protect=tuple(inputs[1:]),
-                   run_kwargs=dict(config=cfg, plot_format=plot_format, truth_path=truth, smooth=smooth,
-                                   calibration=calib, read_options=read_options, include_raw=include_raw,
-                                   world=world, tune=tune, columns=columns_sel), scheduler=scheduler)
+    paths = list(logs or []) + (read_log_list(from_list) if from_list is not None else [])
+    rs = run_settings(paths, output=output, from_list=from_list is not None, jobs=jobs, out_format=out_format,
+                      strict=strict, scheduler=scheduler, plots=plots, no_plots=no_plots, plot_format=plot_format,
+                      config=config, calibration=calibration, declination=declination, inclination=inclination,
+                      init=init, truth=truth, fmt=fmt, layout=layout, profile=profile, imu_topic=imu_topic,
+                      mag_topic=mag_topic, time_source=time_source, frame=frame, include_raw=include_raw,
+                      preset=preset, world=world, tune=tune, smooth=smooth, as_json=as_json, columns=columns)
+    if rs.batch:
+        _run_batch(list(rs.logs), rs.output, jobs=jobs, out_format=out_format, strict=strict, quiet=quiet,
+                   as_json=as_json, plots_dir=rs.plots_dir, protect=rs.protect, run_kwargs=rs.run_kwargs,
+                   scheduler=scheduler)
         return
-    plots_dir: Optional[str] = None
-    if not no_plots:
-        plots_dir = str(plots) if plots is not None else (str(Path(out).parent) if out != "-" else None)
-    if out != "-":
-        check_not_input(out, inputs)
-        _check_can_create(Path(out))
-    if plots_dir is not None:
-        _check_plot_dir(Path(plots_dir))
-        check_not_inputs(plot_paths(plots_dir, output_stem(out), plot_format), inputs)  # before any work
-
-    if include_raw and not out.endswith(".mcap"):
-        raise typer.BadParameter("needs a .mcap output", param_hint="'--include-raw'")
     from .compiled import prepare_kernels
     from .progress import is_terminal, progress_bar
 
     prepare_kernels(smooth, announce=not quiet)  # numba's cache cold: say so, compile the filter meanwhile
-    stages = 3 + int(tune) + int(plots_dir is not None)
-    bar_on = is_terminal() and not quiet and not (out == "-" and is_terminal(sys.stdout))  # not over a table on screen
-    with progress_bar(bar_on, total=stages, name=Path(log).name if log != "-" else "stdin") as bar:
-        summary = run_pipeline(log, out, plots_dir, config=cfg, plot_format=plot_format, truth_path=truth,
-                               smooth=smooth, calibration=calib, read_options=read_options,
-                               include_raw=include_raw, world=world, tune=tune, columns=columns_sel,
-                               progress=bar.stage)
-
+    to_stdout = rs.output == "-"
+    bar_on = is_terminal() and not quiet and not (to_stdout and is_terminal(sys.stdout))  # not over a table on screen
+    stages = 3 + int(tune) + int(rs.plots_dir is not None)
+    with progress_bar(bar_on, total=stages, name=Path(rs.log).name if rs.log != "-" else "stdin") as bar:
+        summary = run_pipeline(rs.log, rs.output, rs.plots_dir, progress=bar.stage, **rs.run_kwargs)
     warning = summary.read_warning()
     if warning:
         _err(warning)
@@ -367,7 +258,7 @@ def run(
     if as_json:
         typer.echo(json.dumps(_json_safe(summary.to_dict()), indent=2))
     elif not quiet:
-        _print_summary(summary, to_stderr=(out == "-"))
+        _print_summary(summary, to_stderr=to_stdout)
 
 
 def _quiet_dask_logging() -> None:

@@ -6,7 +6,8 @@
     ├── InputError               a log or table cannot be read (file, line or byte offset, column or key)
     │   (LogFormatError)         the same class under its older name
     ├── ConfigError              a setting is malformed or out of range (file, key): a config,
-    │                            calibration, device profile or layout file, or an option's value
+    │   │                        calibration, device profile or layout file, or an option's value
+    │   └── OptionError          a command-line option's value no run could take (a usage error, exit 2)
     ├── CalibrationError         a calibration cannot be computed from the data given
     └── NothingToTune            --tune finds nothing to tune against (no accel+mag update, a noise of 0)
 
@@ -104,6 +105,16 @@ class ConfigError(AttlogError):
         return [c for c in (self.file, self.key) if c]
 
 
+class OptionError(ConfigError):
+    """A value given as a command-line option (or the Python keyword of one) that no run could
+    take: ``option`` names it as the CLI's usage line does (``'--init'``, ``'-o' / '--output'``).
+    The CLI reports it as a usage error (exit 2)."""
+
+    def __init__(self, message: str = "", *, option: str) -> None:
+        self.option = option
+        super().__init__(message, key=option)
+
+
 class CalibrationError(AttlogError):
     """A calibration cannot be computed from the given data (no still period, too few
     orientations, a WMM check that cannot run)."""
@@ -123,5 +134,5 @@ def internal_error_message(exc: BaseException) -> str:
             "please report it (ATTLOG_DEBUG=1 shows the traceback)")
 
 
-__all__ = ["AttlogError", "CalibrationError", "ConfigError", "InputError", "LogFormatError", "NothingToTune",
+__all__ = ["AttlogError", "CalibrationError", "ConfigError", "InputError", "LogFormatError", "NothingToTune", "OptionError",
            "internal_error_message"]

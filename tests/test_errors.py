@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 import attlog.pipeline.compose as compose
-from attlog.batch import run_file
+from attlog.batch import run_batch, run_file
 from attlog.cli import app
 from attlog.errors import (
     AttlogError,
@@ -146,17 +146,18 @@ def test_an_attlog_error_is_one_line_of_bad_input(monkeypatch, tmp_path, log_csv
     assert _one_error_line(result) == f"attlog: error: {shown}"
 
 
-def test_a_bug_in_one_file_of_a_batch_is_that_files_internal_error(monkeypatch, tmp_path, log_csv):
+def test_a_batch_job_fails_its_file_on_bad_input_and_lets_a_bug_through(monkeypatch, tmp_path, log_csv):
+    outcome = run_file(str(tmp_path / "missing.csv"), str(tmp_path / "out.csv"), None, {})
+    assert not outcome.ok and "missing.csv" in outcome.error and "internal error" not in outcome.error
+
     def broken(*args, **kwargs):
         raise KeyError("q_w")
 
     monkeypatch.setattr(compose, "open_source", broken)
-    monkeypatch.delenv("ATTLOG_DEBUG", raising=False)
-    outcome = run_file(str(log_csv), str(tmp_path / "out.csv"), None, {})
-    assert not outcome.ok and outcome.error.startswith("internal error (KeyError: 'q_w')")
-    monkeypatch.undo()
-    outcome = run_file(str(tmp_path / "missing.csv"), str(tmp_path / "out.csv"), None, {})
-    assert not outcome.ok and "internal error" not in outcome.error
+    with pytest.raises(KeyError):  # run_batch's executors report it as the file's internal error
+        run_file(str(log_csv), str(tmp_path / "out.csv"), None, {})
+    outcomes = list(run_batch([str(log_csv)], tmp_path / "batch", jobs=1))
+    assert [o.error for o in outcomes] == ["internal error: KeyError: 'q_w'"]
 
 
 # ----------------------------------------------------------------------------- --tune
