@@ -21,7 +21,7 @@ import numpy as np
 
 from .errors import ConfigError, LogFormatError
 from .estimation.config import EkfConfig
-from .io.csv_log import ACCEL_UNITS, GYRO_UNITS, MAG_UNITS
+from .io.tables.mapping import ACCEL_UNITS, GYRO_UNITS, MAG_UNITS
 from .io.units import check_units
 from .io.validity import invalid_readings
 from .pipeline import Estimate, estimate

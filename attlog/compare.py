@@ -18,7 +18,7 @@ import numpy as np
 from .conventions import Q_ENU_NED
 from .errors import LogFormatError
 from .geometry.quaternion import quat_conj, quat_multiply, quat_normalize, quat_slerp
-from .io.csv_log import read_attitude_table
+from .io.tables.reader import read_attitude_table
 from .io.readers import read_log
 from .metrics import attitude_errors_deg
 from .toml_file import shown

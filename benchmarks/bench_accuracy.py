@@ -50,7 +50,7 @@ def simulated(seeds: int, config) -> None:
 
 
 def broad(config) -> None:
-    from attlog.io.csv_log import read_csv_log
+    from attlog.io.tables.reader import read_csv_log
 
     paths = trial_paths()
     if not paths:

@@ -195,7 +195,7 @@ def throughput(args) -> None:
 def broad_accuracy(args) -> None:
     from broad import DATA, score_trial, trial_paths
 
-    from attlog.io.csv_log import read_csv_log
+    from attlog.io.tables.reader import read_csv_log
     from attlog.pipeline import estimate
 
     paths = trial_paths()[: args.trials] if args.trials else trial_paths()

@@ -67,7 +67,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
 
-    from attlog.io.csv_log import read_csv_log
+    from attlog.io.tables.reader import read_csv_log
     from attlog.io.text_dump import read_text_dump
 
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "

@@ -48,7 +48,7 @@ def header() -> None:
 
 
 def broad(cfg: EkfConfig, kw: dict) -> None:
-    from attlog.io.csv_log import read_csv_log
+    from attlog.io.tables.reader import read_csv_log
 
     paths = trial_paths()
     if not paths:

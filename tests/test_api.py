@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 import attlog
 from attlog.cli import app
 from attlog.errors import ConfigError, LogFormatError
-from attlog.io.csv_log import read_attitude_table
+from attlog.io.tables.reader import read_attitude_table
 from attlog.schema import COLUMN_NAMES, COLUMNS
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"

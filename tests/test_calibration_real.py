@@ -16,7 +16,7 @@ from attlog.calibration.mag import FitError, calibrate_mag
 
 
 def _read(shared_data, name):
-    from attlog.io.csv_log import read_csv_log
+    from attlog.io.tables.reader import read_csv_log
 
     path = shared_data / "consumer-imu" / f"{name}.csv.gz"
     if not path.exists():

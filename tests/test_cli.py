@@ -26,7 +26,7 @@ from typer.testing import CliRunner
 
 from attlog import __version__
 from attlog.cli import app
-from attlog.io.csv_log import read_attitude_table
+from attlog.io.tables.reader import read_attitude_table
 from attlog.schema import COLUMN_NAMES
 
 runner = CliRunner()
@@ -467,7 +467,7 @@ def _failing_after_partial_write(exc: BaseException):
     [(OSError(28, "No space left on device"), 1), (RuntimeError("boom"), 1), (KeyboardInterrupt(), 130)],
 )
 def test_csv_writer_failure_leaves_no_file(sim, tmp_path, monkeypatch, exc, code):
-    import attlog.io.csv_log as csv_log
+    import attlog.io.tables.writers as csv_log
 
     monkeypatch.setattr(csv_log._CsvWriter, "write", _failing_after_partial_write(exc))
     out = tmp_path / "f.csv"
@@ -482,7 +482,7 @@ def test_csv_writer_failure_leaves_no_file(sim, tmp_path, monkeypatch, exc, code
 
 
 def test_failed_run_keeps_previous_output(sim, tmp_path, monkeypatch):
-    import attlog.io.csv_log as csv_log
+    import attlog.io.tables.writers as csv_log
 
     out = tmp_path / "f.csv"
     out.write_text("previous run\n")

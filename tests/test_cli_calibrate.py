@@ -7,7 +7,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from attlog.cli import app
-from attlog.io.csv_log import write_log_csv
+from attlog.io.tables.writers import write_log_csv
 from attlog.simulation import simulate
 
 

@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from attlog.cli import app
-from attlog.io.csv_log import read_attitude_table
+from attlog.io.tables.reader import read_attitude_table
 from attlog.schema import COLUMN_NAMES, select_columns
 from attlog.simulation.files import write_simulation
 from attlog.errors import ConfigError

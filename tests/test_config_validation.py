@@ -17,7 +17,7 @@ from attlog.config_file import load_config
 from attlog.errors import ConfigError
 from attlog.estimation.config import INF_MEANS_OFF, RANGES, EkfConfig, range_text
 from attlog.estimation.presets import PRESETS, preset_config
-from attlog.io.csv_log import load_mapping
+from attlog.io.tables.mapping import load_mapping
 from attlog.io.layout import load_layout
 from attlog.simulation import simulate
 

@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 from attlog.errors import LogFormatError
-from attlog.io import csv_log, line_stream
-from attlog.io.csv_log import read_csv_log
+from attlog.io import line_stream
+from attlog.io.tables import reader as csv_log
+from attlog.io.tables.reader import read_csv_log
 from attlog.io.line_stream import LINE_LIMIT, LineStream, drop_bad_lines
 
 MIB = 1 << 20
@@ -49,7 +50,7 @@ import json, resource, subprocess, sys
 code = '''
 import json, sys
 from attlog.errors import LogFormatError
-from attlog.io.csv_log import read_csv_log
+from attlog.io.tables.reader import read_csv_log
 from attlog.io.readers import read_log
 from attlog.compare import load_attitude
 try:
@@ -122,7 +123,7 @@ def test_bomb_read_whole_is_refused_before_it_fills_memory(tmp_path: Path, how: 
 
 
 def test_compressible_log_read_whole_is_not_refused(tmp_path: Path) -> None:
-    from attlog.io.csv_log import EXPANSION_FLOOR, _read_source
+    from attlog.io.tables.source import EXPANSION_FLOOR, _read_source
 
     rows = "".join(f"{i * 0.01:.2f},0.002,0.001,0.003,0.1,0.2,9.8\n" for i in range(2_000_000))  # constant: 16:1
     data = TEXT_DUMP_HEAD + rows.encode()
@@ -401,7 +402,7 @@ def test_random_damage_keeps_intact_samples_and_counts_every_dropped_row(tmp_pat
 @settings(max_examples=300, deadline=None)
 @given(times=st.lists(st.integers(0, 12), min_size=0, max_size=40), cuts=st.lists(st.integers(0, 40), max_size=6))
 def test_streamed_order_decides_as_the_whole_array_does(times, cuts) -> None:
-    from attlog.io.csv_log import _NO_ROWS, _order, _Stream
+    from attlog.io.tables.reader import _NO_ROWS, _Stream, _order
 
     t = np.array(times, dtype=float)
     keep, back, dup = _order(t)

@@ -10,8 +10,8 @@ import pytest
 from typer.testing import CliRunner
 
 from attlog.cli import app
-from attlog.io.csv_header import mapping_from_header
-from attlog.io.csv_log import read_attitude_table
+from attlog.io.tables.header import mapping_from_header
+from attlog.io.tables.reader import read_attitude_table
 from attlog.io.readers import read_log, sniff_format
 
 SAMPLE_CSV = Path(__file__).resolve().parents[1] / "sample_logs" / "paper_flight.csv.gz"

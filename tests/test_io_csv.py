@@ -15,17 +15,9 @@ import pytest
 from attlog.conventions import STANDARD_GRAVITY
 from attlog.errors import AttlogError, ConfigError, LogFormatError
 from attlog.io.atomic import atomic_output, atomic_write
-from attlog.io.csv_log import (
-    BROAD_HEADER,
-    REASONS,
-    ColumnMapping,
-    load_mapping,
-    read_attitude_table,
-    read_csv_log,
-    write_attitude_csv,
-    write_attitude_parquet,
-    write_log_csv,
-)
+from attlog.io.tables.mapping import BROAD_HEADER, ColumnMapping, load_mapping
+from attlog.io.tables.reader import REASONS, read_attitude_table, read_csv_log
+from attlog.io.tables.writers import write_attitude_csv, write_attitude_parquet, write_log_csv
 from attlog.types import AttitudeTrack, ImuLog, ImuSamples, LogMeta, MagSamples
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"

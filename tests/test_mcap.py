@@ -23,7 +23,8 @@ from attlog.errors import LogFormatError
 from attlog.geometry.euler import quat_to_euler
 from attlog.io.mcap import ros_cdr
 from attlog.io.convert import convert, write_log_parquet
-from attlog.io.csv_log import read_csv_log, write_log_csv
+from attlog.io.tables.reader import read_csv_log
+from attlog.io.tables.writers import write_log_csv
 from attlog.io.mcap.decoders import JSON_SCHEMAS
 from attlog.io.mcap.info import mcap_info
 from attlog.io.mcap.reader import read_mcap_log

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from attlog.estimation.config import EkfConfig
-from attlog.io.csv_log import read_csv_log
+from attlog.io.tables.reader import read_csv_log
 from attlog.pipeline import estimate, summarize
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))

@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from attlog.cli import app
-from attlog.io.csv_log import BROAD_HEADER
+from attlog.io.tables.mapping import BROAD_HEADER
 from attlog.io.readers import read_log
 from attlog.io.reference_frame import down_in_reference_world, told_world
 

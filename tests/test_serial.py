@@ -533,7 +533,8 @@ def test_simulated_flight_through_bin_matches_si_within_quantisation(tmp_path):
 
 
 def test_ekf_on_the_serial_dump_matches_the_csv_path(tmp_path):
-    from attlog.io.csv_log import read_csv_log, write_log_csv
+    from attlog.io.tables.reader import read_csv_log
+    from attlog.io.tables.writers import write_log_csv
     from attlog.pipeline import estimate
     from attlog.simulation.files import write_simulation
 

@@ -306,7 +306,7 @@ def test_the_magnetometer_delay_is_removed_in_chunks_as_in_one_pass(late_dump, t
     is in memory (run_ekf, estimate, a MemorySource) or streamed from the file."""
     import attlog.estimation.ekf as ekf
     from attlog import pipeline
-    from attlog.io.csv_log import read_attitude_table
+    from attlog.io.tables.reader import read_attitude_table
     from attlog.io.readers import read_log
     from attlog.pipeline.sources import open_source
 
@@ -335,7 +335,7 @@ def test_an_interrupted_background_writer_does_not_hang():
     the thread ends once the stuck write does."""
     import threading
 
-    from attlog.io.csv_log import TableWriter, _Background
+    from attlog.io.tables.writers import TableWriter, _Background
 
     entered, gate = threading.Event(), threading.Event()
     written = []

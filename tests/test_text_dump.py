@@ -13,7 +13,8 @@ import pytest
 from attlog.calibration.models import DeviceModel, LinearSensorModel
 from attlog.conventions import STANDARD_GRAVITY
 from attlog.errors import ConfigError, LogFormatError
-from attlog.io.csv_log import BROAD_HEADER, write_log_csv
+from attlog.io.tables.mapping import BROAD_HEADER
+from attlog.io.tables.writers import write_log_csv
 from attlog.io.layout import DEFAULT_TEXT_LAYOUT_PATH, default_text_layout, layout_from_dict, load_layout
 from attlog.io.text_dump import REASONS, classify_line, looks_like_text_dump, read_text_dump, write_text_dump
 from attlog.types import ImuLog, ImuSamples, LogMeta, MagSamples, RawImuLog

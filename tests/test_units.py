@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from attlog.cli import app
-from attlog.io.csv_log import read_attitude_table
+from attlog.io.tables.reader import read_attitude_table
 from attlog.io.readers import read_log
 from attlog.io.units import check_units, gyro_scale_fit
 from attlog.types import ImuLog, ImuSamples

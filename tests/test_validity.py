@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from attlog.cli import app
-from attlog.io.csv_log import read_attitude_table
+from attlog.io.tables.reader import read_attitude_table
 from attlog.io.validity import ALL_ZERO, MAX_RATE_RADPS, OUT_OF_RANGE, invalid_readings
 from attlog.types import ImuLog, ImuSamples, MagSamples
 

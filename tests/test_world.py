@@ -13,7 +13,8 @@ from attlog.compare import declination_correction, load_attitude_declination, tu
 from attlog.errors import LogFormatError
 from attlog.estimation.config import EkfConfig
 from attlog.geometry.euler import euler_to_quat, quat_to_euler
-from attlog.io.csv_log import read_attitude_table, read_csv_log, write_log_csv
+from attlog.io.tables.reader import read_attitude_table, read_csv_log
+from attlog.io.tables.writers import write_log_csv
 from attlog.simulation import simulate
 from attlog.types import AttitudeTrack, LogMeta
 from attlog.world import World, resolve_declination, table_declination, world_of

@@ -6,7 +6,7 @@ the dispatcher does not take them. Writing is chosen by the destination's name:
 
 * ``.mcap`` — :func:`attlog.io.mcap.writer.write_mcap_log` (ROS 2 bag, sensor_msgs CDR);
 * ``.parquet`` — :func:`write_log_parquet`: the columns of the CSV default schema;
-* anything else (``.csv``, ``.csv.gz``, ``-`` for stdout) — :func:`attlog.io.csv_log.write_log_csv`.
+* anything else (``.csv``, ``.csv.gz``, ``-`` for stdout) — :func:`attlog.io.tables.writers.write_log_csv`.
 
 Every IMU and magnetometer sample is kept on its own time base, with the absolute start
 (meta.t0_utc_ns) and the source-clock offset (meta.extra["t_first_s"]) carried over: CSV →
@@ -42,9 +42,9 @@ def output_format(dst: str) -> str:
 def write_log_parquet(path: PathLike, log: ImuLog, *, protect: Sequence[PathLike] = ()) -> Path:
     """Write `log` as Parquet with the columns and metadata of the CSV default schema
     (t, gx gy gz, ax ay az, mx my mz, qw qx qy qz; nulls where a stream has no sample), atomically."""
-    from attlog.io.csv_log import write_attitude_parquet
+    from attlog.io.tables.writers import write_attitude_parquet
 
-    from attlog.io.csv_log import log_table
+    from attlog.io.tables.writers import log_table
 
     columns, md = log_table(log)
     return write_attitude_parquet(path, columns, md, protect=protect)
@@ -76,7 +76,7 @@ def convert(src: str, dst: str, *, fmt: str | None = None, **reader_options: Any
     elif kind == "parquet":
         write_log_parquet(dst, log, protect=protect)
     else:
-        from attlog.io.csv_log import write_log_csv
+        from attlog.io.tables.writers import write_log_csv
 
         write_log_csv(dst, log, protect=protect)
     report = log.report

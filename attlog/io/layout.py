@@ -26,8 +26,12 @@ from typing import Any
 
 import numpy as np
 
-from attlog.errors import ConfigError
-from attlog.io.csv_log import ACCEL_UNITS, GYRO_UNITS, MAG_UNITS
+from ..errors import ConfigError, LogFormatError
+from ..toml_file import read_toml
+from ..types import ImuLog, ImuSamples, LogMeta, MagSamples, RawImuLog, ReadReport
+from .tables.mapping import ACCEL_UNITS, GYRO_UNITS, MAG_UNITS
+from .tables.reader import _order
+from .tables.source import _GZIP_MAGIC, _gunzip, _read_source
 
 __all__ = [
     "TIME_UNITS",
@@ -545,7 +549,6 @@ def layout_from_dict(data: Mapping[str, Any], *, source: str = "layout") -> Layo
 
 def load_layout(path: str | Path) -> Layout:
     """Read and validate a layout TOML file (docs/layouts.md lists every key)."""
-    from ..toml_file import read_toml
 
     return layout_from_dict(read_toml(path, "layout"), source=str(path))
 
@@ -593,7 +596,6 @@ def resolve_layout(layout: Any, section: str) -> tuple[Any, str]:
 def read_source_bytes(source: Any) -> tuple[bytes, str, bool, bool]:
     """(bytes, label, was_gzip, truncated) of a path, "-" (stdin) or a bytes object; gzip is
     decompressed (a truncated gzip stream gives what it holds, ``truncated`` = True)."""
-    from attlog.io.csv_log import _GZIP_MAGIC, _gunzip, _read_source
 
     if isinstance(source, (bytes, bytearray, memoryview)):
         data = bytes(source)
@@ -651,11 +653,8 @@ def build_log(
     order for clock unwrapping and count a record once per reason. Raw times are in the
     layout's time unit; with ``time_wrap_bits`` they are unwrapped with period
     ``wrap_period`` (default 2**bits: the counter is the time value itself). Samples whose time is not later than every earlier kept sample of
-    their stream are dropped ("time not increasing", "duplicate time"; csv_log's rule, which
+    their stream are dropped ("time not increasing", "duplicate time"; the CSV reader's rule, which
     drops a lone forward spike rather than everything after it)."""
-    from attlog.errors import LogFormatError
-    from attlog.io.csv_log import _order
-    from attlog.types import ImuLog, ImuSamples, LogMeta, MagSamples, RawImuLog, ReadReport
 
     streams = {"imu": imu, "mag": mag}
     if units.time_wrap_bits:

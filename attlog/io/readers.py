@@ -134,7 +134,7 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
              label: str | None = None) -> ImuLog:
     """Read a log in any supported format (FORMATS), in SI units.
 
-    fmt overrides detection; mapping (csv_log.ColumnMapping) renames CSV columns; layout (a
+    fmt overrides detection; mapping (tables.mapping.ColumnMapping) renames CSV columns; layout (a
     layout TOML path or object, docs/layouts.md) describes a text dump or a custom binary frame;
     profile (a device profile path or DeviceModel) turns raw counts into SI (default: the
     paper's device); imu_topic, mag_topic, time ("header"|"log") and frame ("flu"|"frd") are
@@ -261,7 +261,7 @@ def _read_as(source: Any, label: str, fmt: str, **opts: Any) -> ImuLog:
                 from .atomic import discard_spool
 
                 discard_spool(path)
-    from .csv_log import read_csv_log
+    from .tables.reader import read_csv_log
 
     if isinstance(source, (str, os.PathLike)):
         return read_csv_log(source, opts["mapping"])

@@ -26,7 +26,7 @@ import pyarrow.compute as pc
 
 from attlog.errors import ConfigError
 from attlog.io.atomic import atomic_output, check_not_input
-from attlog.io.csv_log import _NUMBER_RE
+from attlog.io.tables.reader import _NUMBER_RE
 from attlog.io.layout import ACCEL, GYRO, MAG, TextLayout, TextLine, build_log, read_source_bytes, resolve_layout
 from attlog.types import ImuLog, RawImuLog
 

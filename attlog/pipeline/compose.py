@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 from ..errors import NothingToTune
 from ..estimation.config import EkfConfig
 from ..estimation.tuning import tune as tune_noise
-from ..io.csv_log import open_table
+from ..io.tables.writers import open_table
 from ..simulation.files import read_truth
 from ..types import ImuLog
 from ..world import resolve_declination

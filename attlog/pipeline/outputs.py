@@ -10,7 +10,7 @@ from .. import __version__
 from ..conventions import QUATERNION_CONVENTION
 from ..errors import ConfigError
 from ..estimation.config import EkfConfig
-from ..io.csv_log import open_table
+from ..io.tables.writers import open_table
 from ..io.mcap.writer import write_mcap_result
 from ..schema import result_columns, select_columns
 from ..types import LogMeta
@@ -69,7 +69,7 @@ def check_columns(columns: str | Sequence[str] | None, output: str | Path | None
 
 
 class TableSink:
-    """The output table of a run, written chunk by chunk (attlog.io.csv_log.open_table)."""
+    """The output table of a run, written chunk by chunk (attlog.io.tables.writers.open_table)."""
 
     def __init__(self, writer: Any, world: str, columns: Sequence[str] | None) -> None:
         self.writer = writer

@@ -14,14 +14,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, LogFormatError
-from ..io.csv_log import (
-    log_metadata,
-    log_table,
-    open_table,
-    read_attitude_table,
-    world_metadata,
-    write_attitude_csv,
-)
+from ..io.tables.reader import read_attitude_table
+from ..io.tables.writers import log_metadata, log_table, open_table, world_metadata, write_attitude_csv
 from ..io.text_dump import write_text_dump
 from ..types import ImuLog
 from .simulate import CHUNK_SAMPLES, FlightStream, SimulatedFlight, Truth, simulate, truth_to_frame

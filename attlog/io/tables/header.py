@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 
-from .csv_log import ColumnMapping
+from .mapping import ColumnMapping
 
 #: Words that name each quantity (matched at the start of the name, lower case).
 QUANTITY_WORDS = {
