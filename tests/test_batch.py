@@ -7,16 +7,14 @@ import pytest
 from typer.testing import CliRunner
 
 from attlog.cli import app
-from attlog.simulation.dump import write_simulation_dump
-from attlog.simulation.files import write_simulation
 
 
 @pytest.fixture(scope="module")
-def logs(tmp_path_factory):
+def logs(tmp_path_factory, sim_file):
     d = tmp_path_factory.mktemp("batch")
-    write_simulation(d / "a.csv", duration=60.0, seed=1)
-    write_simulation(d / "b.csv", duration=60.0, seed=2)
-    write_simulation_dump(d / "c.bin", duration=60.0, seed=3, faults="loss=1e-3,flips=1e-4")
+    sim_file("a.csv", into=d, duration=60.0, seed=1)
+    sim_file("b.csv", into=d, duration=60.0, seed=2)
+    sim_file("c.bin", into=d, duration=60.0, seed=3, faults="loss=1e-3,flips=1e-4")
     (d / "bad.bin").write_bytes(b"\x00\x01garbage" * 10)
     return d
 

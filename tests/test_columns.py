@@ -12,17 +12,14 @@ from typer.testing import CliRunner
 from attlog.cli import app
 from attlog.io.tables.reader import read_attitude_table
 from attlog.schema import COLUMN_NAMES, select_columns
-from attlog.simulation.files import write_simulation
 from attlog.errors import ConfigError
 
 PICK = "t,q_w,q_x,q_y,q_z,roll_deg,pitch_deg,yaw_deg"
 
 
 @pytest.fixture(scope="module")
-def log(tmp_path_factory):
-    d = tmp_path_factory.mktemp("columns")
-    write_simulation(d / "f.csv", duration=60.0, seed=4)
-    return d / "f.csv"
+def log(tmp_path_factory, sim_file):
+    return sim_file("f.csv", into=tmp_path_factory.mktemp("columns"), duration=60.0, seed=4)
 
 
 @pytest.fixture(scope="module")
@@ -58,9 +55,8 @@ def test_stdout_and_order_as_given(log, full):
     np.testing.assert_array_equal(table.column("t").to_numpy(), full["t"])
 
 
-def test_batch_with_columns(log, tmp_path):
-    other = tmp_path / "g.csv"
-    write_simulation(other, duration=60.0, seed=5)
+def test_batch_with_columns(log, tmp_path, sim_file):
+    other = sim_file("g.csv", into=tmp_path, duration=60.0, seed=5)
     res = invoke("run", log, other, "-o", f"{tmp_path / 'out'}/", "--out-format", ".parquet", "--columns", "t,q_w", "-q")
     assert res.exit_code == 0, res.output
     for name in ("f", "g"):

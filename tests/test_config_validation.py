@@ -19,7 +19,6 @@ from attlog.estimation.config import INF_MEANS_OFF, RANGES, EkfConfig, range_tex
 from attlog.estimation.presets import PRESETS, preset_config
 from attlog.io.tables.mapping import load_mapping
 from attlog.io.layout import load_layout
-from attlog.simulation import simulate
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 
@@ -95,9 +94,9 @@ def test_config_md_gives_every_range() -> None:
 
 
 @pytest.fixture(scope="module")
-def flight():
+def flight(simulated):
     """A simulated 60 s flight."""
-    return simulate("paper-flight", duration=60.0, seed=5).log
+    return simulated("paper-flight", duration=60.0, seed=5).log
 
 
 def _finite_run(flight, config: EkfConfig, smooth: bool = False) -> None:

@@ -32,7 +32,7 @@ from attlog.estimation.ekf import run_ekf
 from attlog.geometry.quaternion import quat_conj, quat_left_matrix, quat_multiply, quat_to_rotvec
 from attlog.estimation.smoother import smooth
 from attlog.estimation.tuning import tune
-from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate
+from attlog.simulation import DEFAULT_DECLINATION_DEG
 
 SEEDS = (0, 1, 2)
 BAND = (0.50, 0.95)
@@ -83,8 +83,8 @@ def sensor_noise_config(flight) -> EkfConfig:
                      tilt_noise_deg_rthz=float(tilt), heading_noise_deg_rthz=float(heading))
 
 
-def test_sensor_noise_config_by_hand():
-    f = simulate("paper-flight", duration=60.0, seed=0)
+def test_sensor_noise_config_by_hand(simulated):
+    f = simulated("paper-flight", duration=60.0, seed=0)
     cfg = sensor_noise_config(f)
     assert cfg.tilt_noise_deg_rthz == pytest.approx(np.degrees(350e-6))  # 350 µg/√Hz: 0.020 °/√Hz
     # 0.08 µT across the 18.8 µT horizontal field (23 µT, inclination −35°) at 20 Hz
@@ -92,10 +92,10 @@ def test_sensor_noise_config_by_hand():
 
 
 @pytest.fixture(scope="module")
-def measured():
+def measured(simulated):
     rows = {"default": [], "sensor": [], "tuned": []}
     for seed in SEEDS:
-        f = simulate("paper-flight", duration=300.0, seed=seed)
+        f = simulated("paper-flight", duration=300.0, seed=seed)
         cfg = EkfConfig(declination_deg=DEFAULT_DECLINATION_DEG)
         rows["default"].append(_measure(f, cfg))
         rows["sensor"].append(_measure(f, sensor_noise_config(f)))

@@ -11,8 +11,6 @@ import pytest
 from typer.testing import CliRunner
 
 from attlog.cli import app
-from attlog.simulation.dump import write_simulation_dump
-from attlog.simulation.files import write_simulation
 
 
 @pytest.fixture(scope="module")
@@ -24,10 +22,10 @@ def cluster():
 
 
 @pytest.fixture(scope="module")
-def sources(tmp_path_factory):
+def sources(tmp_path_factory, sim_file):
     d = tmp_path_factory.mktemp("dask_logs")
-    write_simulation(d / "a.csv", duration=60.0, seed=1)
-    write_simulation_dump(d / "c.bin", duration=60.0, seed=3, faults="loss=1e-3,flips=1e-4")
+    sim_file("a.csv", into=d, duration=60.0, seed=1)
+    sim_file("c.bin", into=d, duration=60.0, seed=3, faults="loss=1e-3,flips=1e-4")
     (d / "bad.bin").write_bytes(b"\x00\x01garbage" * 10)
     return d
 

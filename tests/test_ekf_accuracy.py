@@ -8,7 +8,7 @@ import pytest
 from attlog.estimation.config import EkfConfig
 from attlog.geometry.quaternion import quat_conj, quat_multiply, quat_slerp
 from attlog.pipeline import estimate
-from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate
+from attlog.simulation import DEFAULT_DECLINATION_DEG
 from attlog.types import FLAG_GATED, ImuLog, ImuSamples
 
 
@@ -26,8 +26,8 @@ def rms(a):
 
 
 @pytest.fixture(scope="module")
-def flight():
-    return simulate("paper-flight", duration=300.0, seed=7)
+def flight(simulated):
+    return simulated("paper-flight", duration=300.0, seed=7)
 
 
 @pytest.fixture(scope="module")

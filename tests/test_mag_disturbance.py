@@ -13,13 +13,13 @@ from attlog.estimation.presets import preset_config
 from attlog.geometry.quaternion import quat_slerp
 from attlog.metrics import attitude_errors_deg
 from attlog.pipeline import estimate
-from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate
+from attlog.simulation import DEFAULT_DECLINATION_DEG
 from attlog.types import MagSamples
 
 
 @pytest.fixture(scope="module")
-def flights():
-    clean = simulate("paper-flight", duration=300.0, seed=9)
+def flights(simulated):
+    clean = simulated("paper-flight", duration=300.0, seed=9)
     m = clean.log.mag.m_b.copy()
     t = clean.log.mag.t
     near = (t > 60.0) & (t < 80.0)  # during manoeuvres

@@ -9,16 +9,15 @@ from typer.testing import CliRunner
 from attlog.batch import plan_outputs
 from attlog.cli import app
 from attlog.pipeline import output_stem
-from attlog.simulation.dump import write_simulation_dump
 from attlog.simulation.files import write_simulation
 
 
 @pytest.fixture(scope="module")
-def logs(tmp_path_factory):
+def logs(tmp_path_factory, sim_file):
     d = tmp_path_factory.mktemp("names")
-    write_simulation_dump(d / "flight.bin", duration=60.0, seed=1)
-    write_simulation_dump(d / ".a.bin", duration=60.0, seed=2)
-    write_simulation_dump(d / ".b.bin", duration=60.0, seed=3)
+    sim_file("flight.bin", into=d, duration=60.0, seed=1)
+    sim_file(".a.bin", into=d, duration=60.0, seed=2)
+    sim_file(".b.bin", into=d, duration=60.0, seed=3)
     write_simulation(d / "sim.csv", d / "sim.truth.csv", duration=60.0, seed=4)
     return d
 

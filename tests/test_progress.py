@@ -9,14 +9,12 @@ import sys
 
 import pytest
 
-from attlog.simulation.files import write_simulation
-
 
 @pytest.fixture(scope="module")
-def logs(tmp_path_factory):
+def logs(tmp_path_factory, sim_file):
     d = tmp_path_factory.mktemp("progress")
-    write_simulation(d / "a.csv", duration=60.0, seed=1)
-    write_simulation(d / "b.csv", duration=60.0, seed=2)
+    sim_file("a.csv", into=d, duration=60.0, seed=1)
+    sim_file("b.csv", into=d, duration=60.0, seed=2)
     return d
 
 

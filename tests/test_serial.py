@@ -42,7 +42,6 @@ from attlog.io.serial_protocol import (
 )
 from attlog.io.serial_reader import frame_spans, looks_like_serial, read_serial, read_serial_log, read_serial_raw
 from attlog.io.serial_writer import encode_serial_dump, write_serial_dump
-from attlog.simulation import simulate
 from attlog.simulation.dump import write_simulation_dump
 from attlog.simulation.faults import inject_faults, parse_fault_spec
 from attlog.types import RawImuLog
@@ -511,8 +510,8 @@ def _angle_deg(qa, qb):
     return np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(qa * qb, axis=1)), 0, 1)))
 
 
-def test_simulated_flight_through_bin_matches_si_within_quantisation(tmp_path):
-    flight = simulate("paper-flight", duration=60.0, seed=0)
+def test_simulated_flight_through_bin_matches_si_within_quantisation(tmp_path, simulated):
+    flight = simulated("paper-flight", duration=60.0, seed=0)
     info = write_simulation_dump(tmp_path / "f.bin", duration=60.0, seed=0, truth_path=tmp_path / "truth.csv")
     assert info.paths == [tmp_path / "f.bin", tmp_path / "truth.csv"]
     assert info.saturated == {"gyro": 0, "accel": 0, "mag": 0}

@@ -8,14 +8,11 @@ import numpy as np
 import pytest
 
 from attlog.io.serial_reader import frame_spans, read_serial_log
-from attlog.simulation.dump import write_simulation_dump
 
 
 @pytest.fixture(scope="module")
-def intact_dump(tmp_path_factory) -> bytes:
-    p = tmp_path_factory.mktemp("resent") / "f.bin"
-    write_simulation_dump(p, duration=60.0, seed=3)
-    return p.read_bytes()
+def intact_dump(sim_file) -> bytes:
+    return sim_file("f.bin", duration=60.0, seed=3).read_bytes()
 
 
 def _resend(data: bytes, at_frame: int, count: int) -> bytes:

@@ -8,12 +8,12 @@ from attlog.estimation.config import EkfConfig
 from attlog.estimation.ekf import run_ekf
 from attlog.geometry.quaternion import quat_angle
 from attlog.estimation.smoother import smooth
-from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate
+from attlog.simulation import DEFAULT_DECLINATION_DEG
 
 
 @pytest.fixture(scope="module")
-def flight():
-    return simulate("paper-flight", duration=120.0, seed=3)
+def flight(simulated):
+    return simulated("paper-flight", duration=120.0, seed=3)
 
 
 @pytest.mark.parametrize("calibrate", [True, False])

@@ -14,7 +14,6 @@ from pathlib import Path
 import pytest
 
 from attlog.io.atomic import _host, discard_spool, spool_stdin, stdin_spool_name
-from attlog.simulation.dump import write_simulation_dump
 
 
 def spools(d: Path) -> list[Path]:
@@ -33,9 +32,8 @@ def test_spool_is_named_for_this_process_and_discarded(tmp_path: Path, monkeypat
 
 
 @pytest.mark.skipif(os.name != "posix", reason="SIGKILL")
-def test_spool_of_a_killed_reader_is_swept_by_the_next_run(tmp_path: Path) -> None:
-    dump = tmp_path / "f.bin"
-    write_simulation_dump(dump, duration=60.0, seed=0)
+def test_spool_of_a_killed_reader_is_swept_by_the_next_run(tmp_path: Path, sim_file) -> None:
+    dump = sim_file("f.bin", into=tmp_path, duration=60.0, seed=0)
     data = dump.read_bytes()
     spool_dir = tmp_path / "tmp"
     spool_dir.mkdir()

@@ -9,13 +9,12 @@ from attlog.estimation.config import EkfConfig
 from attlog.estimation.gyro_integration import GyroIntegrator, integrate_gyro
 from attlog.estimation.initialisation import initialise, initialise_chunks
 from attlog.estimation.logstats import LogStats, NotStreamable, StatsAccumulator
-from attlog.simulation import simulate
 from attlog.types import ImuSamples, MagSamples, log_chunks
 
 
 @pytest.fixture(scope="module")
-def flight():
-    return simulate("paper-flight", duration=60.0, seed=4).log
+def flight(paper_flight_60s):
+    return paper_flight_60s.log
 
 
 @pytest.fixture(scope="module")
@@ -99,9 +98,9 @@ def test_initialisation_from_chunks_equals_one_pass(flight, size):
     assert read[-1] < one.still.stop + 50  # only the chunks up to the first moving window (0.5 s) were read
 
 
-def test_initialisation_without_a_still_start(flight):
+def test_initialisation_without_a_still_start(flight, simulated):
     cfg = EkfConfig()
-    moving = simulate("paper-flight", duration=60.0, seed=1).log
+    moving = simulated("paper-flight", duration=60.0, seed=1).log
     imu = ImuSamples(moving.imu.t[3000:] - moving.imu.t[3000], moving.imu.omega_b[3000:], moving.imu.f_b[3000:])
     mag = MagSamples(moving.mag.t[600:] - moving.imu.t[3000], moving.mag.m_b[600:])
     one = initialise(imu, mag, cfg)
@@ -222,7 +221,7 @@ def test_run_streamed_in_three_sample_chunks_writes_the_bytes_of_one_pass(short_
         one.read_skipped
 
 
-def test_large_serial_dumps_are_streamed_others_read_whole(dump, tmp_path):
+def test_large_serial_dumps_are_streamed_others_read_whole(dump, sim_file):
     from attlog.pipeline.sources import MemorySource, SerialFileSource, open_source
 
     assert isinstance(open_source(str(dump), in_memory_bytes=0), SerialFileSource)
@@ -230,10 +229,7 @@ def test_large_serial_dumps_are_streamed_others_read_whole(dump, tmp_path):
                     "time": "header", "frame": None}  # what `attlog run` passes
     assert isinstance(open_source(str(dump), cli_defaults, in_memory_bytes=0), SerialFileSource)
     assert isinstance(open_source(str(dump)), MemorySource)
-    csv = tmp_path / "f.csv"
-    from attlog.simulation.files import write_simulation
-
-    write_simulation(csv, duration=60.0, seed=1)
+    csv = sim_file("f.csv", duration=60.0, seed=1)
     assert isinstance(open_source(str(csv), in_memory_bytes=0), MemorySource)
 
 
@@ -280,7 +276,7 @@ def test_span_accumulator_edge_cases():
 
 
 @pytest.fixture(scope="module")
-def late_dump(tmp_path_factory):
+def late_dump(tmp_path_factory, paper_flight_300s):
     """A serial dump whose magnetometer is stamped 40 ms late (its delay estimated and removed)."""
     from attlog.calibration.device_profile import device_model_to_counts, load_device_profile_info
     from attlog.io.serial_protocol import HeaderInfo
@@ -288,7 +284,7 @@ def late_dump(tmp_path_factory):
     from attlog.types import RawImuLog
 
     info = load_device_profile_info(None)
-    log = simulate("paper-flight", duration=300.0, seed=3).log
+    log = paper_flight_300s.log
     c = device_model_to_counts(info, log.imu.omega_b, log.imu.f_b, log.mag.m_b)
     raw = RawImuLog(log.imu.t, c.gyro, c.accel, log.mag.t + 0.04, c.mag)
     header = HeaderInfo(device_id=info.device_id, adc_ref_mv=int(round(info.adc_reference_mv)),

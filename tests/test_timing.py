@@ -5,6 +5,7 @@ import pytest
 
 from attlog.calibration.timing import mag_delay
 from attlog.estimation.config import EkfConfig
+from attlog.errors import ConfigError
 from attlog.geometry.quaternion import quat_slerp
 from attlog.metrics import attitude_errors_deg, rmse
 from attlog.pipeline import estimate
@@ -13,8 +14,8 @@ from attlog.types import ImuLog, MagSamples
 
 
 @pytest.fixture(scope="module")
-def flight():
-    return simulate("paper-flight", duration=300.0, seed=3)
+def flight(paper_flight_300s):
+    return paper_flight_300s
 
 
 def _late(log: ImuLog, delay: float) -> ImuLog:
@@ -93,5 +94,5 @@ def test_correcting_the_delay_brings_the_heading_back(flight, noise):
 def test_a_set_delay_is_used_as_given(flight):
     run = estimate(flight.log, EkfConfig(mag_delay_s=0.005)).ekf
     assert run.mag_delay.delay_s == 0.005 and run.mag_delay.trusted
-    with pytest.raises(ValueError, match="mag_delay_s"):
+    with pytest.raises(ConfigError, match="mag_delay_s"):
         EkfConfig(mag_delay_s=2.0)

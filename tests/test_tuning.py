@@ -23,18 +23,18 @@ from attlog.estimation.tuning import (
     innovation_statistics,
     tune,
 )
-from attlog.simulation import DEFAULT_DECLINATION_DEG, simulate
+from attlog.simulation import DEFAULT_DECLINATION_DEG
 from attlog.errors import NothingToTune
 
 
 @pytest.fixture(scope="module")
-def flight():
-    return simulate("paper-flight", duration=300.0, seed=4)
+def flight(simulated):
+    return simulated("paper-flight", duration=300.0, seed=4)
 
 
 @pytest.fixture(scope="module")
-def short_flight():
-    return simulate("paper-flight", duration=90.0, seed=5)
+def short_flight(simulated):
+    return simulated("paper-flight", duration=90.0, seed=5)
 
 
 def _cfg(**kw) -> EkfConfig:
@@ -211,16 +211,13 @@ def test_nis_objective_reaches_nis_one(flight):
     assert abs(math.log(res.after.nis_per_dof)) < 0.3
 
 
-def test_cli_run_tune_reports_the_tuned_values(tmp_path):
+def test_cli_run_tune_reports_the_tuned_values(tmp_path, sim_file):
     import json
 
     from typer.testing import CliRunner
 
     from attlog.cli import app
-    from attlog.simulation.files import write_simulation
-
-    log = tmp_path / "f.csv"
-    write_simulation(log, duration=60.0, seed=5)
+    log = sim_file("f.csv", into=tmp_path, duration=60.0, seed=5)
     res = CliRunner().invoke(app, ["run", str(log), "-o", str(tmp_path / "o.csv"), "--no-plots", "--tune", "--json"])
     assert res.exit_code == 0, res.output
     d = json.loads(res.stdout)

@@ -9,13 +9,12 @@ from attlog.estimation.presets import preset_config
 from attlog.geometry.quaternion import quat_rotate
 from attlog.pipeline import estimate
 from attlog.schema import result_columns
-from attlog.simulation import simulate
 from attlog.errors import ConfigError
 
 
 @pytest.fixture(scope="module")
-def est():
-    return estimate(simulate("paper-flight", duration=60.0, seed=4).log)
+def est(paper_flight_60s):
+    return estimate(paper_flight_60s.log)
 
 
 def test_enu_columns_rotate_body_vectors_into_enu(est):
