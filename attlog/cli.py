@@ -22,13 +22,15 @@ from typing import Annotated, Any, Callable, Optional
 import typer
 from typer.core import TyperGroup
 
+from .io.formats import FORMATS, OUTPUT_SUFFIXES, TABLE_SUFFIXES, or_list
+
 #: Click's usage and base errors, reached through typer's public ``BadParameter`` (newer typers
 #: vendor click, older ones depend on it: neither module path is public in both).
 UsageError = typer.BadParameter.__bases__[0]
 ClickException = UsageError.__bases__[0]
 
 #: Outputs `attlog convert` writes (`attlog run`'s: attlog.settings.RUN_OUTPUT_SUFFIXES).
-CONVERT_OUTPUT_SUFFIXES = (".csv", ".csv.gz", ".parquet", ".mcap")
+CONVERT_OUTPUT_SUFFIXES = OUTPUT_SUFFIXES
 #: Logs `attlog simulate` writes.
 SIM_OUTPUT_SUFFIXES = (".csv", ".csv.gz")
 PLOT_FORMATS = ("png", "svg", "pdf")
@@ -194,10 +196,10 @@ def _check_plot_dir(d: Path) -> None:
 @error_boundary
 def run(
     logs: Annotated[Optional[list[str]], typer.Argument(help="Input log(s), any format attlog reads; '-' reads stdin. Several logs (or --from-list) run as a batch into the directory -o.")] = None,
-    output: Annotated[Optional[str], typer.Option("-o", "--output", help="Output .csv, .csv.gz, .parquet or .mcap; '-' for CSV on stdout; a directory (ending in /) for a batch. Default: LOG's name + .attlog.csv beside it. Never the input itself.")] = None,
+    output: Annotated[Optional[str], typer.Option("-o", "--output", help=f"Output {or_list(OUTPUT_SUFFIXES)}; '-' for CSV on stdout; a directory (ending in /) for a batch. Default: LOG's name + .attlog.csv beside it. Never the input itself.")] = None,
     jobs: Annotated[int, typer.Option("-j", "--jobs", min=1, help="Batch: files processed at once (one process each).")] = 1,
     from_list: Annotated[Optional[str], typer.Option("--from-list", help="Batch: read the input paths, one per line, from this file ('-' for stdin).")] = None,
-    out_format: Annotated[str, typer.Option("--out-format", help="Batch: suffix of each output, .csv, .csv.gz, .parquet or .mcap.")] = ".csv",
+    out_format: Annotated[str, typer.Option("--out-format", help=f"Batch: suffix of each output, {or_list(OUTPUT_SUFFIXES)}.")] = ".csv",
     strict: Annotated[bool, typer.Option("--strict", help="Batch: exit 3 when outputs were written but input data was lost (damaged frames, skipped rows).")] = False,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Batch: run the files on the dask.distributed cluster at this address (tcp://host:8786) instead of local processes; needs attlog[dask], and workers with attlog and the same paths (docs/batch.md).")] = None,
     quiet: Annotated[bool, typer.Option("-q", "--quiet", help="Print errors only.")] = False,
@@ -210,7 +212,7 @@ def run(
     inclination: Annotated[Optional[float], typer.Option("--inclination", help="Magnetic inclination (°, + down, -90..90); default: measured at start-up.")] = None,
     init: Annotated[Optional[str], typer.Option("--init", help="ned (absolute, default) or relative (q = [1,0,0,0] at start).")] = None,
     truth: Annotated[Optional[str], typer.Option("--truth", help="Simulator truth file to draw in the figures.")] = None,
-    fmt: Annotated[Optional[str], typer.Option("--format", help="Input format instead of detection: attlog-serial, mcap, text-dump, csv, binary-layout.")] = None,
+    fmt: Annotated[Optional[str], typer.Option("--format", help=f"Input format instead of detection: {', '.join(FORMATS)}.")] = None,
     layout: Annotated[Optional[Path], typer.Option("--layout", help="Layout TOML of a text dump or custom binary frame (docs/layouts.md).")] = None,
     profile: Annotated[Optional[Path], typer.Option("--profile", help="Device profile TOML: raw counts → SI (default: the paper's board).")] = None,
     imu_topic: Annotated[Optional[str], typer.Option("--imu-topic", help="MCAP: the IMU topic (default: found by schema).")] = None,
@@ -223,7 +225,7 @@ def run(
     tune: Annotated[bool, typer.Option("--tune", help="Choose the measurement and gyro noise from the log itself (innovation likelihood, docs/tuning.md). Opt-in: on the BROAD dev set it does not improve accuracy.")] = False,
     smooth: Annotated[bool, typer.Option("--smooth", help="After the forward EKF, an RTS smoother pass: every sample uses the whole log (712 bytes per sample on disk while it runs).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the run summary as JSON on stdout.")] = False,
-    columns: Annotated[Optional[str], typer.Option("--columns", help="Write only these output columns, in this order: a comma list of names from docs/output.md, e.g. t,q_w,q_x,q_y,q_z,roll_deg,pitch_deg,yaw_deg (.csv, .csv.gz, .parquet, stdout).")] = None,
+    columns: Annotated[Optional[str], typer.Option("--columns", help=f"Write only these output columns, in this order: a comma list of names from docs/output.md, e.g. t,q_w,q_x,q_y,q_z,roll_deg,pitch_deg,yaw_deg ({', '.join(TABLE_SUFFIXES)}, stdout).")] = None,
 ) -> None:
     """Estimate attitude from LOG with the EKF; write the filtered log and the figures."""
     from .pipeline import run as run_pipeline
@@ -401,7 +403,7 @@ def info(
 @error_boundary
 def convert(
     log: Annotated[str, typer.Argument(help="Any log attlog reads.")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="Output: .csv, .csv.gz, .parquet or .mcap (ROS 2 sensor_msgs).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help=f"Output: {or_list(OUTPUT_SUFFIXES)} (ROS 2 sensor_msgs).")],
     fmt: Annotated[Optional[str], typer.Option("--format", help="Input format instead of detection.")] = None,
     layout: Annotated[Optional[Path], typer.Option("--layout", help="Layout TOML of a text dump or custom binary frame.")] = None,
     profile: Annotated[Optional[Path], typer.Option("--profile", help="Device profile TOML for raw counts.")] = None,

@@ -8,7 +8,8 @@ import numpy as np
 from .calibration.still_periods import detect_still_periods
 from .estimation.config import EkfConfig
 from .estimation.ekf import magnetometer_delay
-from .io.mcap.info import mcap_info
+from .io.formats import FORMATS
+from .io.formats.base import HEAD_BYTES
 from .io.readers import read_log, sniff_format
 from .types import ImuLog
 
@@ -36,9 +37,8 @@ def stream_stats(t: np.ndarray, gap_factor: float = 5.0) -> dict[str, Any]:
 def log_info(path: str, **read_options: Any) -> dict[str, Any]:
     """Format, streams with measured rates (median, jitter), duration, gaps, the read report, the
     still periods and the magnetometer's delay behind the gyro (as `attlog run` estimates it:
-    estimation.ekf.magnetometer_delay) of a log; MCAP files add their channels, CRC and index
-    status."""
-
+    estimation.ekf.magnetometer_delay) of a log; a format with more to tell adds it under its
+    name (attlog.io.formats: MCAP files their channels, CRC and index status)."""
     log: ImuLog = read_log(path, **read_options)
     out: dict[str, Any] = {
         "path": path,
@@ -59,7 +59,9 @@ def log_info(path: str, **read_options: Any) -> dict[str, Any]:
                             "quarters_ms": [1000.0 * q for q in d.quarters_s], "reason": d.reason}
     if path != "-":
         with open(path, "rb") as fh:
-            head = fh.read(65536)
-        if sniff_format(head) == "mcap":
-            out["mcap"] = mcap_info(path)
+            head = fh.read(HEAD_BYTES)
+        fmt = sniff_format(head)
+        more = getattr(FORMATS[fmt], "info", None) if fmt is not None else None
+        if more is not None:
+            out[fmt] = more(path)
     return out

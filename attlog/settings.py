@@ -28,13 +28,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Optional
 
 from .errors import AttlogError, ConfigError, InputError, OptionError
+from .io.formats import OUTPUT_SUFFIXES
 
 if TYPE_CHECKING:
     from .calibration.calfile import Calibration
     from .estimation.config import EkfConfig
 
 #: Output tables `attlog run` writes, by name ending ('-' is CSV on stdout).
-RUN_OUTPUT_SUFFIXES = (".csv", ".csv.gz", ".parquet", ".mcap")
+RUN_OUTPUT_SUFFIXES = OUTPUT_SUFFIXES
 PLOT_FORMATS = ("png", "svg", "pdf")
 INIT_MODES = ("ned", "relative")
 WORLDS = ("ned", "enu")
@@ -121,7 +122,7 @@ def check_degrees(name: str, value: Optional[float], option: str) -> None:
 def read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[Path], imu_topic: Optional[str],
                  mag_topic: Optional[str], time_source: str, frame: Optional[str]) -> dict[str, Any]:
     """Reader options of `attlog.io.readers.read_log`, checked (OptionError names the option)."""
-    from .io.readers import FORMATS
+    from .io.formats import FORMATS
 
     if fmt is not None and fmt not in FORMATS:
         raise OptionError(f"{fmt!r} is not one of {', '.join(FORMATS)}", option="'--format'")

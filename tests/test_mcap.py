@@ -21,14 +21,14 @@ from mcap_ros2.writer import Writer as Ros2Writer
 from attlog.conventions import QUATERNION_CONVENTION, STANDARD_GRAVITY
 from attlog.errors import LogFormatError
 from attlog.geometry.euler import quat_to_euler
+from attlog.io.convert import convert
 from attlog.io.mcap import ros_cdr
-from attlog.io.convert import convert, write_log_parquet
-from attlog.io.tables.reader import read_csv_log
-from attlog.io.tables.writers import write_log_csv
 from attlog.io.mcap.decoders import JSON_SCHEMAS
 from attlog.io.mcap.info import mcap_info
 from attlog.io.mcap.reader import read_mcap_log
 from attlog.io.mcap.records import looks_like_mcap
+from attlog.io.tables.reader import read_csv_log
+from attlog.io.tables.writers import write_log_csv, write_log_parquet
 from attlog.io.mcap.writer import (
     FRAME_BODY_FRD, FRAME_NED, TOPIC_POSE, TOPIC_STATE, TOPIC_TF, TOPIC_TF_STATIC, write_mcap_log, write_mcap_result,
 )

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 from ..errors import NothingToTune
 from ..estimation.config import EkfConfig
 from ..estimation.tuning import tune as tune_noise
+from ..io.formats import output_format
 from ..io.tables.writers import open_table
 from ..simulation.files import read_truth
 from ..types import ImuLog
@@ -71,7 +72,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     config = config or EkfConfig()
     out = output if output is not None else str(default_output_path(log_path))
     label = name if name is not None else ("<stdin>" if log_path == "-" else log_path)
-    whole = tune or out.endswith(".mcap")
+    whole = tune or not output_format(out).TABLE  # the MCAP writer takes the whole estimate
     stage("reading")
     source = open_source(log_path, read_options, calibration=calibration, config=config,
                          chunk_samples=chunk_samples,

@@ -10,8 +10,8 @@ from .. import __version__
 from ..conventions import QUATERNION_CONVENTION
 from ..errors import ConfigError
 from ..estimation.config import EkfConfig
+from ..io.formats import TABLE_SUFFIXES, output_format
 from ..io.tables.writers import open_table
-from ..io.mcap.writer import write_mcap_result
 from ..schema import result_columns, select_columns
 from ..types import LogMeta
 from .chunks import EstimateChunk
@@ -63,8 +63,10 @@ def check_columns(columns: str | Sequence[str] | None, output: str | Path | None
     if columns is None:
         return None
     chosen = select_columns(columns)
-    if output is not None and str(output).endswith(".mcap"):
-        raise ConfigError("a column selection is for .csv, .csv.gz, .parquet and stdout outputs, not .mcap")
+    fmt = output_format(output) if output is not None else None
+    if fmt is not None and not fmt.TABLE:
+        raise ConfigError(f"a column selection is for {', '.join(TABLE_SUFFIXES)} and stdout outputs, "
+                          f"not {fmt.OUTPUT_SUFFIXES[0]}")
     return chosen
 
 
@@ -106,9 +108,10 @@ def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include
     meta = output_metadata(est, input_name if label is None else label, world)
     out = str(output)
     protect = [input_name] if input_name and input_name != "-" else []
-    if out.endswith(".mcap"):
+    fmt = output_format(out)
+    if not fmt.TABLE:  # MCAP: the whole estimate, its channels for Foxglove
         raw = input_name if include_raw else None
-        write_mcap_result(out, est, include_raw_from=raw, world=world, metadata=meta, protect=protect)
+        fmt.write_result(out, est, include_raw_from=raw, world=world, metadata=meta, protect=protect)
         return out
     with open_table(out, meta, protect=protect) as writer:
         sink = TableSink(writer, world, columns)

@@ -30,7 +30,8 @@ from ..estimation.config import EkfConfig
 from ..estimation.ekf import MAG_DELAY_SAMPLES, configured_mag_delay, magnetometer_delay, remove_mag_delay
 from ..estimation.logstats import LogStats, NotStreamable, StatsAccumulator
 from ..io.atomic import discard_spool, spool_stdin
-from ..io.readers import _HEAD, read_log, sniff_format
+from ..io.formats.base import HEAD_BYTES
+from ..io.readers import read_log, sniff_format
 from ..io.serial_reader import SerialChunks, looks_like_serial, resolve_profile
 from ..types import AttitudeTrack, ImuLog, ImuSamples, LogChunk, LogMeta, MagSamples, ReadReport, log_chunks
 
@@ -222,7 +223,7 @@ def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, ca
         stdin = getattr(sys.stdin, "buffer", None)
         peek = getattr(stdin, "peek", None)  # a look at the first bytes, leaving them in the stream
         if peek is not None:
-            head = peek(_HEAD)[:_HEAD]
+            head = peek(HEAD_BYTES)[:HEAD_BYTES]
             if fmt == "attlog-serial" or (head and looks_like_serial(head)):
                 tmp = spool_stdin(stdin)  # spooled: a dump is read twice (statistics, then chunks)
                 cleanup.append(tmp)
@@ -231,7 +232,7 @@ def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, ca
         if streamable_opts and path != "-" and os.path.isfile(path) and os.path.getsize(path) > in_memory_bytes:
             if fmt is None:
                 with open(path, "rb") as fh:
-                    fmt = sniff_format(fh.read(_HEAD))
+                    fmt = sniff_format(fh.read(HEAD_BYTES))
             if fmt == "attlog-serial":
                 try:
                     src = SerialFileSource(path, label=label, profile=opts.get("profile"), calibration=calibration,

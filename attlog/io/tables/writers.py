@@ -27,6 +27,7 @@ from ...errors import AttlogError
 from ...types import ImuLog, LogMeta
 from ...world import world_of
 from ..atomic import atomic_output, check_not_input
+from ..formats import output_format
 from .mapping import ColumnMapping
 from .source import PathLike
 
@@ -249,7 +250,7 @@ def open_table(path: PathLike, metadata: Mapping[str, Any] | None = None, *,
         return
     target = Path(path)
     with atomic_output(target, protect=protect) as tmp_path:
-        if target.name.endswith(".parquet"):
+        if output_format(target).NAME == "parquet":
             with _threaded(_ParquetWriter(tmp_path, metadata), background) as w:
                 yield w
             return
@@ -354,3 +355,10 @@ def write_log_csv(path: PathLike, log: ImuLog, *, protect: Sequence[PathLike] = 
     with open_table(path, metadata, protect=protect) as w:
         w.write(columns)
     return None if str(path) == "-" else Path(path)
+
+
+def write_log_parquet(path: PathLike, log: ImuLog, *, protect: Sequence[PathLike] = ()) -> Path:
+    """Write `log` as Parquet with the columns and metadata of the CSV default schema
+    (t, gx gy gz, ax ay az, mx my mz, qw qx qy qz; nulls where a stream has no sample), atomically."""
+    columns, md = log_table(log)
+    return write_attitude_parquet(path, columns, md, protect=protect)
