@@ -32,7 +32,17 @@ import numpy as np
 
 from attlog.errors import ConfigError
 from attlog.io.atomic import atomic_output, check_not_input
-from attlog.io.layout import ACCEL, GYRO, MAG, BinaryFrame, BinaryLayout, build_log, read_source_bytes, resolve_layout
+from attlog.io.layout import (
+    ACCEL,
+    GYRO,
+    MAG,
+    BinaryFrame,
+    BinaryLayout,
+    build_log,
+    read_source_bytes,
+    resolve_layout,
+)
+from attlog.io.text_dump import _streams_for_write
 from attlog.types import ImuLog, RawImuLog
 
 __all__ = ["REASONS", "read_binary_layout", "write_binary_layout", "looks_like_binary_layout", "frame_checksums"]
@@ -311,7 +321,6 @@ def write_binary_layout(path: str | os.PathLike[str], log: ImuLog | RawImuLog, l
     both IMU and mag needs the log's mag samples at exactly the IMU times. Frames without
     sensor fields are not written. Returns {"frames <name>": n, "clipped values": k}."""
     lay, _ = resolve_layout(layout, "binary")
-    from attlog.io.text_dump import _streams_for_write
 
     if str(path) != "-":
         check_not_input(path, ())

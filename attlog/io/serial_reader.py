@@ -31,6 +31,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from ..calibration.device_profile import DeviceProfile, load_device_profile_info
+from ..calibration.models import DeviceModel
 from ..errors import LogFormatError
 from ..types import ImuLog, LogMeta, RawImuLog, ReadReport
 from .serial_protocol import (
@@ -564,8 +566,6 @@ def resolve_profile(profile: Any, header: dict[str, Any] | None) -> tuple[Any, s
     """(DeviceModel, description, notes) for `profile` (DeviceModel, DeviceProfile, path or None)
     and the dump's first HEADER (meta.extra["header"]): the model does not depend on the header,
     only the notes do."""
-    from ..calibration.device_profile import DeviceProfile, load_device_profile_info
-    from ..calibration.models import DeviceModel
 
     notes: list[str] = []
     if isinstance(profile, DeviceModel):
