@@ -55,6 +55,8 @@ _BACKGROUND: dict[str, tuple[int, subprocess.Popen[bytes]]] = {}
 _WHILE_WAITING: list[str] = []
 
 
+# Each kernel's module, and numba (seconds on a cold start) with it, is imported only when that
+# kernel is asked for: the CLI imports this module before it knows which kernels a run needs.
 def _ekf() -> tuple[Any, tuple[Any, ...]]:
     from .estimation._ekf_kernel import EKF_LOOP_ARGS, ekf_loop
     return ekf_loop, EKF_LOOP_ARGS
@@ -171,7 +173,7 @@ def compile_in_background(name: str) -> bool:
 def compile_late_helpers() -> None:
     """The filter's helpers it types last, compiled here into the cache, the last first, while
     the other process types the filter from its start: it finds them there when it gets to them."""
-    from .estimation import _ekf_kernel
+    from .estimation import _ekf_kernel  # numba: as the kernels above
 
     for name, args in _ekf_kernel.LATE_HELPER_ARGS.items():
         getattr(_ekf_kernel, name).compile(args)

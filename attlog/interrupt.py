@@ -57,7 +57,7 @@ def handle_termination() -> None:
 
 def _exit_worker(signum: int = signal.SIGTERM, frame: Any = None) -> None:
     """Remove the temporary files this worker is writing and end it at once."""
-    from .io.atomic import remove_own_temporaries
+    from .io.atomic import remove_own_temporaries  # not at the top: `attlog --help` imports this module
 
     remove_own_temporaries()
     os._exit(128 + int(signum))
@@ -80,7 +80,7 @@ def _die_with_parent() -> None:
 
 def _parent_gone(parent_pid: int, ppid: int) -> bool:
     """True once this process has a new parent or the batch process ``parent_pid`` no longer runs."""
-    from .io.atomic import pid_running
+    from .io.atomic import pid_running  # as in _exit_worker
 
     return os.getppid() != ppid or not pid_running(parent_pid)
 
