@@ -11,6 +11,9 @@ and for the magnetometer counts = zero_counts + axis_sign · counts_per_ut · B.
 :class:`~attlog.calibration.models.DeviceModel` (three affine sensor models and the mounting
 rotation), the one path from counts to SI; :func:`device_model_to_counts` is its inverse with
 the ADC's rounding and saturation, which the simulator uses to make realistic raw dumps.
+
+attlog.io imports this module and attlog.calibration.models (a raw dump is read through a
+profile); both import only the bottom layer and attlog.toml_file (see models' docstring).
 """
 from __future__ import annotations
 

@@ -4,6 +4,13 @@ One form serves every sensor and every source of parameters (a device profile's 
 values, a fitted calibration): si = M · (raw − offset), with M a 3×3 matrix (scale, axis
 misalignment, soft iron, unit conversion) and offset a 3-vector (zero level, bias, hard iron)
 in raw units. A device profile is three such models plus a mounting rotation body ← sensor.
+
+Where it lives: here, beside the fits that produce its parameters, and imported by attlog.io
+too (a raw log read with a profile is turned into SI by the reader's caller, the one path from
+counts to SI). It and device_profile import only the bottom layer (types, errors, conventions)
+and attlog.toml_file, never the fitting code, so io gets the sensor models without
+calibration's fits; tests/test_layers.py holds both to that. A package of its own below io and
+calibration would hold just these two modules, with the calibration file still importing them.
 """
 from __future__ import annotations
 
