@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .conventions import Q_ENU_NED
-from .errors import LogFormatError
+from .errors import InputError
 from .geometry.quaternion import quat_conj, quat_multiply, quat_normalize, quat_slerp
 from .io.tables.reader import read_attitude_table
 from .io.readers import read_log
@@ -86,17 +86,17 @@ def load_attitude_declination(path: str, world: str | None = None) -> tuple[Atti
         wf = meta.get("world_frame", "NED").strip().lower()
         if world is None:
             if wf not in ("ned", "enu"):
-                raise LogFormatError(f"{path}: attitude relative to a start frame ({wf}); "
-                                     "compare needs --world-est / --world-ref ned|enu for it")
+                raise InputError(f"attitude relative to a start frame ({wf}); "
+                                 "compare needs --world-est / --world-ref ned|enu for it", file=path)
             world = wf
         try:
             declination = table_declination(meta)
         except ValueError as exc:
-            raise LogFormatError(f"{path}: {exc}") from None
+            raise InputError(str(exc), file=path) from None
         return _table_track(path, cols, world), declination
     log = read_log(path, "csv")  # the reference's world told by gravity (io.reference_frame)
     if log.reference is None:
-        raise LogFormatError(f"{path}: no attitude columns (q_w..q_z or qw..qz) found")
+        raise InputError("no attitude columns (q_w..q_z or qw..qz) found", file=path)
     ref = log.reference
     w = world_of(log.meta)
     return AttitudeTrack(ref.t, ref.q_nb, "reference", world or ref.world), (w.declination_deg if w else None)
@@ -107,7 +107,7 @@ _Q_COLUMNS = ("q_w", "q_x", "q_y", "q_z")
 
 def _table_track(path: str, cols: dict[str, np.ndarray], world: str) -> AttitudeTrack:
     """The attitudes of a table's t, q_w..q_z columns: rows with a NaN (no attitude) or an
-    all-zero quaternion are left out; LogFormatError, one line naming the file, for a cell that
+    all-zero quaternion are left out; InputError, one line naming the file, for a cell that
     is not a number, times that go back, or fewer than two attitudes."""
     t = _numbers(path, cols, "t")
     q = np.column_stack([_numbers(path, cols, c) for c in _Q_COLUMNS])
@@ -115,15 +115,15 @@ def _table_track(path: str, cols: dict[str, np.ndarray], world: str) -> Attitude
     t, q = t[ok], q[ok]
     back = np.flatnonzero(np.diff(t) <= 0)
     if back.size:
-        raise LogFormatError(f"{path}: times must increase: t = {t[back[0] + 1]:g} after {t[back[0]]:g} "
-                             f"({back.size} time(s) not later than the one before)")
+        raise InputError(f"times must increase: t = {t[back[0] + 1]:g} after {t[back[0]]:g} "
+                         f"({back.size} time(s) not later than the one before)", file=path)
     if t.size < 2:
-        raise LogFormatError(f"{path}: fewer than two attitudes (rows with numbers in t and q_w..q_z)")
+        raise InputError("fewer than two attitudes (rows with numbers in t and q_w..q_z)", file=path)
     return AttitudeTrack(t, quat_normalize(q), "estimate", world)
 
 
 def _numbers(path: str, cols: dict[str, np.ndarray], name: str) -> np.ndarray:
-    """Column `name` as float64 (empty cells NaN); LogFormatError naming the file, the column
+    """Column `name` as float64 (empty cells NaN); InputError naming the file, the column
     and its first cell that is not a number."""
     a = cols[name]
     if a.dtype.kind in "fiu":
@@ -135,8 +135,8 @@ def _numbers(path: str, cols: dict[str, np.ndarray], name: str) -> np.ndarray:
     bad = (values.isna() & (text != "") & ~text.str.lower().isin(["nan", "+nan", "-nan"])).to_numpy()
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise LogFormatError(f"{path}: column {name}: {int(bad.sum())} cell(s) not a number "
-                             f"(the first in data row {i + 1}: {shown(text.iloc[i])})")
+        raise InputError(f"{int(bad.sum())} cell(s) not a number (the first in data row {i + 1}: "
+                         f"{shown(text.iloc[i])})", file=path, column=name)
     return values.to_numpy(dtype=np.float64)
 
 
@@ -192,7 +192,7 @@ def compare_tracks(est: AttitudeTrack, ref: AttitudeTrack, *, align_heading: boo
     est = to_ned(est)
     ref = to_ned(ref)
     if len(ref) < 2:
-        raise LogFormatError("the reference has fewer than two attitudes")
+        raise InputError("the reference has fewer than two attitudes")
 
     def errors(offset: float, heading: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         q_ref = quat_slerp(est.t + offset, ref.t, ref.q_nb)

@@ -42,7 +42,7 @@ def test_no_kernel_uses_numba_linear_algebra():
     assert [name for name, src in sources.items() if "linalg" in src] == []
 
 
-def test_the_doors_give_each_kernel_its_one_signature():
+def test_the_doors_give_each_kernel_its_one_signature(simulated):
     """Read-only and strided inputs are made the types the kernels were compiled for: a run on
     them adds no specialisation (EKF_LOOP_ARGS, RTS_LOOP_ARGS, INTEGRATE_ARGS)."""
     from attlog.estimation._ekf_kernel import EKF_LOOP_ARGS, ekf_loop
@@ -51,10 +51,9 @@ def test_the_doors_give_each_kernel_its_one_signature():
     from attlog.estimation.ekf import run_ekf
     from attlog.estimation.gyro_integration import INTEGRATE_ARGS, _integrate, integrate_gyro
     from attlog.estimation.smoother import smooth
-    from attlog.simulation import simulate
     from attlog.types import ImuSamples
 
-    log = simulate("paper-flight", duration=60.0, seed=1).log
+    log = simulated("paper-flight", duration=60.0, seed=1).log
     wide = np.concatenate([log.imu.omega_b, log.imu.f_b], axis=1)
     imu = ImuSamples(log.imu.t, wide[:, :3], wide[:, 3:])  # column slices: copied to C order at construction
     for a in (imu.t, imu.omega_b, imu.f_b):

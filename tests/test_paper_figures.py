@@ -17,6 +17,7 @@ import pytest
 
 from attlog.conventions import STANDARD_GRAVITY
 from attlog.estimation.config import EkfConfig
+from attlog.errors import ConfigError
 from attlog.geometry.euler import quat_to_euler
 from attlog.paper_figures import (
     FIGURE_NAMES,
@@ -47,9 +48,9 @@ def test_scenarios_registered_and_deterministic():
         np.testing.assert_array_equal(a.log.imu.f_b, b.log.imu.f_b)
         np.testing.assert_array_equal(a.log.mag.m_b, b.log.mag.m_b)
         np.testing.assert_array_equal(a.truth.q_nb, b.truth.q_nb)
-    with pytest.raises(ValueError, match="30"):
+    with pytest.raises(ConfigError, match="30"):
         simulate("wrong-bias", duration=20.0)
-    with pytest.raises(ValueError, match="60"):
+    with pytest.raises(ConfigError, match="60"):
         simulate("inertial-accel", duration=50.0)
 
 
