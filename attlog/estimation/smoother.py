@@ -10,6 +10,7 @@ from typing import IO
 
 import numpy as np
 
+from ..compiled import wait_for
 from ..types import EkfResult, ImuSamples
 from ._rts_kernel import rts_loop
 from .config import EkfConfig
@@ -32,7 +33,6 @@ def run_rts(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: n
     """The one call of the compiled backward pass (_rts_kernel.rts_loop): its inputs made the
     types of _rts_kernel.RTS_LOOP_ARGS (one compilation); x_s, P_s, out_x and out_sigma
     are written in place and must have them already."""
-    from ..compiled import wait_for
 
     wait_for("rts")  # the kernel compiled by another process on a cold cache: load it once it is done
     f64 = kernel_array
