@@ -21,6 +21,7 @@ from ..types import (
 from .ekf_model import (
     HELPER_OPTIONS,
     KERNEL_OPTIONS,
+    LOOP_PART_OPTIONS,
     N_STATE,
     SUMMED_HELPER_OPTIONS,
     measurement_basis,
@@ -370,6 +371,131 @@ def quaternion_measurement(q_m: np.ndarray, x: np.ndarray, usable: bool, z: np.n
     return True
 
 
+@njit(**LOOP_PART_OPTIONS)
+def accel_gate(lp: np.ndarray, grav: float, gate2: float, r_tilt: float, tilt_dyn: float, g_b: np.ndarray,
+               tmp: np.ndarray) -> tuple[bool, bool, float]:
+    """The accelerometer at a tilt instant (paper §3 on the low-passed force): the gravity
+    direction g_b from the quiet low-pass while it passes the gate (‖f̄‖ − g)² ≤ ε², else from
+    the long one. Returns (tilt usable, gated, the tilt rows' variance: r_tilt grown by
+    tilt_dyn·(‖f̄‖ − g)²/4 with what the low-pass left)."""
+    nf = lowpassed_gravity(lp[0:4], lp[7:10], g_b, tmp)
+    if not (nf - grav) ** 2 <= gate2:
+        nf = lowpassed_gravity(lp[0:4], lp[4:7], g_b, tmp)
+    if not nf > 0.0:
+        return False, False, r_tilt
+    if (nf - grav) ** 2 > gate2:
+        return False, True, r_tilt
+    return True, False, r_tilt + tilt_dyn * (nf - grav) ** 2 / 4.0
+
+
+@njit(**LOOP_PART_OPTIONS)
+def accel_mag_measurement(model: int, q_m: np.ndarray, m_b: np.ndarray, x: np.ndarray, g_b: np.ndarray,
+                          tilt_ok: bool, head_ok: bool, E: np.ndarray, m_ref_h: np.ndarray, up_lo: float,
+                          up_hi: float, qn: np.ndarray, v3: np.ndarray, tmp: np.ndarray, z: np.ndarray,
+                          use_row: np.ndarray) -> tuple[bool, bool, bool]:
+    """The accel+mag measurement z of the model (measurement_models.py; one branch per model
+    code) and the basis rows of it to apply (use_row), from the Wahba quaternion q_m or the
+    low-passed gravity direction g_b and the field direction m_b, at the state x after the norm
+    update. Returns (a measurement, used whole or not at all, the field's dip was off)."""
+    if model == QUATERNION:
+        return quaternion_measurement(q_m, x, tilt_ok and head_ok, z, use_row), True, False
+    if model == DECOUPLED:
+        qnorm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
+        for i in range(4):
+            qn[i] = x[i] / qnorm
+        status = decoupled_measurement(qn, g_b, m_b, tilt_ok, head_ok, E, m_ref_h, up_lo, up_hi, v3, tmp, z)
+        use_row[0] = tilt_ok
+        use_row[1] = tilt_ok
+        use_row[2] = head_ok and status == HEADING_OK
+        use_row[3] = False
+        return tilt_ok or use_row[2], False, head_ok and status == HEADING_DIP_OFF
+    return False, False, False
+
+
+@njit(**LOOP_PART_OPTIONS)
+def innovation_gates(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndarray, use_row: np.ndarray,
+                     t_k: float, omega_k: np.ndarray, at_rest: bool, params: np.ndarray, tilt_rejected_since: float,
+                     head_rejected_since: float, innov: np.ndarray, sig_p: np.ndarray) -> tuple[int, float, float]:
+    """The innovation gates (docs/ekf.md §Innovation gates): the world-frame correction angles
+    2·basis·(z − q) about the tilt axes and about e₃, against tilt / heading gate + 3σ of P,
+    once the gyro biases are known. A rejected row is dropped (use_row), unless the prediction
+    is taken to be lost — the tilt at rest, or after P_REACQUIRE of rejection while the body
+    turns slowly; the heading after P_HEAD_REACQUIRE, or P_REACQUIRE while slow — and P is
+    widened about those axes instead. Returns (FLAG_* bits, the starts of the current runs of
+    rejected tilt and heading innovations (inf: none))."""
+    flags = 0
+    reacquire = params[P_REACQUIRE]
+    # re-acquiring is allowed only while the body turns slowly
+    calm = (omega_k[0] - x[4]) ** 2 + (omega_k[1] - x[5]) ** 2 + (omega_k[2] - x[6]) ** 2 < params[P_CALM_RATE] ** 2
+    # innovation gates on the world-frame rotation angles (2·basis·(z − q)), widened by 3σ of P
+    for r in range(4):
+        innov[r] = (basis[r, 0] * (z[0] - x[0]) + basis[r, 1] * (z[1] - x[1])
+                    + basis[r, 2] * (z[2] - x[2]) + basis[r, 3] * (z[3] - x[3]))
+    for r in range(3):
+        v = 0.0
+        for i in range(4):
+            for j in range(4):
+                v += basis[r, i] * P[i, j] * basis[r, j]
+        sig_p[r] = 2.0 * np.sqrt(max(v, 0.0))
+    # a measurement rejected for longer than `reacquire` means the prediction, not the
+    # measurement, is lost: widen P along the rejected directions and take it
+    # a prediction is only worth gating against once the gyro biases are known
+    known = max(P[4, 4], max(P[5, 5], P[6, 6])) < GATE_BIAS_VAR
+    if use_row[0]:
+        ang = 2.0 * np.sqrt(innov[0] * innov[0] + innov[1] * innov[1])
+        if known and ang > params[P_TILT_GATE] + 3.0 * np.sqrt(sig_p[0] * sig_p[0] + sig_p[1] * sig_p[1]):
+            if tilt_rejected_since == np.inf:
+                tilt_rejected_since = t_k
+            if at_rest or (t_k - tilt_rejected_since > reacquire and calm):
+                # at rest the accelerometer is right and a large tilt innovation means
+                # the prediction is lost: widen P about the tilt axes and take it
+                inflate_attitude(P, basis[0:2], ang * ang)
+                flags |= FLAG_REACQUIRED
+                tilt_rejected_since = np.inf
+            else:
+                use_row[0] = False
+                use_row[1] = False
+                flags |= FLAG_TILT_REJECTED
+        else:
+            tilt_rejected_since = np.inf
+    if use_row[2]:
+        ang = abs(2.0 * innov[2])
+        if known and ang > params[P_HEAD_GATE] + 3.0 * sig_p[2]:
+            if head_rejected_since == np.inf:
+                head_rejected_since = t_k
+            # the field passed the norm and dip checks: after long rejection the heading
+            # prediction, not the field, is wrong
+            if t_k - head_rejected_since > min(params[P_HEAD_REACQUIRE], reacquire if calm else np.inf):
+                inflate_attitude(P, basis[2:3], ang * ang)
+                flags |= FLAG_REACQUIRED
+                head_rejected_since = np.inf
+            else:
+                use_row[2] = False
+                flags |= FLAG_HEADING_REJECTED
+        else:
+            head_rejected_since = np.inf
+    return flags, tilt_rejected_since, head_rejected_since
+
+
+@njit(**LOOP_PART_OPTIONS)
+def apply_rows(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndarray, use_row: np.ndarray, r_tilt: float,
+               rvar: np.ndarray, h: np.ndarray, u: np.ndarray, K: np.ndarray) -> tuple[float, bool]:
+    """The accel+mag rows kept, one scalar update each (docs/ekf.md: the batch update of those
+    rows), the innovation u_rᵀ(z − q) at the current q; the tilt rows with variance r_tilt.
+    Returns (NIS summed over them, whether any was applied)."""
+    nis = 0.0
+    applied = False
+    for r in range(4):
+        if not use_row[r]:
+            continue
+        for i in range(4):
+            h[i] = basis[r, i]
+        iv = h[0] * (z[0] - x[0]) + h[1] * (z[1] - x[1]) + h[2] * (z[2] - x[2]) + h[3] * (z[3] - x[3])
+        nis += scalar_update(x, P, h, iv, r_tilt if r < 2 else rvar[r], u, K)
+        applied = True
+    return nis, applied
+
+
 _V, _M = nbt.float64[::1], nbt.float64[:, ::1]
 #: The argument types ekf.run_kernel gives ekf_loop (C-contiguous, writeable; one compilation):
 #: t, omega_m, f_m, meas_q, m_dir, meas_code, x, P, clock, lp, params, calibrate, model, E,
@@ -399,7 +525,10 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
              out_x: np.ndarray, out_sigma: np.ndarray, out_flags: np.ndarray, out_nis: np.ndarray,
              out_rtilt: np.ndarray, out_P: np.ndarray, out_prop: np.ndarray) -> float:
     """Run the EKF over every IMU sample; x, P and clock are updated in place, so that a log can
-    be run in chunks with the same result as in one pass.
+    be run in chunks with the same result as in one pass. Per sample: the time step (prediction,
+    or a skipped, bad or gap step), the specific-force low-passes, the norm pseudo-observation,
+    accel_gate, accel_mag_measurement of the measurement model `model` (its code in
+    measurement_models.MODELS), innovation_gates, apply_rows, the outputs.
 
     clock (3,): [time of the last propagated sample (−inf before the first), start of the
     current run of rejected tilt innovations, of heading innovations (inf: none)]; returns
@@ -441,7 +570,6 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
     rvar[1] = params[P_TILT] / 4.0
     rvar[2] = params[P_HEADING] / 4.0
     rvar[3] = params[P_MEAS_NORM]
-    max_dt = params[P_MAX_DT]
     inv_tau = 1.0 / params[P_LP_TAU] if params[P_LP_TAU] > 0.0 else np.inf
     inv_tau_quiet = 1.0 / params[P_LP_QUIET] if params[P_LP_QUIET] > 0.0 else np.inf
     # the dip check on sin(dip) (monotonic on ±90°): no arcsin per sample
@@ -450,15 +578,13 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
     inv_cal = 1.0 / params[P_LP_CAL_TAU] if params[P_LP_CAL_TAU] > 0.0 else np.inf
     gate2 = params[P_GATE] ** 2
     grav = params[P_GRAVITY]
-    tilt_gate = params[P_TILT_GATE]
-    head_gate = params[P_HEAD_GATE]
-    reacquire = params[P_REACQUIRE]
-    calm_rate2 = params[P_CALM_RATE] ** 2
+    max_dt = params[P_MAX_DT]
     t_prev = clock[0]
     tilt_rejected_since = clock[1]
     head_rejected_since = clock[2]
     store = out_P.shape[0] == n
     for k in range(n):
+        # the time step (docs/ekf.md §Time steps): skipped, time origin, bad, gap or prediction
         flags = 0
         dt_used = 0.0
         gap_var = 0.0
@@ -494,6 +620,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                 for a in range(3):
                     if abs(omega_m[k, a]) >= params[P_SAT + a]:
                         flags |= FLAG_SATURATED
+        # the specific-force low-passes in the non-turning frame (docs/ekf.md §Accelerometer low-pass)
         if finite:
             if dt_used > 0.0:
                 # first-order step of the rate with the frame's calibration (normalised in lowpass_step)
@@ -529,102 +656,26 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
         head_ok = (code & MC_HEADING) != 0
         r_tilt = rvar[0]
         if tilt_ok:
-            # the quiet low-pass while it passes the gate (more bandwidth), else the long one
-            nf = lowpassed_gravity(lp[0:4], lp[7:10], g_b, tmp)
-            if not (nf - grav) ** 2 <= gate2:
-                nf = lowpassed_gravity(lp[0:4], lp[4:7], g_b, tmp)
-            if not nf > 0.0:
-                tilt_ok = False
-            elif (nf - grav) ** 2 > gate2:
-                tilt_ok = False
+            tilt_ok, gated, r_tilt = accel_gate(lp, grav, gate2, rvar[0], params[P_TILT_DYN], g_b, tmp)
+            if gated:
                 flags |= FLAG_GATED
-            else:
-                r_tilt = rvar[0] + params[P_TILT_DYN] * (nf - grav) ** 2 / 4.0
         have = False
         whole = False
         if finite and (tilt_ok or head_ok):
-            qnorm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
-            for i in range(4):
-                qn[i] = x[i] / qnorm
-            # the measurement model (measurement_models.py): z and the rows of it to apply
-            if model == QUATERNION:
-                have = quaternion_measurement(meas_q[k], x, tilt_ok and head_ok, z, use_row)
-                whole = True
-            elif model == DECOUPLED:
-                status = decoupled_measurement(qn, g_b, m_dir[k], tilt_ok, head_ok, E, m_ref_h,
-                                               up_lo, up_hi, v3, tmp, z)
-                if head_ok and status == HEADING_DIP_OFF:
-                    flags |= FLAG_MAG_DISTURBED
-                use_row[0] = tilt_ok
-                use_row[1] = tilt_ok
-                use_row[2] = head_ok and status == HEADING_OK
-                use_row[3] = False
-                have = tilt_ok or use_row[2]
+            have, whole, dip_off = accel_mag_measurement(model, meas_q[k], m_dir[k], x, g_b, tilt_ok, head_ok, E,
+                                                         m_ref_h, up_lo, up_hi, qn, v3, tmp, z, use_row)
+            if dip_off:
+                flags |= FLAG_MAG_DISTURBED
         if have:
-            # re-acquiring is allowed only while the body turns slowly
-            calm = (omega_m[k, 0] - x[4]) ** 2 + (omega_m[k, 1] - x[5]) ** 2 + (omega_m[k, 2] - x[6]) ** 2 < calm_rate2
             measurement_basis(z, E, basis)
-            # innovation gates on the world-frame rotation angles (2·basis·(z − q)), widened by 3σ of P
-            for r in range(4):
-                innov[r] = (basis[r, 0] * (z[0] - x[0]) + basis[r, 1] * (z[1] - x[1])
-                            + basis[r, 2] * (z[2] - x[2]) + basis[r, 3] * (z[3] - x[3]))
-            for r in range(3):
-                v = 0.0
-                for i in range(4):
-                    for j in range(4):
-                        v += basis[r, i] * P[i, j] * basis[r, j]
-                sig_p[r] = 2.0 * np.sqrt(max(v, 0.0))
-            # a measurement rejected for longer than `reacquire` means the prediction, not the
-            # measurement, is lost: widen P along the rejected directions and take it
-            # a prediction is only worth gating against once the gyro biases are known
-            known = max(P[4, 4], max(P[5, 5], P[6, 6])) < GATE_BIAS_VAR
-            if use_row[0]:
-                ang = 2.0 * np.sqrt(innov[0] * innov[0] + innov[1] * innov[1])
-                if known and ang > tilt_gate + 3.0 * np.sqrt(sig_p[0] * sig_p[0] + sig_p[1] * sig_p[1]):
-                    if tilt_rejected_since == np.inf:
-                        tilt_rejected_since = t[k]
-                    at_rest = (code & MC_REST) != 0
-                    if at_rest or (t[k] - tilt_rejected_since > reacquire and calm):
-                        # at rest the accelerometer is right and a large tilt innovation means
-                        # the prediction is lost: widen P about the tilt axes and take it
-                        inflate_attitude(P, basis[0:2], ang * ang)
-                        flags |= FLAG_REACQUIRED
-                        tilt_rejected_since = np.inf
-                    else:
-                        use_row[0] = False
-                        use_row[1] = False
-                        flags |= FLAG_TILT_REJECTED
-                else:
-                    tilt_rejected_since = np.inf
-            if use_row[2]:
-                ang = abs(2.0 * innov[2])
-                if known and ang > head_gate + 3.0 * sig_p[2]:
-                    if head_rejected_since == np.inf:
-                        head_rejected_since = t[k]
-                    # the field passed the norm and dip checks: after long rejection the heading
-                    # prediction, not the field, is wrong
-                    if t[k] - head_rejected_since > min(params[P_HEAD_REACQUIRE], reacquire if calm else np.inf):
-                        inflate_attitude(P, basis[2:3], ang * ang)
-                        flags |= FLAG_REACQUIRED
-                        head_rejected_since = np.inf
-                    else:
-                        use_row[2] = False
-                        flags |= FLAG_HEADING_REJECTED
-                else:
-                    head_rejected_since = np.inf
-            if whole and flags & (FLAG_TILT_REJECTED | FLAG_HEADING_REJECTED):
+            gate_flags, tilt_rejected_since, head_rejected_since = innovation_gates(
+                x, P, z, basis, use_row, t[k], omega_m[k], (code & MC_REST) != 0, params, tilt_rejected_since,
+                head_rejected_since, innov, sig_p)
+            flags |= gate_flags
+            if whole and gate_flags & (FLAG_TILT_REJECTED | FLAG_HEADING_REJECTED):
                 for r in range(4):
                     use_row[r] = False  # a measurement used whole or not at all (the paper's quaternion)
-            nis = 0.0
-            applied = False
-            for r in range(4):
-                if not use_row[r]:
-                    continue
-                for i in range(4):
-                    h[i] = basis[r, i]
-                iv = h[0] * (z[0] - x[0]) + h[1] * (z[1] - x[1]) + h[2] * (z[2] - x[2]) + h[3] * (z[3] - x[3])
-                nis += scalar_update(x, P, h, iv, r_tilt if r < 2 else rvar[r], u, K)
-                applied = True
+            nis, applied = apply_rows(x, P, z, basis, use_row, r_tilt, rvar, h, u, K)
             if applied:
                 out_nis[k] = nis
                 if use_row[0]:

@@ -31,6 +31,11 @@ HELPER_OPTIONS = dict(KERNEL_OPTIONS, forceinline=True)
 #: them on their own: numba copies them into each kernel, so that the results stay bit for bit
 #: those of one loop.
 SUMMED_HELPER_OPTIONS = dict(KERNEL_OPTIONS, inline="always")
+#: numba options of the parts a kernel's loop is written in (each called once, from the loop):
+#: numba copies them into it, so that the loop compiles to the same bits as when they were
+#: written out in it. (Split further — the time step, the low-pass, the outputs — the loop
+#: ran about a fifth slower, whether numba or LLVM inlined them.)
+LOOP_PART_OPTIONS = SUMMED_HELPER_OPTIONS
 
 
 def kernel_array(a: np.ndarray, dtype: Any = np.float64) -> np.ndarray:
