@@ -116,7 +116,7 @@ def check_degrees(name: str, value: Optional[float], option: str) -> None:
     try:
         check_setting(name, value)
     except ConfigError as exc:
-        raise OptionError(str(exc).split(": ", 1)[-1], option=option) from None
+        raise OptionError(exc.message, option=option) from None
 
 
 def read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[Path], imu_topic: Optional[str],

@@ -75,8 +75,12 @@ def test_an_ekf_config_is_taken_whole(tmp_path):
 def test_layering_errors_name_the_setting(tmp_path):
     with pytest.raises(ConfigError, match="unknown preset 'fastest'"):
         layered_config(preset="fastest")
-    with pytest.raises(ConfigError, match=r"c\.toml: \[filter\] declination_deg"):
+    with pytest.raises(ConfigError, match=r"c\.toml: \[filter\] declination_deg: must be within") as info:
         layered_config(_toml(tmp_path / "c.toml", declination_deg=400.0))
+    assert (info.value.file, info.value.key) == (str(tmp_path / "c.toml"), "[filter] declination_deg")
+    with pytest.raises(ConfigError, match="unknown filter setting") as info:
+        layered_config(_toml(tmp_path / "d.toml", declinaton_deg=4.0))
+    assert info.value.file == str(tmp_path / "d.toml") and "did you mean declination_deg?" in info.value.message
     with pytest.raises(ConfigError, match="init must be 'ned' or 'relative'"):
         layered_config(init="sideways")
 
