@@ -3,9 +3,9 @@ formulas of docs/ekf.md with their trigonometry) that the compiled kernel must r
 
 `reference_step` is one predict + batch update of the paper's model with the gates off.
 `reference_run` is the whole filter over prepared kernel inputs, step by step, each part its
-own function: `reference_predict` (F P Fᵀ + Q, the saturation term), `reference_inflate` (gaps,
-re-acquisition),
-`reference_scalar_update` (one row, Joseph form, the 3σ clip of the calibration states),
+own function: `reference_predict` (F P Fᵀ + Q, the saturation term), `reference_inflate`
+(gaps, re-acquisition), `reference_scalar_update` (one row, Joseph form, the 3σ clip of the
+calibration states),
 `reference_lowpass_step` (the specific-force low-passes in the non-turning frame),
 `reference_tilt_gravity` (the accelerometer gate on the low-passed force),
 `reference_quaternion_measurement` and `reference_decoupled_measurement` (the two models),

@@ -229,3 +229,22 @@ def test_kernel_matches_the_dense_reference_over_a_flight(model):
     np.testing.assert_allclose(out.sigma, ref_sigma, atol=1e-12, rtol=1e-9)
     np.testing.assert_allclose(out.nis, ref_nis, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(out.rtilt, ref_rtilt, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_every_registered_model_has_its_own_code_and_kernel_branch(name):
+    """Each name in measurement_models.MODELS has a code of its own, and the kernel's branch for
+    it corrects the state on a simulated flight (a code without a branch makes no update)."""
+    from attlog.estimation.config import EkfConfig
+    from attlog.estimation.ekf import run_ekf
+    from attlog.simulation import simulate
+    from attlog.types import FLAG_MAG_USED
+
+    assert len({m.code for m in MODELS.values()}) == len(MODELS)
+    model = MODELS[name]
+    cfg = EkfConfig(measurement_model=name, **({"accel_lowpass_s": 0.0} if model.raw_accel_only else {}))
+    log = simulate("paper-flight", duration=60.0, seed=2).log
+    run = run_ekf(log.imu, log.mag, cfg)
+    used = run.result.flags & FLAG_MAG_USED != 0
+    assert used.mean() > 0.1
+    assert np.isfinite(run.nis[used]).all()

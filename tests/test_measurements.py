@@ -93,3 +93,53 @@ def test_summary_counts_per_update_instant_and_reports_both_rates():
     # every instant's tilt was used, gated or rejected: shares of the same count
     assert s.tilt_used_pct + s.gated_pct + s.tilt_rejected_pct == pytest.approx(100.0, abs=0.2)
     assert 0 < s.gated_pct < 30
+
+
+def _stream(valid, disturbed, m_dir, imu_index, t):
+    from attlog.estimation.measurements import AccelMagMeasurements
+
+    m = len(valid)
+    q = np.where(np.asarray(valid)[:, None], [1.0, 0.0, 0.0, 0.0], np.nan)
+    return AccelMagMeasurements(np.asarray(imu_index), np.asarray(t, dtype=float), np.full((m, 3), np.nan),
+                                np.asarray(m_dir, dtype=float), q, np.asarray(valid), np.zeros(m, dtype=bool),
+                                np.asarray(disturbed))
+
+
+def test_each_model_prepares_its_own_kernel_inputs():
+    """measurement_models: the paper's model measures at the magnetometer samples where a Wahba
+    quaternion was formed, the decoupled one the tilt at every magnetometer sample (the heading
+    only with a finite field direction) and without a magnetometer the tilt at the IMU samples;
+    the last magnetometer sample of an IMU interval wins; rest marks only measurement instants
+    when there is a magnetometer."""
+    from attlog.estimation.measurement_models import (
+        MC_HEADING,
+        MC_INVALID,
+        MC_MAG_DISTURBED,
+        MC_REST,
+        MC_TILT,
+        MODELS,
+        measurement_inputs,
+    )
+
+    t_imu = np.arange(6) * 0.01
+    rest = np.array([True, True, False, False, True, True])
+    nan3 = [np.nan] * 3
+    meas = _stream(valid=[True, False, True, True], disturbed=[False, False, True, False],
+                   m_dir=[[1, 0, 0], [0, 1, 0], [1, 0, 0], nan3], imu_index=[1, 2, 3, 3],
+                   t=[0.005, 0.015, 0.021, 0.029])
+    q, m, code = measurement_inputs(t_imu, meas, "quaternion", rest)
+    np.testing.assert_array_equal(code, [0, MC_TILT | MC_HEADING | MC_REST, MC_INVALID, MC_TILT | MC_HEADING, 0, 0])
+    np.testing.assert_array_equal(q[1], [1, 0, 0, 0])
+    assert np.isnan(q[2]).all() and np.isnan(q[0]).all()
+    # the decoupled model: the second sample has a field direction (no Wahba quaternion), the
+    # fourth (which wins at IMU sample 3) none
+    _, m, code = measurement_inputs(t_imu, meas, MODELS["decoupled"], rest)
+    np.testing.assert_array_equal(code, [0, MC_TILT | MC_HEADING | MC_REST, MC_TILT | MC_HEADING,
+                                         MC_TILT | MC_INVALID, 0, 0])
+    np.testing.assert_array_equal(m[1], [1, 0, 0])
+    without = measurement_inputs(t_imu, None, "decoupled", rest)[2]
+    np.testing.assert_array_equal(without, MC_TILT | np.where(rest, MC_REST, 0))
+    np.testing.assert_array_equal(measurement_inputs(t_imu, None, "quaternion", rest)[2], np.where(rest, MC_REST, 0))
+    assert not np.any(code & MC_MAG_DISTURBED)  # the disturbed sample lost at IMU sample 3
+    with pytest.raises(ValueError, match="measurement_model must be one of quaternion, decoupled"):
+        measurement_inputs(t_imu, None, "dcm")
