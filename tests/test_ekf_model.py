@@ -136,7 +136,7 @@ def test_chunked_run_equals_one_pass():
 
 
 def test_saturation_detected_on_a_clipped_rail_not_on_a_quantised_peak():
-    from attlog.estimation.ekf import saturation_levels
+    from attlog.estimation.logstats import saturation_levels
 
     t = np.arange(0, 20, 0.01)
     w = np.column_stack([8 * np.sin(t), 0.2 * np.sin(2 * t), np.zeros_like(t)])

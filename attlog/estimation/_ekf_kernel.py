@@ -1,5 +1,6 @@
-"""The compiled EKF loop (numba). Contiguous float64 arrays and scalars in, no validation:
-`attlog.estimation.ekf.run_ekf` is the friendly API that prepares the inputs."""
+"""The compiled EKF loop (numba). Contiguous float64 arrays and scalars in, no validation: its
+one door is `attlog.estimation.stream.run_kernel` (the inputs prepared by `stream.kernel_settings`
+and `stream.chunk_inputs`), and `attlog.estimation.ekf.run_ekf` the friendly API over a log."""
 from __future__ import annotations
 
 import numpy as np

@@ -11,21 +11,18 @@ from ..calibration.timing import MagDelay, mag_delay
 from ..types import EkfResult, ImuSamples, LogChunk, MagSamples, log_chunks
 from .config import EkfConfig
 from .initialisation import EkfInit, initialise
-from .logstats import LogStats, nominal_step, saturation_levels  # noqa: F401 - also this module's API
+from .logstats import LogStats, nominal_step  # noqa: F401 - nominal_step: also this module's API
 from .measurements import AccelMagMeasurements
-from .stream import (  # noqa: F401 - the door's names, also this module's API
+from .stream import (  # noqa: F401 - kernel_state, run_kernel: also this module's API (benchmarks)
     ChunkInputs,
     EkfStream,
     KernelOutputs,
     KernelSettings,
-    KernelState,
     chunk_inputs,
     ekf_result,
-    kernel_params,
     kernel_settings,
     kernel_state,
     rest_mask,
-    result_of_states,
     run_kernel,
 )
 
