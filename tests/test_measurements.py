@@ -141,5 +141,7 @@ def test_each_model_prepares_its_own_kernel_inputs():
     np.testing.assert_array_equal(without, MC_TILT | np.where(rest, MC_REST, 0))
     np.testing.assert_array_equal(measurement_inputs(t_imu, None, "quaternion", rest)[2], np.where(rest, MC_REST, 0))
     assert not np.any(code & MC_MAG_DISTURBED)  # the disturbed sample lost at IMU sample 3
-    with pytest.raises(ValueError, match="measurement_model must be one of quaternion, decoupled"):
+    from attlog.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="measurement_model must be one of quaternion, decoupled"):
         measurement_inputs(t_imu, None, "dcm")

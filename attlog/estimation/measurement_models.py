@@ -15,6 +15,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from ..errors import ConfigError
 from .measurements import AccelMagMeasurements, update_instants
 
 # Bits of the per-IMU-sample measurement code handed to the kernel.
@@ -134,11 +135,11 @@ MODELS: dict[str, MeasurementModel] = {
 
 
 def measurement_model(name: str) -> MeasurementModel:
-    """The model called `name` (ValueError naming the models otherwise)."""
+    """The model called `name` (ConfigError naming the models otherwise, as EkfConfig's)."""
     try:
         return MODELS[name]
     except KeyError:
-        raise ValueError(f"measurement_model must be one of {', '.join(MODELS)}, got {name!r}") from None
+        raise ConfigError(f"measurement_model must be one of {', '.join(MODELS)}, got {name!r}") from None
 
 
 def measurement_inputs(t_imu: np.ndarray, meas: AccelMagMeasurements | None, model: str | MeasurementModel,
