@@ -111,7 +111,7 @@ def batch_inputs(paths: Sequence[str], run_kwargs: dict[str, Any]) -> list[str]:
 
 def check_outputs(tasks: Sequence[Task], plots_dir: str | None, plot_format: str, inputs: Sequence[str]) -> None:
     """AttlogError naming the input if a table or a figure of the tasks would overwrite one of inputs."""
-    from .io.atomic import check_not_inputs
+    from .atomic import check_not_inputs
     from .pipeline import output_stem, plot_paths
 
     outputs: list[str | Path] = [t.output for t in tasks]
@@ -189,7 +189,7 @@ def _failed(log_path: str, exc: BaseException, what: str = "worker failed") -> F
 
 def _remove_partial_outputs(tasks: Sequence[tuple[str, str]], plots_dir: str | None, plot_format: str) -> None:
     """Remove the temporary files of the tasks' outputs and figures left by killed workers."""
-    from .io.atomic import remove_temporaries
+    from .atomic import remove_temporaries
     from .pipeline import output_stem, plot_paths
 
     for _, out in tasks:

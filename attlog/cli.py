@@ -413,7 +413,7 @@ def convert(
     frame: Annotated[Optional[str], typer.Option("--frame", help="MCAP input: flu or frd.")] = None,
 ) -> None:
     """Convert a sensor log between formats, keeping every sample and the time base."""
-    from .io.atomic import check_not_input
+    from .atomic import check_not_input
     from .io.convert import convert as run_convert
 
     _check_suffix(str(output), CONVERT_OUTPUT_SUFFIXES, "'-o' / '--output'")
@@ -465,12 +465,12 @@ def calibrate(
         raise typer.BadParameter("--lat, --lon and --date go together", param_hint="'--lat/--lon/--date'")
     _check_suffix(str(output), (".toml",), "'-o' / '--output'")
     check_inputs = [p for p in logs if p != "-"]
-    from .io.atomic import check_not_input
+    from .atomic import check_not_input
 
     check_not_input(output, check_inputs)
     _check_can_create(output)
     if plots is not None:
-        from .io.atomic import check_not_inputs
+        from .atomic import check_not_inputs
         from .report.calibration_figures import calibration_figure_paths
 
         _check_plot_dir(plots)
@@ -572,7 +572,7 @@ def compare(
     spans = _parse_spans(mask) if mask else None
     plot_path = None
     if plots is not None:
-        from .io.atomic import check_not_inputs
+        from .atomic import check_not_inputs
 
         plot_path = plots / f"{Path(est).name.split('.')[0]}_errors.png"
         _check_plot_dir(plots)

@@ -3,7 +3,7 @@
 Python turns SIGINT (Ctrl-C) into KeyboardInterrupt. :func:`handle_termination` makes SIGTERM
 (``kill PID``, a scheduler or container stopping the job) and SIGHUP (the terminal or SSH session
 closed) do the same, as :class:`Terminated`, a KeyboardInterrupt subclass, so that one path serves
-all three: every output is written through :mod:`attlog.io.atomic` (temporary file + rename),
+all three: every output is written through :mod:`attlog.atomic` (temporary file + rename),
 whose cleanup runs on any exception, so an interrupted run leaves the previous file (or none) and
 no temporary file.
 
@@ -57,7 +57,7 @@ def handle_termination() -> None:
 
 def _exit_worker(signum: int = signal.SIGTERM, frame: Any = None) -> None:
     """Remove the temporary files this worker is writing and end it at once."""
-    from .io.atomic import remove_own_temporaries  # not at the top: `attlog --help` imports this module
+    from .atomic import remove_own_temporaries  # not at the top: `attlog --help` imports this module (socket, tempfile)
 
     remove_own_temporaries()
     os._exit(128 + int(signum))
@@ -80,7 +80,7 @@ def _die_with_parent() -> None:
 
 def _parent_gone(parent_pid: int, ppid: int) -> bool:
     """True once this process has a new parent or the batch process ``parent_pid`` no longer runs."""
-    from .io.atomic import pid_running  # as in _exit_worker
+    from .atomic import pid_running  # as in _exit_worker
 
     return os.getppid() != ppid or not pid_running(parent_pid)
 

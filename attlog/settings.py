@@ -186,7 +186,7 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
     OptionError naming the option; the calibration and config files are read (ConfigError);
     for a single log, the output and figure paths are checked (an input is never replaced, a
     directory must be writable: AttlogError). The filter config is layered_config's."""
-    from .io.atomic import check_not_input, check_not_inputs
+    from .atomic import check_not_input, check_not_inputs
     from .pipeline import check_columns, default_output_path, output_stem, plot_paths
 
     paths = list(logs)

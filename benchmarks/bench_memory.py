@@ -38,7 +38,7 @@ import sys
 import numpy as np
 from pathlib import Path
 from attlog.calibration.device_profile import device_model_to_counts, load_device_profile_info
-from attlog.io.atomic import atomic_output
+from attlog.atomic import atomic_output
 from attlog.io.serial_protocol import HeaderInfo
 from attlog.io.serial_writer import encode_serial_dump
 from attlog.simulation.simulate import simulate

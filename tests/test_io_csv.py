@@ -14,7 +14,7 @@ import pytest
 
 from attlog.conventions import STANDARD_GRAVITY
 from attlog.errors import AttlogError, ConfigError, LogFormatError
-from attlog.io.atomic import atomic_output, atomic_write
+from attlog.atomic import atomic_output, atomic_write
 from attlog.io.tables.mapping import BROAD_HEADER, ColumnMapping, load_mapping
 from attlog.io.tables.reader import REASONS, read_attitude_table, read_csv_log
 from attlog.io.tables.writers import write_attitude_csv, write_attitude_parquet, write_log_csv

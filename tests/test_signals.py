@@ -113,12 +113,12 @@ def test_ctrl_c_to_the_process_group(long_logs, tmp_path):
     assert list(out.iterdir()) == []
 
 
-#: A process that creates a temporary file for the output argv[2] (attlog.io.atomic), prints its
+#: A process that creates a temporary file for the output argv[2] (attlog.atomic), prints its
 #: path and sleeps; with argv[1] it first starts as a batch worker of that parent PID.
 _HOLDER = """
 import sys, time
 from attlog.interrupt import start_worker
-from attlog.io.atomic import new_temporary
+from attlog.atomic import new_temporary
 if sys.argv[1] != "-":
     start_worker(int(sys.argv[1]))
 print(new_temporary(sys.argv[2]), flush=True)

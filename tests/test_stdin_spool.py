@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from attlog.io.atomic import _host, discard_spool, spool_stdin, stdin_spool_name
+from attlog.atomic import _host, discard_spool, spool_stdin, stdin_spool_name
 
 
 def spools(d: Path) -> list[Path]:

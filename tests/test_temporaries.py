@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from attlog.errors import AttlogError
-from attlog.io.atomic import (
+from attlog.atomic import (
     atomic_write,
     check_not_inputs,
     new_temporary,

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ..atomic import atomic_output
 from ..config_file import check_setting
 from ..errors import CalibrationError, ConfigError
 from ..estimation.config import EkfConfig
@@ -173,8 +174,6 @@ _NOISE_COMMENTS = {
 def write_calibration(path: str | Path, result: Any, *, merge: bool = False) -> Path:
     """Write a calibration file atomically (a CalibrationResult or a Calibration). merge:
     when `path` exists, merge into it (newer tables win, sources are kept). Returns the path."""
-    from ..io.atomic import atomic_output  # the one atomic-write helper of attlog
-
     calib = result if isinstance(result, Calibration) else result.calibration
     p = Path(path)
     if merge and p.exists():

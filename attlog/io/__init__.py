@@ -12,8 +12,8 @@ from __future__ import annotations
 from typing import Any
 
 _LAZY = {
-    "atomic_output": "attlog.io.atomic",
-    "atomic_write": "attlog.io.atomic",
+    "atomic_output": "attlog.atomic",
+    "atomic_write": "attlog.atomic",
     "ColumnMapping": "attlog.io.tables.mapping",
     "load_mapping": "attlog.io.tables.mapping",
     "read_csv_log": "attlog.io.tables.reader",

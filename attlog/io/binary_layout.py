@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from attlog.errors import ConfigError
-from attlog.io.atomic import atomic_output, check_not_input
+from attlog.atomic import atomic_output, check_not_input
 from attlog.io.layout import (
     ACCEL,
     GYRO,

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..types import RawImuLog
-from .atomic import atomic_output
+from ..atomic import atomic_output
 from .serial_protocol import (
     HeaderInfo,
     encode_event_frame,

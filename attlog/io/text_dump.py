@@ -25,7 +25,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from attlog.errors import ConfigError
-from attlog.io.atomic import atomic_output, check_not_input
+from attlog.atomic import atomic_output, check_not_input
 from attlog.io.tables.reader import _NUMBER_RE
 from attlog.io.layout import ACCEL, GYRO, MAG, TextLayout, TextLine, build_log, read_source_bytes, resolve_layout
 from attlog.types import ImuLog, RawImuLog

@@ -29,7 +29,7 @@ from ..errors import LogFormatError
 from ..estimation.config import EkfConfig
 from ..estimation.ekf import MAG_DELAY_SAMPLES, configured_mag_delay, magnetometer_delay, remove_mag_delay
 from ..estimation.logstats import LogStats, NotStreamable, StatsAccumulator
-from ..io.atomic import discard_spool, spool_stdin
+from ..atomic import discard_spool, spool_stdin
 from ..io.formats.base import HEAD_BYTES
 from ..io.readers import read_log, sniff_format
 from ..io.serial_reader import SerialChunks, looks_like_serial, resolve_profile

@@ -18,7 +18,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..atomic import new_temporary, release_temporary
 from ..conventions import Q_ENU_NED
+from ..errors import AttlogError
 from ..geometry.euler import quat_to_euler
 from ..geometry.quaternion import quat_conj, quat_multiply, quat_normalize
 from ..types import AttitudeTrack, EkfResult
@@ -298,9 +300,6 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, fmt: str | None = 
         fmt = fmt.lower().lstrip(".")
         if fmt not in _FORMATS.values():
             raise ValueError(f"unsupported figure format {fmt!r}; use png, svg or pdf")
-    from ..errors import AttlogError
-    from ..io.atomic import new_temporary, release_temporary  # on save only: drawing needs no io
-
     try:
         _make_parent(path)
         try:

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from ..calibration.device_profile import device_model_to_counts, load_device_profile_info, quantisation_steps
-from ..io.atomic import atomic_output
+from ..atomic import atomic_output
 from ..io.serial_protocol import HeaderInfo
 from ..io.serial_writer import SerialEncoder
 from ..types import RawImuLog
@@ -114,7 +114,7 @@ def _counts(info: Any, chunk: FlightChunk, saturated: dict[str, int]) -> Any:
 
 @contextlib.contextmanager
 def _dump_file(path: str | Path) -> Iterator[BinaryIO]:
-    """A binary file written atomically (attlog.io.atomic), or stdout for "-"."""
+    """A binary file written atomically (attlog.atomic), or stdout for "-"."""
 
     if str(path) == "-":
         out = getattr(sys.stdout, "buffer", None)

@@ -23,7 +23,7 @@ def read(source: Any, label: str, *, imu_topic: str | None = None, mag_topic: st
          time: str = "header", frame: str | None = None, **_: Any) -> Any:
     """The IMU (and magnetometer) channel; stdin is spooled to a temporary file first (the
     reader needs a file)."""
-    from ..atomic import discard_spool, spool_stdin
+    from ...atomic import discard_spool, spool_stdin
     from ..mcap.reader import read_mcap_log  # numpy, then mcap: not at `attlog --help` (base.py)
 
     temporary = not isinstance(source, (str, os.PathLike))

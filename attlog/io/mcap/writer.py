@@ -49,7 +49,7 @@ from ...errors import AttlogError
 from ...geometry.quaternion import quat_multiply
 from ...schema import COLUMNS, result_columns
 from ...types import ImuLog
-from ..atomic import atomic_output
+from ...atomic import atomic_output
 from . import ros_cdr
 from .records import ATTLOG_METADATA, walk_mcap
 

@@ -26,7 +26,7 @@ import pyarrow.csv as pacsv
 from ...errors import AttlogError
 from ...types import ImuLog, LogMeta
 from ...world import world_of
-from ..atomic import atomic_output, check_not_input
+from ...atomic import atomic_output, check_not_input
 from ..formats import output_format
 from .mapping import ColumnMapping
 from .source import PathLike
@@ -238,7 +238,7 @@ class _TextStdout:
 def open_table(path: PathLike, metadata: Mapping[str, Any] | None = None, *,
                protect: Sequence[PathLike] = (), background: bool = False) -> Iterator[TableWriter]:
     """A TableWriter onto `path`: .parquet, .csv, .csv.gz, or '-' for CSV on stdout. Files are
-    written atomically (attlog.io.atomic: a temporary file renamed into place when the block
+    written atomically (attlog.atomic: a temporary file renamed into place when the block
     ends normally, removed on any exception); stdout gets the rows as they are written.
     background: encode and write on a thread while the caller computes the next rows."""
     if str(path) == "-":

@@ -17,6 +17,10 @@ system's temporary directory: a killed reader's spool is removed by the next spo
 ``protect`` lists input paths that must not be overwritten (``attlog run in.csv -o in.csv``):
 writing onto one of them raises :class:`~attlog.errors.AttlogError` before anything is touched.
 OS failures (permission denied, disk full, ...) are re-raised as ``AttlogError`` naming the path.
+
+Part of the bottom layer (with types, errors, conventions, geometry and timebase): every
+package that writes a file (io, calibration, report, simulation) writes it through here, so it
+imports only the standard library and attlog.errors (tests/test_layers.py).
 """
 from __future__ import annotations
 
@@ -29,7 +33,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from attlog.errors import AttlogError
+from .errors import AttlogError
 
 __all__ = ["atomic_output", "atomic_write", "check_not_input", "check_not_inputs", "new_temporary",
            "discard_spool", "pid_running", "release_temporary", "remove_own_temporaries", "remove_temporaries",
