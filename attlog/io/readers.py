@@ -25,10 +25,9 @@ from .formats import FORMATS, detect, detected_formats
 from .formats.base import GZIP_MAGIC, HEAD_BYTES, gunzip_head
 from .layout import load_layout
 from .reference_frame import check_reference_world
+from .tables.source import _PARQUET_MAGIC
 from .units import check_units
 from .validity import invalid_readings
-
-_PARQUET_MAGIC = b"PAR1"
 
 
 def sniff_format(head: bytes) -> str | None:
