@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import pytest
@@ -23,11 +24,17 @@ def _head(path: Path) -> bytes:
         return fh.read(HEAD_BYTES)
 
 
+def _in_order(names, known):
+    return [n for n in names if n in known] == list(known)
+
+
 def test_the_registry_lists_the_formats_in_their_order():
-    assert list(FORMATS) == ["attlog-serial", "mcap", "text-dump", "csv", "binary-layout"]
-    assert list(OUTPUTS) == ["csv", "parquet", "mcap"]
-    assert OUTPUT_SUFFIXES == (".csv", ".csv.gz", ".parquet", ".mcap")
-    assert formats.detected_formats() == ["attlog-serial", "mcap", "text-dump", "csv"]
+    """The order the help texts and messages have always shown (a new format may go anywhere)."""
+    assert _in_order(FORMATS, ["attlog-serial", "mcap", "text-dump", "csv", "binary-layout"])
+    assert _in_order(OUTPUTS, ["csv", "parquet", "mcap"]) and next(iter(OUTPUTS)) == "csv"
+    assert OUTPUT_SUFFIXES[:4] == (".csv", ".csv.gz", ".parquet", ".mcap")
+    assert _in_order(formats.detected_formats(), ["attlog-serial", "mcap", "text-dump", "csv"])
+    assert "binary-layout" not in formats.detected_formats()
 
 
 @pytest.mark.parametrize("name", list(FORMATS))
@@ -86,3 +93,19 @@ def test_the_registry_loads_no_reader_at_import():
             "print(sorted(m for m in ('numpy', 'pyarrow', 'mcap', 'attlog.io.readers') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_a_format_added_to_the_registry_is_detected_read_and_offered(tmp_path, monkeypatch):
+    """What adding a format takes: a module with the interface and its line in FORMATS."""
+    log = read_log(str(SAMPLES / "flight.bin"))
+    seen = []
+    new = types.ModuleType("attlog.io.formats.example")
+    new.NAME, new.DESCRIPTION, new.SUFFIXES, new.MAGIC, new.AUTO = "example", "a test format", (".ex",), b"EXMP", True
+    new.detect = lambda head: head.startswith(new.MAGIC)
+    new.read = lambda source, label, **options: seen.append((str(source), label)) or log
+    monkeypatch.setitem(FORMATS, "example", new)
+    path = tmp_path / "f.ex"
+    path.write_bytes(b"EXMP" + bytes(100))
+    assert detect(_head(path)) == "example" and "example" in formats.detected_formats()
+    assert len(read_log(str(path)).imu) == len(log.imu) and seen == [(str(path), str(path))]
+    assert len(read_log(str(path), "example").imu) == len(log.imu)

@@ -10,7 +10,7 @@ from .. import __version__
 from ..conventions import QUATERNION_CONVENTION
 from ..errors import ConfigError
 from ..estimation.config import EkfConfig
-from ..io.formats import TABLE_SUFFIXES, output_format
+from ..io.formats import NAME_SUFFIXES, TABLE_SUFFIXES, output_format
 from ..io.tables.writers import open_table
 from ..schema import result_columns, select_columns
 from ..types import LogMeta
@@ -47,11 +47,18 @@ def output_metadata(est: Estimate, input_name: str, world: str = "ned") -> dict[
     return run_metadata(input_name, est.ekf.init.mode, est.log.meta, est.config, est.smoothed is not None, world)
 
 
+#: Name endings default_output_path removes, once each, in this order: those of the formats
+#: attlog reads and writes, the six it always had first, then any other single ending a format
+#: of attlog.io.formats declares.
+NAME_ENDINGS = (".gz", ".csv", ".bin", ".txt", ".mcap", ".parquet")
+NAME_ENDINGS += tuple(s for s in NAME_SUFFIXES if s.count(".") == 1 and s not in NAME_ENDINGS)
+
+
 def default_output_path(log_path: str) -> Path:
     """`flight.csv.gz` → `flight.attlog.csv` beside the input (never the input itself)."""
     p = Path(log_path)
     name = p.name
-    for suffix in (".gz", ".csv", ".bin", ".txt", ".mcap", ".parquet"):
+    for suffix in NAME_ENDINGS:
         if name.endswith(suffix):
             name = name[: -len(suffix)]
     return p.with_name(name + ".attlog.csv")
@@ -120,9 +127,8 @@ def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include
     return out
 
 
-
 #: Name endings output_stem removes: those of the logs attlog reads and writes, and `.attlog`.
-STEM_SUFFIXES = (".gz", ".csv", ".bin", ".txt", ".mcap", ".parquet", ".attlog")
+STEM_SUFFIXES = (*NAME_ENDINGS, ".attlog")
 
 
 def output_stem(output: str | Path) -> str:

@@ -25,6 +25,9 @@ OUTPUTS: dict[str, ModuleType] = {m.NAME: m for m in (csv, parquet, mcap)}
 OUTPUT_SUFFIXES: tuple[str, ...] = tuple(s for m in OUTPUTS.values() for s in m.OUTPUT_SUFFIXES)
 #: Those of the table formats (column selection, chunk-by-chunk writing).
 TABLE_SUFFIXES: tuple[str, ...] = tuple(s for m in OUTPUTS.values() if m.TABLE for s in m.OUTPUT_SUFFIXES)
+#: Every name ending of the formats attlog reads and writes, once each, in registry order.
+NAME_SUFFIXES: tuple[str, ...] = tuple(dict.fromkeys(
+    [s for m in FORMATS.values() for s in m.SUFFIXES] + list(OUTPUT_SUFFIXES)))
 
 
 def or_list(items: tuple[str, ...] | list[str]) -> str:
@@ -62,5 +65,5 @@ def output_format(path: str | Path) -> ModuleType:
     return next(iter(OUTPUTS.values()))
 
 
-__all__ = ["FORMATS", "OUTPUTS", "OUTPUT_SUFFIXES", "TABLE_SUFFIXES", "detect", "detected_formats", "or_list",
+__all__ = ["FORMATS", "NAME_SUFFIXES", "OUTPUTS", "OUTPUT_SUFFIXES", "TABLE_SUFFIXES", "detect", "detected_formats", "or_list",
            "output_format"]
