@@ -16,7 +16,7 @@ from attlog.geometry.quaternion import (
 )
 from attlog.simulation import PAPER_SENSORS, SCENARIOS, simulate, truth_to_frame
 from attlog.simulation.sensors import mag_model, specific_force
-from attlog.simulation.trajectory import build_profile
+from attlog.simulation.trajectory import SCENARIO_BUILDERS, build_profile
 from attlog.errors import ConfigError
 
 G = STANDARD_GRAVITY
@@ -318,7 +318,8 @@ def test_invalid_arguments():
         simulate("paper-flight", duration=30.0)
     with pytest.raises(ValueError):
         simulate("static", duration=10.0, noise=-1.0)
-    assert SCENARIOS == ("static", "paper-flight", "six-position", "mag-sweep", "wrong-bias", "inertial-accel")
+    assert SCENARIOS[:6] == ("static", "paper-flight", "six-position", "mag-sweep", "wrong-bias", "inertial-accel")
+    assert SCENARIOS == tuple(SCENARIO_BUILDERS)  # the harder ones follow, each registered once
 
 
 def test_meta_and_truth_frame(flight):
