@@ -128,7 +128,7 @@ def _numbers(path: str, cols: dict[str, np.ndarray], name: str) -> np.ndarray:
     a = cols[name]
     if a.dtype.kind in "fiu":
         return a.astype(np.float64)
-    import pandas as pd
+    import pandas as pd  # only for a column of text: compare does not load pandas otherwise
 
     text = pd.Series(a, dtype=object).map(lambda v: "" if v is None else str(v).strip())
     values = pd.to_numeric(text.where(text != "", None), errors="coerce")

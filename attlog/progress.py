@@ -77,7 +77,7 @@ def progress_bar(enabled: bool, *, total: int, what: str = "", name: str = "") -
     if not enabled:
         yield Reporter()
         return
-    from rich.console import Console
+    from rich.console import Console  # rich only for a bar on a terminal (start-up of every run)
     from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
     console = Console(file=sys.stderr)
