@@ -405,7 +405,7 @@ def shade_spans(
     in milliseconds instead of seconds. Returns the artists."""
     ordered = [(min(float(a), float(b)), max(float(a), float(b))) for a, b in spans]
     if len(ordered) > MAX_SPAN_PATCHES:
-        from matplotlib.collections import PolyCollection  # only for many spans (matplotlib loads lazily)
+        from matplotlib.collections import PolyCollection  # this module draws on given axes, never imports matplotlib at the top
 
         verts = [((a, 0.0), (a, 1.0), (b, 1.0), (b, 0.0)) for a, b in ordered]
         coll = PolyCollection(verts, transform=ax.get_xaxis_transform(), facecolors=color, alpha=alpha,
