@@ -159,6 +159,12 @@ def _read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[
 # ------------------------------------------------------------------------------------------
 
 
+def _check_choice(value: str, allowed: tuple[str, ...], option: str) -> None:
+    from .settings import check_choice
+
+    check_choice(value, allowed, option)
+
+
 def _check_suffix(value: str, allowed: tuple[str, ...], option: str) -> None:
     from .settings import check_suffix
 
@@ -458,8 +464,7 @@ def calibrate(
         if bad or not what:
             raise typer.BadParameter(f"{only!r}: choose from gyro, accel, mag, noise", param_hint="'--only'")
     plot_format = plot_format.lower()
-    if plot_format not in PLOT_FORMATS:
-        raise typer.BadParameter(f"{plot_format!r} is not one of {', '.join(PLOT_FORMATS)}", param_hint="'--plot-format'")
+    _check_choice(plot_format, PLOT_FORMATS, "'--plot-format'")
     site_given = [v is not None for v in (lat, lon, date)]
     if any(site_given) and not all(site_given):
         raise typer.BadParameter("--lat, --lon and --date go together", param_hint="'--lat/--lon/--date'")
@@ -518,10 +523,8 @@ def figures(
     from .paper_figures import make_paper_figures
 
     plot_format = plot_format.lower()
-    if plot_format not in PLOT_FORMATS:
-        raise typer.BadParameter(f"{plot_format!r} is not one of {', '.join(PLOT_FORMATS)}", param_hint="'--plot-format'")
-    if preset not in PRESETS:
-        raise typer.BadParameter(f"{preset!r} is not one of {', '.join(PRESETS)}", param_hint="'--preset'")
+    _check_choice(plot_format, PLOT_FORMATS, "'--plot-format'")
+    _check_choice(preset, tuple(PRESETS), "'--preset'")
     _check_plot_dir(out)
     paths = make_paper_figures(out, fmt=plot_format, preset=preset, sample_dir=samples)
     typer.echo("wrote " + ", ".join(str(p) for p in paths))

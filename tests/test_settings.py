@@ -135,3 +135,18 @@ def test_the_cli_shows_an_option_error_as_a_usage_error(tmp_path):
     assert res.exit_code == 2
     assert res.stderr.strip() == ("attlog: error: Invalid value for '--init': 'sideways' is not one of ned, relative "
                                   "(see 'attlog run --help')")
+
+
+def test_a_list_of_logs_skips_blank_and_comment_lines_and_names_a_file_that_is_not_text(tmp_path):
+    from attlog.errors import InputError
+    from attlog.settings import read_log_list
+
+    listing = tmp_path / "logs.txt"
+    listing.write_text("# flights of 2025-05-01\na.csv\n\n  b.bin  \n", encoding="utf-8")
+    assert read_log_list(str(listing)) == ["a.csv", "b.bin"]
+    listing.write_bytes(b"a.csv\n\xff\xfe\n")
+    with pytest.raises(InputError, match="not UTF-8 text") as info:
+        read_log_list(str(listing))
+    assert info.value.file == str(listing)
+    res = CliRunner().invoke(app, ["run", "--from-list", str(listing), "-o", str(tmp_path / "out") + "/"])
+    assert res.exit_code == 1 and res.stderr.startswith(f"attlog: error: {listing}: not UTF-8 text")
