@@ -20,6 +20,7 @@ import numpy as np
 
 from ..types import RawImuLog
 from ..atomic import atomic_output
+from ..errors import ConfigError
 from .serial_protocol import (
     HeaderInfo,
     encode_event_frame,
@@ -36,7 +37,7 @@ _PRIO_HEADER, _PRIO_IMU, _PRIO_MAG, _PRIO_EVENT = 0, 1, 2, 3
 def _us(name: str, t: np.ndarray) -> np.ndarray:
     us = np.rint(np.asarray(t, dtype=np.float64) * 1e6).astype(np.int64)
     if us.shape[0] > 1 and not np.all(np.diff(us) > 0):
-        raise ValueError(f"{name}: times closer than 1 µs cannot be told apart on the device clock")
+        raise ConfigError(f"{name}: times closer than 1 µs cannot be told apart on the device clock")
     return us
 
 
