@@ -36,7 +36,7 @@ def reference_step(x, P, omega_m, dt, z, *, gyro_psd, bias_rw_var, scale_rw_var,
     """One predict + update; z is the accel+mag quaternion or None (norm pseudo-observation only)."""
     x_pred, F = transition_matrix(x, omega_m, dt)
     Q = process_noise(x, omega_m, dt, gyro_psd, bias_rw_var, scale_rw_var, norm_rw_var)
-    P_pred = F @ P @ F.T + Q
+    P_pred = decorrelated_norm(F @ P @ F.T + Q, x_pred)
     q = x_pred[:4]
     nq = np.linalg.norm(q)
     H_rows = [np.concatenate([q / nq, np.zeros(6)])]
@@ -142,10 +142,21 @@ def reference_scalar_update(x, P, h, innov, r):
     return x + dx, I_KH @ P @ I_KH.T + r * np.outer(K, K), innov * innov / S
 
 
+def decorrelated_norm(P, x):
+    """P with the correlation of q's norm with the rest removed: Π̃PΠ̃ + H̃PH̃, Π̃ = diag(I − hhᵀ, I),
+    H̃ = diag(hhᵀ, 0), h = q/‖q‖."""
+    h = x[:4] / np.linalg.norm(x[:4])
+    Pi = np.eye(10)
+    Pi[:4, :4] -= np.outer(h, h)
+    H = np.zeros((10, 10))
+    H[:4, :4] = np.outer(h, h)
+    return Pi @ P @ Pi + H @ P @ H
+
+
 def reference_norm_update(x, P, r):
-    """The norm pseudo-observation (paper eq. 3): ν = 1 − ‖q‖, h = qᵀ/‖q‖."""
+    """The norm pseudo-observation (paper eq. 3): ν = 1 − ‖q‖, h = qᵀ/‖q‖, after decorrelated_norm."""
     nq = np.linalg.norm(x[:4])
-    x, P, _ = reference_scalar_update(x, P, x[:4] / nq, 1.0 - nq, r)
+    x, P, _ = reference_scalar_update(x, decorrelated_norm(P, x), x[:4] / nq, 1.0 - nq, r)
     return x, P
 
 
@@ -178,12 +189,14 @@ def reference_lowpass_step(lp, f, dq, a_long, a_quiet):
 def reference_lowpass(lp, f, x, omega_m, dt_used, gap_var, params):
     """The low-pass part of one step: turned by the gyro with the frame's own calibration after
     a propagated step (its bias then follows the estimate's, its scale every 16 steps with the
-    lag P_LP_CAL_TAU), restarted after a gap, only fed otherwise."""
+    lag P_LP_CAL_TAU), restarted after a gap or the end of a run at a gyro's rail, only fed
+    otherwise."""
     nan4 = np.full(4, np.nan)
     if dt_used > 0.0:
         inv = [1.0 / params[i] if params[i] > 0.0 else np.inf for i in (kern.P_LP_TAU, kern.P_LP_QUIET)]
         dq = np.concatenate([[1.0], 0.5 * dt_used * (omega_m - lp[10:13]) * lp[13:16]])
-        lp = reference_lowpass_step(lp, f, dq, dt_used * inv[0], dt_used * inv[1])
+        a = (1.0, 1.0) if gap_var > 0.0 else (dt_used * inv[0], dt_used * inv[1])  # a rail's run ended: restart
+        lp = reference_lowpass_step(lp, f, dq, *a)
         lp[10:13] = x[4:7]
         lp[16] += 1.0
         if lp[16] >= 16.0:
@@ -254,17 +267,18 @@ def reference_decoupled_measurement(qn, g_b, m_b, use_tilt, use_heading, E, m_re
     return z, np.array([use_tilt, use_tilt, heading, False]), dip_off
 
 
-def reference_innovation_gates(x, P, z, U, rows, t, clock, at_rest, calm, params):
+def reference_innovation_gates(x, P, z, U, Uq, rows, t, clock, at_rest, calm, params):
     """The tilt and heading innovation gates (once every gyro bias is known to GATE_BIAS_VAR): a
     rotation angle 2‖U(z − q)‖ about the tilt axes beyond tilt_gate + 3σ of P, about e₃ beyond
     heading_gate + 3σ, rejects those rows, unless the rejection is re-acquired (at rest or after
     P_REACQUIRE while calm for the tilt; after min(P_HEAD_REACQUIRE, P_REACQUIRE while calm) for
     the heading), which widens P about those axes by the angle² and keeps the rows.
-    Returns rows, P, flags; clock [.., tilt rejected since, heading rejected since] is updated."""
+    σ of P along the basis at the prediction, Uq. Returns rows, P, flags and the innovations
+    U(z − q); clock [.., tilt rejected since, heading rejected since] is updated."""
     rows = rows.copy()
     flags = 0
     nu = U @ (z - x[:4])
-    sig = np.array([2.0 * np.sqrt(max(U[r] @ P[:4, :4] @ U[r], 0.0)) for r in range(3)])
+    sig = np.array([2.0 * np.sqrt(max(Uq[r] @ P[:4, :4] @ Uq[r], 0.0)) for r in range(3)])
     known = max(P[4, 4], P[5, 5], P[6, 6]) < kern.GATE_BIAS_VAR
     reacquire = params[kern.P_REACQUIRE]
     if rows[0]:
@@ -295,7 +309,31 @@ def reference_innovation_gates(x, P, z, U, rows, t, clock, at_rest, calm, params
                 flags |= FLAG_HEADING_REJECTED
         else:
             clock[2] = np.inf
-    return rows, P, flags
+    return rows, P, flags, nu
+
+
+def reference_rotate_toward(x, P, z, Uq, e3, tilt, heading, r_tilt, r_head):
+    """A large correction on the rotation itself: δ = z ⊗ q̂* = T ⊗ S (T about e₃, S about a
+    horizontal axis), q ← T_f ⊗ S_f ⊗ q̂, each turned by f = v/(v + r) of its angle, v = P
+    along those rows of Uq (the basis at the prediction)."""
+    x = x.copy()
+    nq = np.linalg.norm(x[:4])
+    q = x[:4] / nq
+    d = quat_mul(z, q * np.array([1.0, -1.0, -1.0, -1.0]))
+    d = -d if d[0] < 0 else d
+    T = np.concatenate([[d[0]], (d[1:] @ e3) * e3])
+    T = T / np.linalg.norm(T) if np.linalg.norm(T) > 1e-12 else np.array([1.0, 0.0, 0.0, 0.0])
+    S = quat_mul(T * np.array([1.0, -1.0, -1.0, -1.0]), d)
+    var = [max(Uq[r] @ P[:4, :4] @ Uq[r], 0.0) for r in range(3)]
+    if tilt and np.linalg.norm(S[1:]) > 1e-15:
+        v = 0.5 * (var[0] + var[1])
+        angle = 2.0 * np.arctan2(np.linalg.norm(S[1:]), S[0])
+        q = quat_mul(rotation(v / (v + r_tilt) * angle * S[1:] / np.linalg.norm(S[1:])), q)
+    if heading:
+        angle = 2.0 * np.arctan2(T[1:] @ e3, T[0])
+        q = quat_mul(rotation(var[2] / (var[2] + r_head) * angle * e3), q)
+    x[:4] = q * nq
+    return x
 
 
 def reference_sigmas(x, P):
@@ -314,7 +352,7 @@ def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate,
     n = t.shape[0]
     x = np.array(x, dtype=float)
     P = np.array(P, dtype=float)
-    clock = np.array([-np.inf, np.inf, np.inf]) if clock is None else np.array(clock, dtype=float)
+    clock = np.array([-np.inf, np.inf, np.inf, 0.0, 0.0, 0.0]) if clock is None else np.array(clock, dtype=float)
     if lp is None:
         lp = np.full(kern.N_LP, np.nan)
         lp[10:13] = x[4:7]
@@ -349,8 +387,16 @@ def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate,
                 x, P = reference_predict(x, P, omega_m[k], dt, params, calibrate)
                 dt_used = dt
                 clock[0] = t[k]
-                if np.any(np.abs(omega_m[k]) >= params[kern.P_SAT:kern.P_SAT + 3]):
+                level = params[kern.P_SAT:kern.P_SAT + 3]
+                at_rail = np.abs(omega_m[k]) >= level
+                if at_rail.any():
                     flags |= FLAG_SATURATED
+                ended = ~at_rail & (clock[3:6] > 0)
+                sat_var = float(np.sum((level[ended] * clock[3:6][ended]) ** 2))
+                clock[3:6] = np.where(at_rail, clock[3:6] + dt, 0.0)
+                if sat_var > 0:  # the run at a rail ended: one rail rate over the run, 1σ
+                    gap_var = min(sat_var, 1.0)
+                    P = reference_inflate(P, basis(x[:4], E)[0:3], gap_var)
         if finite:
             lp = reference_lowpass(lp, f_m[k], x, omega_m[k], dt_used, gap_var, params)
         x, P = reference_norm_update(x, P, params[kern.P_NORM_OBS])
@@ -384,14 +430,21 @@ def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate,
         if z is not None:
             U = basis(z, E)
             calm = np.sum((omega_m[k] - x[4:7]) ** 2) < params[kern.P_CALM_RATE] ** 2
-            rows, P, gate_flags = reference_innovation_gates(x, P, z, U, rows, t[k], clock,
-                                                             bool(c & kern.MC_REST), calm, params)
+            Uq = basis(x[:4], E)
+            rows, P, gate_flags, nu = reference_innovation_gates(x, P, z, U, Uq, rows, t[k], clock,
+                                                                 bool(c & kern.MC_REST), calm, params)
             flags |= gate_flags
             if model == kern.QUATERNION and gate_flags & (FLAG_TILT_REJECTED | FLAG_HEADING_REJECTED):
                 rows[:] = False  # the paper's quaternion: whole or not at all
+            # a large accepted correction on the rotation itself, then the covariance alone
+            turned = np.array([rows[0] and 2.0 * np.hypot(nu[0], nu[1]) > kern.LARGE_CORRECTION] * 2
+                              + [rows[2] and 2.0 * abs(nu[2]) > kern.LARGE_CORRECTION, False])
+            if turned.any():
+                x = reference_rotate_toward(x, P, z, Uq, E[2], turned[0], turned[2], r_tilt, rvar[2])
             nis = 0.0
             for r in np.flatnonzero(rows):
-                x, P, e = reference_scalar_update(x, P, U[r], U[r] @ (z - x[:4]), r_tilt if r < 2 else rvar[r])
+                nu_r = 0.0 if turned[r] else U[r] @ (z - x[:4])
+                x, P, e = reference_scalar_update(x, P, U[r], nu_r, r_tilt if r < 2 else rvar[r])
                 nis += e
             if rows.any():
                 out_nis[k] = nis

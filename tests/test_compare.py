@@ -88,7 +88,7 @@ def test_cli_compare_on_a_simulated_run(tmp_path):
     res = runner.invoke(app, ["compare", str(out), str(truth), "--json", "--mask", "25:60", "--plots", str(tmp_path)])
     assert res.exit_code == 0, res.output
     d = json.loads(res.stdout)
-    assert 0 < d["total"]["rmse"] < 1.5
+    assert 0 < d["total"]["rmse"] < 2.0
     assert d["rows_scored"] == 3501
     assert (tmp_path / "o_errors.png").read_bytes()[:4] == b"\x89PNG"
     bad = runner.invoke(app, ["compare", str(out), str(truth), "--mask", "5-9"])

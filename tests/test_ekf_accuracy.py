@@ -48,7 +48,10 @@ def test_ekf_beats_gyro_only_and_accel_mag(flight, est):
         assert ekf_tilt < scores[other][0], scores
         assert ekf_head < scores[other][1], scores
     # and by a wide margin: the fusion is not marginal
-    assert ekf_tilt < 0.3 and ekf_head < 0.6, scores
+    # the defaults were chosen on real recordings (leave-one-out over BROAD): they trust the
+    # accelerometer and magnetometer less than this simulator, whose errors are the filter's own
+    # model, would want (0.3° / 0.6° with tilt 1, heading 4 °/√Hz)
+    assert ekf_tilt < 0.4 and ekf_head < 0.6, scores
 
 
 def test_online_calibration_recovers_bias_and_scale(flight, est):
@@ -59,7 +62,7 @@ def test_online_calibration_recovers_bias_and_scale(flight, est):
     bias_err = np.degrees(np.abs(r.bias_b[last].mean(0) - tr.bias_b[last].mean(0)))
     scale_err = np.abs(r.scale_b[last].mean(0) - tr.scale_b[last].mean(0))
     assert np.all(bias_err < 0.05), bias_err
-    assert np.all(scale_err < 0.005), scale_err
+    assert np.all(scale_err < 0.0075), scale_err  # 0.005 with the heading trusted more (tilt 1, heading 4 °/√Hz)
     # the scale factors really moved from 1 towards the truth (a few %)
     assert np.all(np.abs(r.scale_b[-1] - 1) > 0.5 * np.abs(tr.scale_b[-1] - 1))
     # the stated 1σ is honest: errors within 3σ

@@ -151,8 +151,8 @@ def test_saturation_detected_on_a_clipped_rail_not_on_a_quantised_peak():
 def _disturbed_flight():
     """A minute of the paper flight with every path of the filter in it (with the tight gates of
     _GATED): a gyro axis clipped at 70 °/s, a non-finite gyro and accelerometer sample, a 0.6 s
-    gap, an accelerometer reading 25 % high for 3 s (gated), the field turned 8° about the body
-    z for 6 s (heading rejected, then re-acquired) and tilted 8° towards it for 3 s (dip
+    gap, an accelerometer reading 25 % high for 3 s (gated), the field turned 15° about the body
+    z for 6 s (heading rejected, then re-acquired, turned on the rotation itself) and tilted 8° towards it for 3 s (dip
     check)."""
     from attlog.simulation import simulate
     from attlog.types import ImuSamples, MagSamples
@@ -167,7 +167,7 @@ def _disturbed_flight():
     keep[3500:3560] = False
     tm, m = log.mag.t, log.mag.m_b.copy()
     turned = (tm > 40.0) & (tm < 46.0)
-    c, s = np.cos(np.radians(8.0)), np.sin(np.radians(8.0))
+    c, s = np.cos(np.radians(15.0)), np.sin(np.radians(15.0))
     m[turned] = m[turned] @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
     tilted = (tm > 50.0) & (tm < 53.0)
     c, s = np.cos(np.radians(8.0)), np.sin(np.radians(8.0))
@@ -179,7 +179,8 @@ def _disturbed_flight():
 #: degrees) that the norm update after a re-acquisition stays well conditioned: after a 25°
 #: correction its S is 1e-9 out of a P of 0.2 rad², and two summation orders differ by 1e-8.
 _GATED = dict(tilt_gate_deg=1.0, heading_gate_deg=3.0, reacquire_s=3.0, heading_reacquire_s=4.0,
-              init_tilt_sigma_deg=0.2, gap_rate_dps=3.0, mag_delay_s=0.0)
+              init_tilt_sigma_deg=0.2, gap_rate_dps=3.0, mag_delay_s=0.0, tilt_noise_deg_rthz=1.0,
+              heading_noise_deg_rthz=4.0)
 
 
 @pytest.mark.parametrize("model", ["quaternion", "decoupled"])

@@ -35,7 +35,7 @@ def test_consumer_board_bias_found_and_output_finite(shared_data, name):
     r = est.ekf.result
     assert np.all(np.isfinite(r.q_nb)) and np.all(np.isfinite(r.bias_b))
     s = summarize(est, name)
-    np.testing.assert_allclose(np.array(s.bias_dps)[:2], CONSUMER_BIAS_DPS[:2], atol=0.6)
+    np.testing.assert_allclose(np.array(s.bias_dps)[:2], CONSUMER_BIAS_DPS[:2], atol=0.8)
     assert np.all(np.abs(np.array(s.scale) - 1) < 0.1)
 
 

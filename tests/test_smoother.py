@@ -18,7 +18,9 @@ def flight(simulated):
 
 @pytest.mark.parametrize("calibrate", [True, False])
 def test_smoother_beats_forward_on_truth(flight, calibrate):
-    cfg = EkfConfig(declination_deg=DEFAULT_DECLINATION_DEG, online_calibration=calibrate)
+    # measurements trusted as this simulator's sensors deserve, so that 120 s teach the scale
+    cfg = EkfConfig(declination_deg=DEFAULT_DECLINATION_DEG, online_calibration=calibrate, tilt_noise_deg_rthz=1.0,
+                    heading_noise_deg_rthz=4.0)
     run = run_ekf(flight.log.imu, flight.log.mag, cfg, store_covariance=True)
     sm = smooth(flight.log.imu, run, cfg)
     err_f = np.degrees(quat_angle(run.result.q_nb, flight.truth.q_nb))
@@ -131,9 +133,10 @@ def test_compiled_backward_pass_equals_the_dense_recursion(flight, calibrate):
     for a, b in ((1000, n), (0, 1000)):  # two chunks, from the end
         rts_loop(log.imu.omega_b[a:b + 1], run.x_post[a:b], run.P_post[a:b], run.prop[a:b + 1], run.params, calibrate,
                  run.init.world_axes, x_s, P_s, got[a:b], np.empty((b - a, 9)))
-    # the q block's P⁻ is ill-conditioned (norm direction ~1e-10 against attitude ~1e-4): the two
-    # solves agree to ~1e-8 there, far below the > 1e-4 the pass moves the states by
-    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-7)
+    # the q block's P⁻ is ill-conditioned (norm direction ~1e-10 against attitude ~1e-4, its
+    # correlation with the rest removed before each norm observation): the two solves agree to
+    # ~1e-6 there, far below the > 1e-4 the pass moves the states by
+    np.testing.assert_allclose(got, ref, rtol=0, atol=2e-6)
     assert np.abs(got - run.x_post).max() > 1e-4  # the pass did move the states
 
 

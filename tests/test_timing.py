@@ -71,11 +71,12 @@ def test_a_still_log_cannot_tell_and_gets_zero():
     assert not d.trusted and d.delay_s == 0.0 and "rotation" in d.reason
 
 
-@pytest.mark.parametrize("noise", [{}, {"tilt_noise_deg_rthz": 0.05, "heading_noise_deg_rthz": 0.2}])
+@pytest.mark.parametrize("noise", [{"tilt_noise_deg_rthz": 1.0, "heading_noise_deg_rthz": 4.0},
+                                   {"tilt_noise_deg_rthz": 0.05, "heading_noise_deg_rthz": 0.2}])
 def test_correcting_the_delay_brings_the_heading_back(flight, noise):
     """With the delay found and removed, the heading is as good as from the on-time log (the
-    sub-sample rest is carried by the gyro); left in, it costs ≥ 20 % (default R, which leans on
-    the gyro) and several times (R near the simulator's sensor noise)."""
+    sub-sample rest is carried by the gyro); left in, it costs ≥ 20 % (a moderate R, which leans
+    on the gyro) and several times (R near the simulator's sensor noise)."""
     log = _late(flight.log, 0.04)
     cfg = EkfConfig(declination_deg=DEFAULT_DECLINATION_DEG, **noise)
     truth = flight.truth

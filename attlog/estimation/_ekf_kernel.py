@@ -25,6 +25,7 @@ from .ekf_model import (
     LOOP_PART_OPTIONS,
     N_STATE,
     SUMMED_HELPER_OPTIONS,
+    decorrelate_radial,
     measurement_basis,
     norm_observation,
     predict_blocks,
@@ -413,10 +414,77 @@ def accel_mag_measurement(model: int, q_m: np.ndarray, m_b: np.ndarray, x: np.nd
     return False, False, False
 
 
+#: Above this correction angle (rad) an accepted accel+mag correction is made on the rotation
+#: itself (rotate_toward) instead of by adding to q, which is only right for small angles.
+LARGE_CORRECTION = 10.0 * np.pi / 180.0
+
+
+@njit(**HELPER_OPTIONS)
+def _row_variance(P: np.ndarray, basis: np.ndarray, r: int) -> float:
+    """u_rᵀ P_qq u_r: P's variance along measurement-basis row r (quaternion units)."""
+    v = 0.0
+    for i in range(4):
+        for j in range(4):
+            v += basis[r, i] * P[i, j] * basis[r, j]
+    return max(v, 0.0)
+
+
+@njit(**HELPER_OPTIONS)
+def rotate_toward(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndarray, e3: np.ndarray, tilt: bool,
+                  heading: bool, r_tilt: float, r_head: float, q: np.ndarray, d: np.ndarray) -> None:
+    """Turn x's attitude toward the measurement z on the rotation itself (docs/ekf.md §Large
+    corrections): δ = z ⊗ q̂* = T ⊗ S with T about the vertical e₃ (heading) and S about a
+    horizontal axis (tilt); q ← T_f ⊗ S_f ⊗ q̂ where each is turned by the gain's share
+    f = v/(v + r) of its angle (v: P along those rows of `basis`, the measurement basis at the
+    prediction q̂; r: the rows' measurement variance),
+    the part the additive update would move for a small angle. q, d: 4-element scratch."""
+    qn = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
+    for i in range(4):
+        q[i] = x[i] / qn
+    # d = z ⊗ q*, the shorter way round
+    d[0] = z[0] * q[0] + z[1] * q[1] + z[2] * q[2] + z[3] * q[3]
+    d[1] = q[0] * z[1] - z[0] * q[1] - (z[2] * q[3] - z[3] * q[2])
+    d[2] = q[0] * z[2] - z[0] * q[2] - (z[3] * q[1] - z[1] * q[3])
+    d[3] = q[0] * z[3] - z[0] * q[3] - (z[1] * q[2] - z[2] * q[1])
+    if d[0] < 0.0:
+        for i in range(4):
+            d[i] = -d[i]
+    # twist about e3: T = (d0, (dv·e3) e3)/norm; swing S = T* ⊗ d
+    s = d[1] * e3[0] + d[2] * e3[1] + d[3] * e3[2]
+    nt = np.sqrt(d[0] * d[0] + s * s)
+    t0, ts = (d[0] / nt, s / nt) if nt > 1e-12 else (1.0, 0.0)
+    s0 = t0 * d[0] + ts * s
+    s1 = t0 * d[1] - ts * e3[0] * d[0] - ts * (e3[1] * d[3] - e3[2] * d[2])
+    s2 = t0 * d[2] - ts * e3[1] * d[0] - ts * (e3[2] * d[1] - e3[0] * d[3])
+    s3 = t0 * d[3] - ts * e3[2] * d[0] - ts * (e3[0] * d[2] - e3[1] * d[1])
+    if tilt:
+        f = 0.5 * (_row_variance(P, basis, 0) + _row_variance(P, basis, 1))
+        f = f / (f + r_tilt)
+        sv = np.sqrt(s1 * s1 + s2 * s2 + s3 * s3)
+        if sv > 1e-15:
+            half = f * np.arctan2(sv, s0)
+            c = np.sin(half) / sv
+            turn_by(np.cos(half), c * s1, c * s2, c * s3, q, d)
+            for i in range(4):
+                q[i] = d[i]
+    if heading:
+        f = _row_variance(P, basis, 2)
+        f = f / (f + r_head)
+        half = f * np.arctan2(ts, t0)
+        c = np.sin(half)
+        turn_by(np.cos(half), c * e3[0], c * e3[1], c * e3[2], q, d)
+        for i in range(4):
+            q[i] = d[i]
+    for i in range(4):
+        x[i] = q[i] * qn
+
+
 @njit(**LOOP_PART_OPTIONS)
-def innovation_gates(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndarray, use_row: np.ndarray,
+def innovation_gates(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndarray, E: np.ndarray,
+                     use_row: np.ndarray,
                      t_k: float, omega_k: np.ndarray, at_rest: bool, params: np.ndarray, tilt_rejected_since: float,
-                     head_rejected_since: float, innov: np.ndarray, sig_p: np.ndarray) -> tuple[int, float, float]:
+                     head_rejected_since: float, innov: np.ndarray, sig_p: np.ndarray,
+                     basis_q: np.ndarray) -> tuple[int, float, float]:
     """The innovation gates (docs/ekf.md §Innovation gates): the world-frame correction angles
     2·basis·(z − q) about the tilt axes and about e₃, against tilt / heading gate + 3σ of P,
     once the gyro biases are known. A rejected row is dropped (use_row), unless the prediction
@@ -432,12 +500,11 @@ def innovation_gates(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndar
     for r in range(4):
         innov[r] = (basis[r, 0] * (z[0] - x[0]) + basis[r, 1] * (z[1] - x[1])
                     + basis[r, 2] * (z[2] - x[2]) + basis[r, 3] * (z[3] - x[3]))
+    # the prediction's σ about the world axes, along the basis at the prediction q̂ (basis_q: at
+    # a measurement far from q̂ the basis there would see little of the prediction's variance)
+    measurement_basis(x[0:4], E, basis_q)
     for r in range(3):
-        v = 0.0
-        for i in range(4):
-            for j in range(4):
-                v += basis[r, i] * P[i, j] * basis[r, j]
-        sig_p[r] = 2.0 * np.sqrt(max(v, 0.0))
+        sig_p[r] = 2.0 * np.sqrt(_row_variance(P, basis_q, r))
     # a measurement rejected for longer than `reacquire` means the prediction, not the
     # measurement, is lost: widen P along the rejected directions and take it
     # a prediction is only worth gating against once the gyro biases are known
@@ -480,10 +547,12 @@ def innovation_gates(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndar
 
 @njit(**LOOP_PART_OPTIONS)
 def apply_rows(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndarray, use_row: np.ndarray, r_tilt: float,
-               rvar: np.ndarray, h: np.ndarray, u: np.ndarray, K: np.ndarray) -> tuple[float, bool]:
+               rvar: np.ndarray, h: np.ndarray, u: np.ndarray, K: np.ndarray, turned_tilt: bool,
+               turned_heading: bool) -> tuple[float, bool]:
     """The accel+mag rows kept, one scalar update each (docs/ekf.md: the batch update of those
     rows), the innovation u_rᵀ(z − q) at the current q; the tilt rows with variance r_tilt.
-    Returns (NIS summed over them, whether any was applied)."""
+    Rows whose correction rotate_toward made (turned_tilt: rows 0, 1; turned_heading: row 2)
+    update the covariance only. Returns (NIS summed over them, whether any was applied)."""
     nis = 0.0
     applied = False
     for r in range(4):
@@ -492,6 +561,8 @@ def apply_rows(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndarray, u
         for i in range(4):
             h[i] = basis[r, i]
         iv = h[0] * (z[0] - x[0]) + h[1] * (z[1] - x[1]) + h[2] * (z[2] - x[2]) + h[3] * (z[3] - x[3])
+        if (r < 2 and turned_tilt) or (r == 2 and turned_heading):
+            iv = 0.0
         nis += scalar_update(x, P, h, iv, r_tilt if r < 2 else rvar[r], u, K)
         applied = True
     return nis, applied
@@ -531,9 +602,9 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
     accel_gate, accel_mag_measurement of the measurement model `model` (its code in
     measurement_models.MODELS), innovation_gates, apply_rows, the outputs.
 
-    clock (3,): [time of the last propagated sample (−inf before the first), start of the
-    current run of rejected tilt innovations, of heading innovations (inf: none)]; returns
-    clock[0].
+    clock (6,): [time of the last propagated sample (−inf before the first), start of the
+    current run of rejected tilt innovations, of heading innovations (inf: none), seconds each
+    gyro axis has read its saturation level in the current run (0: none)]; returns clock[0].
     lp (N_LP,): the specific-force low-pass state (lowpass_step), carried like clock.
     Measurement inputs per IMU sample: f_m the specific force, meas_code bits (MC_*), meas_q the
     Wahba quaternion (paper model), m_dir the body field direction (decoupled model); E (3×3) the
@@ -543,7 +614,8 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
     out_flags (n,) FLAG_* bits, out_nis (n,) NIS of the applied accel+mag rows (NaN where none),
     out_rtilt (n,) the variance of each applied tilt row (NaN where none);
     for the smoother (pass empty arrays otherwise): out_P (n,10,10) the updated covariance and
-    out_prop (n,2) how the step was propagated: [Δt used (0: not propagated), gap variance]."""
+    out_prop (n,2) how the step was propagated: [Δt used (0: not propagated), attitude variance
+    added after it (a gap, or the end of a run at a gyro's rail)]."""
     n = t.shape[0]
     x_new = np.empty(N_STATE)
     A = np.empty((4, 4))
@@ -561,6 +633,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
     v3 = np.empty(3)
     tmp = np.empty(4)
     basis = np.empty((4, 4))
+    basis_q = np.empty((4, 4))
     innov = np.empty(4)
     sig_p = np.empty(3)
     g_b = np.empty(3)
@@ -583,6 +656,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
     t_prev = clock[0]
     tilt_rejected_since = clock[1]
     head_rejected_since = clock[2]
+    sat_run = clock[3:6].copy()
     store = out_P.shape[0] == n
     for k in range(n):
         # the time step (docs/ekf.md §Time steps): skipped, time origin, bad, gap or prediction
@@ -618,9 +692,21 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                 propagate_covariance(P, A, G, x, omega, dt, params, calibrate, T, B, omega_m[k])
                 dt_used = dt
                 t_prev = t[k]
+                # a run of readings at a gyro's rail missed a rotation that grows with the run,
+                # not with its square root: when the run ends, widen the attitude by one rail
+                # rate over the run (1σ: a true rate up to twice the rail)
+                sat_var = 0.0
                 for a in range(3):
                     if abs(omega_m[k, a]) >= params[P_SAT + a]:
                         flags |= FLAG_SATURATED
+                        sat_run[a] += dt
+                    elif sat_run[a] > 0.0:
+                        sat_var += (params[P_SAT + a] * sat_run[a]) ** 2
+                        sat_run[a] = 0.0
+                if sat_var > 0.0:
+                    gap_var = min(sat_var, 1.0)
+                    measurement_basis(x[0:4], E, basis)
+                    inflate_attitude(P, basis[0:3], gap_var)
         # the specific-force low-passes in the non-turning frame (docs/ekf.md §Accelerometer low-pass)
         if finite:
             if dt_used > 0.0:
@@ -628,7 +714,10 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                 dq[0] = 1.0
                 for a in range(3):
                     dq[1 + a] = 0.5 * dt_used * (omega_m[k, a] - lp[10 + a]) * lp[13 + a]
-                lowpass_step(lp, f_m[k], dq, dt_used * inv_tau, dt_used * inv_tau_quiet, v3)
+                # restarted where the frame's turn is unknown (the end of a run at a gyro's rail)
+                restart = gap_var > 0.0
+                lowpass_step(lp, f_m[k], dq, 1.0 if restart else dt_used * inv_tau,
+                             1.0 if restart else dt_used * inv_tau_quiet, v3)
                 for a in range(3):
                     lp[10 + a] = x[4 + a]
                 lp[16] += 1.0
@@ -645,6 +734,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                 lowpass_step(lp, f_m[k], no_turn, a0, a0, v3)
         # norm pseudo-observation at every step (paper eq. 3): z = 1 observed through ‖q‖
         e = norm_observation(x, h)
+        decorrelate_radial(P, h, u)
         scalar_update(x, P, h, e, params[P_NORM_OBS], u, K)
         code = meas_code[k]
         out_nis[k] = np.nan
@@ -670,13 +760,18 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
         if have:
             measurement_basis(z, E, basis)
             gate_flags, tilt_rejected_since, head_rejected_since = innovation_gates(
-                x, P, z, basis, use_row, t[k], omega_m[k], (code & MC_REST) != 0, params, tilt_rejected_since,
-                head_rejected_since, innov, sig_p)
+                x, P, z, basis, E, use_row, t[k], omega_m[k], (code & MC_REST) != 0, params, tilt_rejected_since,
+                head_rejected_since, innov, sig_p, basis_q)
             flags |= gate_flags
             if whole and gate_flags & (FLAG_TILT_REJECTED | FLAG_HEADING_REJECTED):
                 for r in range(4):
                     use_row[r] = False  # a measurement used whole or not at all (the paper's quaternion)
-            nis, applied = apply_rows(x, P, z, basis, use_row, r_tilt, rvar, h, u, K)
+            # a large accepted correction is made on the rotation, then the covariance updated
+            turned_tilt = use_row[0] and 4.0 * (innov[0] * innov[0] + innov[1] * innov[1]) > LARGE_CORRECTION ** 2
+            turned_heading = use_row[2] and 2.0 * abs(innov[2]) > LARGE_CORRECTION
+            if turned_tilt or turned_heading:
+                rotate_toward(x, P, z, basis_q, E[2], turned_tilt, turned_heading, r_tilt, rvar[2], qn, tmp)
+            nis, applied = apply_rows(x, P, z, basis, use_row, r_tilt, rvar, h, u, K, turned_tilt, turned_heading)
             if applied:
                 out_nis[k] = nis
                 if use_row[0]:
@@ -696,4 +791,6 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
     clock[0] = t_prev
     clock[1] = tilt_rejected_since
     clock[2] = head_rejected_since
+    for a in range(3):
+        clock[3 + a] = sat_run[a]
     return t_prev

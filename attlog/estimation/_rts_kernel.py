@@ -112,7 +112,7 @@ def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: 
              out_sigma: np.ndarray) -> None:
     """Smoothed states: x_s(k) = x(k) + C_k (x_s(k+1) − x⁻(k+1)), P_s(k) = P(k) + C_k (P_s(k+1) − P⁻(k+1)) C_kᵀ,
     C_k = P(k) F_kᵀ P⁻(k+1)⁻¹, with the prediction x⁻, P⁻, F recomputed exactly as the forward pass
-    made it (prop[k+1] = [Δt used, gap variance]). Without online calibration only the q block is
+    made it (prop[k+1] = [Δt used, attitude variance added after it]). Without online calibration only the q block is
     smoothed (b and s are constants with zero covariance). Over the m rows of a chunk, backwards:
     omega_m and prop have m + 1 rows when a chunk follows (row m is its first sample, whose
     smoothed x_s, P_s are given), m rows for the log's last chunk (x_s, P_s then start from its
@@ -166,9 +166,9 @@ def rts_loop(omega_m: np.ndarray, x_post: np.ndarray, P_post: np.ndarray, prop: 
         else:
             for i in range(N_STATE):
                 x_pred[i] = xk[i]
-            if prop[k + 1, 1] > 0.0:
-                measurement_basis(xk[0:4], E, basis)
-                inflate_attitude(P_pred, basis[0:3], prop[k + 1, 1])
+        if prop[k + 1, 1] > 0.0:  # a gap, or the end of a run at a gyro's rail
+            measurement_basis(x_pred[0:4], E, basis)
+            inflate_attitude(P_pred, basis[0:3], prop[k + 1, 1])
         if dt == 0.0 and prop[k + 1, 1] == 0.0:
             pass  # the forward pass did not move from k to k+1 (skipped sample, bad step): the same state
         else:

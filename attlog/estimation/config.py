@@ -31,6 +31,7 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "init_bias_sigma_dps": (1e-6, 100.0, "°/s"),
     "no_still_bias_sigma_dps": (1e-6, 100.0, "°/s"),
     "init_scale_sigma": (1e-6, 1.0, ""),
+    "gyro_range_dps": (1.0, 1e5, "°/s"),
     "norm_obs_sigma": (1e-9, 1.0, ""),
     "norm_rw_sigma": (0.0, 1.0, ""),
     "meas_norm_sigma": (1e-6, 1.0, ""),
@@ -82,6 +83,12 @@ def check_range(name: str, value: float) -> None:
     raise ConfigError(f"{name} must be within {range_text(name)}, got {shown}")
 
 
+#: Settings given per gyro axis x, y, z (one number stands for all three).
+PER_AXIS = ("gyro_noise_dps_rthz", "gyro_range_dps")
+#: A gyro reading at least this fraction of its range is taken as saturated.
+RAIL_FRACTION = 0.98
+
+
 @dataclass(frozen=True)
 class EkfConfig:
     """Settings of the 10-state EKF, in the units a person reads (converted once in run_ekf).
@@ -121,13 +128,17 @@ class EkfConfig:
     variance is widened along the rejected axes and the measurement is used again, but only
     while the body turns slower than reacquire_max_rate_dps. A heading from a field that passed
     the norm and dip checks is trusted again after heading_reacquire_s of rejection.
+    gyro_range_dps: the gyro's measurement range per axis x, y, z (°/s; one number for all). None:
+    the range the log's metadata records (resolve_sensor_ranges), else none. A reading within
+    2 % of it, or at a rail the log itself shows (a level its readings pile up on), is taken
+    as saturated: the rotation it missed widens the attitude's uncertainty (docs/ekf.md).
     """
 
     gyro_noise_dps_rthz: tuple[float, float, float] = (0.05, 0.05, 0.05)
     bias_rw_dps_rts: float = 0.002
     scale_rw_rts: float = 1e-5
-    tilt_noise_deg_rthz: float = 1.0
-    heading_noise_deg_rthz: float = 4.0
+    tilt_noise_deg_rthz: float = 2.0
+    heading_noise_deg_rthz: float = 16.0
     accel_gate_mps2: float = 0.5
     gravity_mps2: float = STANDARD_GRAVITY
     online_calibration: bool = True
@@ -160,18 +171,23 @@ class EkfConfig:
     reacquire_s: float = float("inf")
     reacquire_max_rate_dps: float = 10.0
     heading_reacquire_s: float = float("inf")
+    gyro_range_dps: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
-        g = self.gyro_noise_dps_rthz
-        if isinstance(g, (int, float)):
-            object.__setattr__(self, "gyro_noise_dps_rthz", (float(g),) * 3)
-        elif len(g) != 3:
-            raise ConfigError("gyro_noise_dps_rthz needs 1 or 3 values")
-        else:
-            object.__setattr__(self, "gyro_noise_dps_rthz", tuple(float(v) for v in g))
+        for name in PER_AXIS:
+            g = getattr(self, name)
+            if g is None and name == "gyro_range_dps":
+                continue
+            if isinstance(g, (int, float)) and not isinstance(g, bool):
+                object.__setattr__(self, name, (float(g),) * 3)
+            elif not isinstance(g, (tuple, list)) or len(g) != 3 or not all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) for v in g):
+                raise ConfigError(f"{name} needs 1 or 3 numbers, got {g!r}")
+            else:
+                object.__setattr__(self, name, tuple(float(v) for v in g))
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == "gyro_noise_dps_rthz":
+            if f.name in PER_AXIS:
                 continue
             if f.type in ("bool",) and not isinstance(value, bool):
                 raise ConfigError(f"{f.name} must be true or false, got {value!r}")
@@ -204,3 +220,16 @@ class EkfConfig:
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
+
+
+def resolve_sensor_ranges(config: EkfConfig, meta: Any) -> EkfConfig:
+    """The config with the gyro range the log's metadata records (meta.extra["gyro_range_dps"],
+    °/s per axis: the simulator's, or a device's) when the settings give none."""
+    extra = getattr(meta, "extra", None) or {}
+    given = extra.get("gyro_range_dps")
+    if config.gyro_range_dps is not None or given is None:
+        return config
+    try:
+        return config.updated(gyro_range_dps=tuple(float(v) for v in given))
+    except (TypeError, ValueError, ConfigError):
+        return config  # metadata that is not a range is not one

@@ -185,6 +185,28 @@ def norm_observation(x: np.ndarray, h: np.ndarray) -> float:
 
 
 @njit(**HELPER_OPTIONS)
+def decorrelate_radial(P: np.ndarray, h: np.ndarray, w: np.ndarray) -> None:
+    """P ← Π̃ P Π̃ + H̃ P H̃, Π̃ = diag(I₄ − h hᵀ, I₆), H̃ = diag(h hᵀ, 0), for the unit radial
+    direction h of q: the correlation between q's norm and everything else is removed before
+    the norm pseudo-observation, which then narrows the norm alone (docs/ekf.md §Norm). An
+    additive update that moves q off the unit sphere turns attitude variance partly radial;
+    conditioning on a norm known to 1e-4 would then wipe that attitude variance out. w: scratch
+    (≥ 10)."""
+    for j in range(N_STATE):
+        w[j] = h[0] * P[0, j] + h[1] * P[1, j] + h[2] * P[2, j] + h[3] * P[3, j]  # (hᵀP)_j
+    c = w[0] * h[0] + w[1] * h[1] + w[2] * h[2] + w[3] * h[3]
+    for i in range(4):
+        for j in range(i, 4):
+            v = P[i, j] - h[i] * w[j] - w[i] * h[j] + 2.0 * c * h[i] * h[j]
+            P[i, j] = v
+            P[j, i] = v
+        for j in range(4, N_STATE):
+            v = P[i, j] - h[i] * w[j]
+            P[i, j] = v
+            P[j, i] = v
+
+
+@njit(**HELPER_OPTIONS)
 def measurement_basis(z: np.ndarray, E: np.ndarray, basis: np.ndarray) -> None:
     """Orthonormal basis (rows) of the quaternion measurement z = q (H = [I₄ 0 0]) for the world
     axes e_i = rows of E (e₃ vertical; NED: E = I gives N, E, D): rows 0–2 are [0, e_i] ⊗ z, the

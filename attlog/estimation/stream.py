@@ -26,7 +26,7 @@ import numpy as np
 from ..geometry.quaternion import quat_positive
 from ..types import EkfResult, ImuSamples, LogChunk
 from . import _ekf_kernel as kern
-from .config import EkfConfig
+from .config import RAIL_FRACTION, EkfConfig
 from .ekf_model import kernel_array
 from .initialisation import EkfInit
 from .logstats import LogStats
@@ -98,6 +98,9 @@ def kernel_settings(config: EkfConfig, init: EkfInit, stats: LogStats) -> Kernel
     rate = instants / span if span > 0 else 1.0
     params = kernel_params(config, stats.nominal_step, max(rate, 1e-9))
     params[kern.P_SAT : kern.P_SAT + 3] = stats.saturation
+    if config.gyro_range_dps is not None:  # the sensor's range, where its rail is not in the log
+        params[kern.P_SAT : kern.P_SAT + 3] = np.minimum(stats.saturation,
+                                                        RAIL_FRACTION * np.radians(config.gyro_range_dps))
     # the accelerometer's own reading of g (decoupled model), or g itself (the paper's gate)
     params[kern.P_GRAVITY] = init.gravity_norm if model.own_gravity else config.gravity_mps2
     E = init.world_axes
@@ -188,7 +191,8 @@ def initial_lowpass_state(x0: np.ndarray) -> np.ndarray:
 class KernelState:
     """What the compiled loop carries from one call to the next, updated in place: the state
     x, its covariance P, the clock (time of the last step, starts of the current runs of
-    rejected innovations) and the accelerometer low-pass."""
+    rejected innovations, lengths of the current runs at a gyro's rail) and the accelerometer
+    low-pass."""
 
     x: np.ndarray
     P: np.ndarray
@@ -199,7 +203,7 @@ class KernelState:
 def kernel_state(x0: np.ndarray, P0: np.ndarray) -> KernelState:
     """The compiled loop's state before the first sample."""
     x = np.array(x0, dtype=np.float64)
-    return KernelState(x, np.array(P0, dtype=np.float64), np.array([-np.inf, np.inf, np.inf]),
+    return KernelState(x, np.array(P0, dtype=np.float64), np.array([-np.inf, np.inf, np.inf, 0.0, 0.0, 0.0]),
                        initial_lowpass_state(x))
 
 

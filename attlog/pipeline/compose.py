@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from ..errors import NothingToTune
-from ..estimation.config import EkfConfig
+from ..estimation.config import EkfConfig, resolve_sensor_ranges
 from ..estimation.tuning import tune as tune_noise
 from ..io.formats import output_format
 from ..io.tables.writers import open_table
@@ -80,6 +80,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
                                                                 else in_memory_bytes))
     try:
         config, declination_source = resolve_declination(config, source.meta)
+        config = resolve_sensor_ranges(config, source.meta)
         if whole:
             assert source.log is not None
             summary = _run_whole(source.log, out, plots_dir, config, stage, log_path=log_path, label=label,

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..estimation.config import EkfConfig
+from ..estimation.config import EkfConfig, resolve_sensor_ranges
 from ..estimation.ekf import EkfRun, KernelOutputs, nominal_step, run_ekf
 from ..estimation.ekf_model import N_STATE
 from ..estimation.gyro_integration import GyroIntegrator, integrate_gyro
@@ -189,6 +189,7 @@ def estimate(log: ImuLog, config: EkfConfig | None = None, *, smooth: bool = Fal
     attitudes (gyro-only from the EKF's initial state, accel+mag alone) on a log held in
     memory; name is how the summary and the outputs' metadata call the input."""
     config, declination_source = resolve_declination(config or EkfConfig(), log.meta)
+    config = resolve_sensor_ranges(config, log.meta)
     ekf = run_ekf(log.imu, log.mag, config, store_covariance=smooth)
     x0 = ekf.init.x0
     gyro = integrate_gyro(log.imu, x0[:4], x0[4:7], x0[7:10],
