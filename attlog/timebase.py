@@ -12,13 +12,22 @@ BURSTY_RATIO = 0.5
 GAP_STEPS = 20.0
 
 
+def steady_mean_step(steps: np.ndarray, counts: np.ndarray, mean: float) -> float:
+    """The mean of the steps (distinct values with their counts) that are not gaps, i.e. not
+    longer than GAP_STEPS mean steps: a long gap (samples lost) is not a burst."""
+    keep = steps <= GAP_STEPS * mean
+    total = float(counts[keep].sum())
+    return float((steps[keep] * counts[keep]).sum()) / total if total > 0 else mean
+
+
 def is_bursty(t: np.ndarray) -> bool:
-    """True when the time stamps come in bursts (median step < BURSTY_RATIO · mean step)."""
+    """True when the time stamps come in bursts: the median step is below BURSTY_RATIO times the
+    mean step, gaps left out of the mean (steady_mean_step)."""
     if t.shape[0] < 10:
         return False
     dt = np.diff(t)
     mean = float(t[-1] - t[0]) / (t.shape[0] - 1)
-    return mean > 0 and float(np.median(dt)) < BURSTY_RATIO * mean
+    return mean > 0 and float(np.median(dt)) < BURSTY_RATIO * steady_mean_step(dt, np.ones(dt.shape[0]), mean)
 
 
 def regular_time_base(t: np.ndarray) -> np.ndarray:

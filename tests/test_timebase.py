@@ -25,3 +25,20 @@ def test_real_gaps_are_kept():
     assert np.all(np.diff(out) > 0)
     gap = np.diff(out).max()
     assert 14 < gap < 16
+
+
+def test_a_long_gap_is_not_a_burst():
+    """A steady 50 Hz stream with half of it lost in one gap: the mean step is twice the median,
+    but the gap is left out of the mean (steps over GAP_STEPS mean steps), so the stream is not
+    re-timed — streamed (logstats' table of steps) as in one array."""
+    from attlog.estimation.logstats import _StreamClock
+
+    t = np.concatenate([np.arange(100) * 0.02, 10.0 + np.arange(100) * 0.02])
+    assert np.median(np.diff(t)) < 0.5 * (t[-1] - t[0]) / (t.shape[0] - 1)  # the old rule's trap
+    assert not is_bursty(t)
+    clock = _StreamClock(1 << 10)
+    for part in np.array_split(t, 7):
+        clock.add(part)
+    assert not clock.bursty()
+    burst = np.floor(t / 0.1) * 0.1 + np.arange(t.shape[0]) * 1e-6  # 5 samples per 0.1 s read, same gap
+    assert is_bursty(burst)

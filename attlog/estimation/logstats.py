@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..timebase import BURSTY_RATIO, is_bursty
+from ..timebase import BURSTY_RATIO, is_bursty, steady_mean_step
 from ..types import ImuSamples, LogChunk, MagSamples
 from .measurements import attach_to_imu, update_instants
 
@@ -247,7 +247,7 @@ class _StreamClock:
         if self.n < 10:
             return False
         mean = float(self.last - self.first) / (self.n - 1)
-        return mean > 0 and self.dt.median() < BURSTY_RATIO * mean
+        return mean > 0 and self.dt.median() < BURSTY_RATIO * steady_mean_step(self.dt.values, self.dt.counts, mean)
 
 
 class StatsAccumulator:
