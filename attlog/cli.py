@@ -629,7 +629,7 @@ def compare(
 @error_boundary
 def simulate(
     output: Annotated[Path, typer.Option("-o", "--output", help="Simulated log (.csv or .csv.gz; any name with --format bin or txt). csv and bin are written as they are generated, in bounded memory, for any duration.")],
-    scenario: Annotated[str, typer.Option("--scenario", help="Scenario: paper-flight, static, six-position, mag-sweep, wrong-bias or inertial-accel.")] = "paper-flight",
+    scenario: Annotated[str, typer.Option("--scenario", help="Scenario: paper-flight, static, six-position, mag-sweep, wrong-bias, inertial-accel, or a harder one (docs/simulation.md): hard-flight, magnet-pass, magnet-attached-4cm/-8cm/-15cm, room-change, saturation.")] = "paper-flight",
     duration: Annotated[float, typer.Option("--duration", help="Length in seconds.")] = 300.0,
     rate: Annotated[float, typer.Option("--rate", help="IMU rate (Hz).")] = 100.0,
     mag_rate: Annotated[float, typer.Option("--mag-rate", help="Magnetometer rate (Hz).")] = 20.0,

@@ -116,3 +116,15 @@ def test_hard_flight_breaks_the_filter_model_where_it_says():
     # magnetometer stamps jittered around the regular ones, in order
     dt = hard.log.mag.t - base.log.mag.t
     assert 0.5e-3 < dt.std() < 1.5e-3 and np.all(np.diff(hard.log.mag.t) > 0)
+
+
+def test_simulate_help_names_every_scenario():
+    from typer.testing import CliRunner
+
+    from attlog.cli import app
+    from attlog.simulation import SCENARIOS
+
+    text = " ".join(CliRunner().invoke(app, ["simulate", "--help"], terminal_width=400).output.split())
+    for name in SCENARIOS:
+        stem, _, size = name.rpartition("-")
+        assert name in text or (size.endswith("cm") and stem in text and f"-{size}" in text), name
