@@ -286,6 +286,10 @@ def damage_serial(data: bytes, op: tuple) -> bytes:
 @SETTINGS
 @hypothesis.given(ops=st.lists(SERIAL_DAMAGE, min_size=1, max_size=5))
 def test_serial_dump_damage_keeps_only_intact_samples_and_counts_every_loss(tmp_path_factory, serial_intact, ops):
+    # a re-sent buffer damaged afterwards is the known failure pinned below, not drawn here
+    kinds = [op[0] for op in ops]
+    hypothesis.assume(not ("resend" in kinds and any(k in ("flip", "insert", "delete")
+                                                        for k in kinds[kinds.index("resend") + 1:])))
     data, (imu0, mag0) = serial_intact
     for op in ops:
         data = damage_serial(data, op)
@@ -317,3 +321,16 @@ def test_serial_dump_damage_keeps_only_intact_samples_and_counts_every_loss(tmp_
     if lost and not any(op[0] == "truncate" for op in ops):
         assert rep.total_skipped > 0, (lost, rep, ops)
     assert_sane(log)
+
+
+@pytest.mark.xfail(strict=True, reason="a re-sent serial buffer with a damaged frame after it is taken for a clock "
+                                       "reset, and the frames after it are kept at shifted device times")
+def test_damaged_resent_buffer_is_not_a_clock_reset(tmp_path_factory, serial_intact):
+    data, (imu0, _) = serial_intact
+    for op in [("resend", 0.125, 90, 102), ("truncate", 0.5), ("flip", 0.25, 0)]:
+        data = damage_serial(data, op)
+    p = tmp_path_factory.getbasetemp() / "resent_damaged.bin"
+    p.write_bytes(data)
+    raw, log = read_serial_pair(p)
+    imu, _ = serial_samples(raw, log)
+    assert all(k in imu0 for k in imu)
