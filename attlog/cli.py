@@ -216,6 +216,7 @@ def run(
     calibration: Annotated[Optional[Path], typer.Option("-c", "--calibration", help="Calibration file from 'attlog calibrate': corrects the sensors and sets the measured noise (under --config and the options here).")] = None,
     declination: Annotated[Optional[float], typer.Option("--declination", help="Magnetic declination (°, + east, -180..180) for true-north heading; default 0 (magnetic north).")] = None,
     inclination: Annotated[Optional[float], typer.Option("--inclination", help="Magnetic inclination (°, + down, -90..90); default: measured at start-up.")] = None,
+    gyro_range: Annotated[Optional[str], typer.Option("--gyro-range", help="Gyro measurement range, °/s: one number, or x,y,z (e.g. 500,500,150); readings at it are saturated. Default: the log's metadata, else the rail the log shows.")] = None,
     init: Annotated[Optional[str], typer.Option("--init", help="ned (absolute, default) or relative (q = [1,0,0,0] at start).")] = None,
     truth: Annotated[Optional[str], typer.Option("--truth", help="Simulator truth file to draw in the figures.")] = None,
     fmt: Annotated[Optional[str], typer.Option("--format", help=f"Input format instead of detection: {', '.join(FORMATS)}.")] = None,
@@ -243,7 +244,8 @@ def run(
                       config=config, calibration=calibration, declination=declination, inclination=inclination,
                       init=init, truth=truth, fmt=fmt, layout=layout, profile=profile, imu_topic=imu_topic,
                       mag_topic=mag_topic, time_source=time_source, frame=frame, include_raw=include_raw,
-                      preset=preset, world=world, tune=tune, smooth=smooth, as_json=as_json, columns=columns)
+                      preset=preset, world=world, tune=tune, smooth=smooth, as_json=as_json, columns=columns,
+                      gyro_range=gyro_range)
     if rs.batch:
         _run_batch(list(rs.logs), rs.output, jobs=jobs, out_format=out_format, strict=strict, quiet=quiet,
                    as_json=as_json, plots_dir=rs.plots_dir, protect=rs.protect, run_kwargs=rs.run_kwargs,

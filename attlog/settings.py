@@ -171,6 +171,21 @@ class RunSettings:
         return self.logs[0]
 
 
+def parse_gyro_range(text: Optional[str]) -> Optional[tuple[float, float, float]]:
+    """--gyro-range: one range in °/s for every axis ("2000") or one per axis x, y, z
+    ("500,500,150"); None when not given. OptionError naming the option otherwise."""
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (1, 3) or not all(1.0 <= v <= 1e5 for v in values):
+        raise OptionError(f"{text!r} is not a gyro range in °/s (one number, or three for x, y, z; 1 to 1e5)",
+                          option="'--gyro-range'")
+    return tuple(values * 3 if len(values) == 1 else values)
+
+
 def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list: bool = False, jobs: int = 1,
                  out_format: str = ".csv", strict: bool = False, scheduler: Optional[str] = None,
                  plots: Optional[Path] = None, no_plots: bool = False, plot_format: str = "png",
@@ -180,7 +195,8 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
                  layout: Optional[Path] = None, profile: Optional[Path] = None, imu_topic: Optional[str] = None,
                  mag_topic: Optional[str] = None, time_source: str = "header", frame: Optional[str] = None,
                  include_raw: bool = False, preset: Optional[str] = None, world: str = "ned", tune: bool = False,
-                 smooth: bool = False, as_json: bool = False, columns: Optional[str] = None) -> RunSettings:
+                 smooth: bool = False, as_json: bool = False, columns: Optional[str] = None,
+                 gyro_range: Optional[str] = None) -> RunSettings:
     """The options of `attlog run` (named as its parameters; from_list: the logs came from
     --from-list) checked and turned into RunSettings, before any work: a usage problem is an
     OptionError naming the option; the calibration and config files are read (ConfigError);
@@ -214,6 +230,7 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
         check_choice(init, INIT_MODES, "'--init'")
     check_degrees("declination_deg", declination, "'--declination'")
     check_degrees("inclination_deg", inclination, "'--inclination'")
+    gyro_range_dps = parse_gyro_range(gyro_range)
     if not log:
         raise OptionError("empty path", option="'LOG'")
     out = output if output is not None else (str(default_output_path(log)) if log != "-" else "-")
@@ -244,7 +261,7 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
     if world not in WORLDS:
         raise OptionError(f"{world!r} is not ned or enu", option="'--world'")
     cfg = layered_config(config, calibration=calib, preset=preset, declination_deg=declination,
-                         inclination_deg=inclination, init=init)
+                         inclination_deg=inclination, init=init, gyro_range_dps=gyro_range_dps)
     options = read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame)
     inputs = [str(p) for p in (log, truth, config, calibration, layout, profile) if p is not None]
     run_kwargs = dict(config=cfg, plot_format=plot_format, truth_path=truth, smooth=smooth, calibration=calib,

@@ -150,3 +150,30 @@ def test_a_list_of_logs_skips_blank_and_comment_lines_and_names_a_file_that_is_n
     assert info.value.file == str(listing)
     res = CliRunner().invoke(app, ["run", "--from-list", str(listing), "-o", str(tmp_path / "out") + "/"])
     assert res.exit_code == 1 and res.stderr.startswith(f"attlog: error: {listing}: not UTF-8 text")
+
+
+def test_gyro_range_flag_is_one_or_three_numbers():
+    from attlog.settings import parse_gyro_range
+
+    assert parse_gyro_range(None) is None
+    assert parse_gyro_range("2000") == (2000.0, 2000.0, 2000.0)
+    assert parse_gyro_range("500,500,150") == (500.0, 500.0, 150.0)
+    for bad in ("fast", "500,150", "0", "1e9", "500,,150"):
+        with pytest.raises(OptionError, match="--gyro-range"):
+            parse_gyro_range(bad)
+
+
+def test_gyro_range_reaches_the_filter_and_a_bad_one_is_a_usage_error(tmp_path):
+    import pandas as pd
+
+    flight = tmp_path / "sat.csv"
+    r = CliRunner().invoke(app, ["simulate", "--scenario", "saturation", "--duration", "60", "--seed", "8",
+                                 "-o", str(flight)])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(app, ["run", str(flight), "--gyro-range", "fast", "--no-plots", "-o", str(tmp_path / "o.csv")])
+    assert r.exit_code == 2 and "--gyro-range" in r.output
+    out = tmp_path / "o.csv"
+    r = CliRunner().invoke(app, ["run", str(flight), "--gyro-range", "100", "--no-plots", "-o", str(out), "-q"])
+    assert r.exit_code == 0, r.output
+    flags = pd.read_csv(out, comment="#")["flags"].to_numpy()
+    assert (flags & 512).sum() > (flags.size // 10)  # with a 100 °/s range most of the turning is at the rail
