@@ -28,8 +28,8 @@ from typing import Any, Callable, TextIO
 #: measured with benchmarks/bench_startup.py: the first one compiled in a process also pays
 #: numba's own start, counted with the serial scanner).
 COMPILE_SECONDS = {
-    "ekf": 7.5,  # the forward filter, with its helpers
-    "rts": 6.0,  # the smoother's backward pass
+    "ekf": 19.0,  # the forward filter, with its helpers
+    "rts": 12.0,  # the smoother's backward pass
     "serial": 2.0,  # the serial-dump frame scanner
     "delay": 0.8,  # the magnetometer-delay search
     "triad": 1.2,  # the accel+mag attitudes
