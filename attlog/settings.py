@@ -173,16 +173,24 @@ class RunSettings:
 
 def parse_gyro_range(text: Optional[str]) -> Optional[tuple[float, float, float]]:
     """--gyro-range: one range in °/s for every axis ("2000") or one per axis x, y, z
-    ("500,500,150"); None when not given. OptionError naming the option otherwise."""
+    ("500,500,150"), each within the setting's range (estimation.config.RANGES); None when not
+    given. OptionError naming the option otherwise."""
+    from .estimation.config import check_range  # at call time, as check_degrees': --help stays light
+
     if text is None:
         return None
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
         values = []
-    if len(values) not in (1, 3) or not all(1.0 <= v <= 1e5 for v in values):
-        raise OptionError(f"{text!r} is not a gyro range in °/s (one number, or three for x, y, z; 1 to 1e5)",
+    if len(values) not in (1, 3):
+        raise OptionError(f"{text!r} is not a gyro range in °/s (one number, or three for x, y, z)",
                           option="'--gyro-range'")
+    try:
+        for v in values:
+            check_range("gyro_range_dps", v)
+    except ConfigError as exc:
+        raise OptionError(exc.message, option="'--gyro-range'") from None
     return tuple(values * 3 if len(values) == 1 else values)
 
 
