@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from broad import DATA, movement_mask, trial_paths  # noqa: E402
+from broad import DATA, movement_mask, reference_on_rows, trial_paths  # noqa: E402
 
 import attlog  # noqa: E402
 from attlog.conventions import Q_ENU_NED  # noqa: E402
@@ -88,13 +88,8 @@ def broad(settings: dict[str, float]) -> None:
     print(HEADER)
     for p in paths:
         est = attlog.run(p, smooth=True, **settings)
-        ref = est.log.reference
         t = est.ekf.result.t
-        idx = np.searchsorted(t, ref.t)
-        ok = idx < t.shape[0]
-        ok[ok] = np.abs(t[idx[ok]] - ref.t[ok]) < 1e-9
-        q_ref = np.full((t.shape[0], 4), np.nan)
-        q_ref[idx[ok]] = quat_multiply(quat_conj(Q_ENU_NED), ref.q_nb[ok])  # body→ENU to body→NED
+        q_ref = quat_multiply(quat_conj(Q_ENU_NED), reference_on_rows(t, est.log))  # body→ENU to body→NED
         rows = movement_mask(p, t.shape[0]) & np.isfinite(q_ref).all(axis=1)
         c = scores(est.ekf.result.q_nb, q_ref, est.ekf.result.sigma_att, rows)
         s = scores(est.smoothed.q_nb, q_ref, est.smoothed.sigma_att, rows)

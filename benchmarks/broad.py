@@ -37,8 +37,8 @@ def movement_mask(path: Path, n: int) -> np.ndarray:
     return mask
 
 
-def score_trial(path: Path, q_nb_ned: np.ndarray, t: np.ndarray, log) -> TrialScore:
-    """BROAD errors of a body→NED estimate on the IMU rows against the file's ENU reference."""
+def reference_on_rows(t: np.ndarray, log) -> np.ndarray:
+    """The file's ENU reference quaternion on the IMU rows at times t (NaN where it has none)."""
     ref = log.reference
     q_ref = np.full((t.shape[0], 4), np.nan)
     idx = np.searchsorted(t, ref.t)
@@ -46,7 +46,12 @@ def score_trial(path: Path, q_nb_ned: np.ndarray, t: np.ndarray, log) -> TrialSc
     same = np.zeros_like(ok)
     same[ok] = np.abs(t[idx[ok]] - ref.t[ok]) < 1e-9
     q_ref[idx[same]] = ref.q_nb[same]
-    total, head, incl = attitude_errors_deg(quat_multiply(Q_ENU_NED, q_nb_ned), q_ref)
+    return q_ref
+
+
+def score_trial(path: Path, q_nb_ned: np.ndarray, t: np.ndarray, log) -> TrialScore:
+    """BROAD errors of a body→NED estimate on the IMU rows against the file's ENU reference."""
+    total, head, incl = attitude_errors_deg(quat_multiply(Q_ENU_NED, q_nb_ned), reference_on_rows(t, log))
     mv = movement_mask(path, t.shape[0])
     name = path.name.replace(".csv.gz", "")
     return TrialScore(name, rmse(total, mv), rmse(head, mv), rmse(incl, mv))
