@@ -10,6 +10,7 @@ import pytest
 
 from attlog.simulation import simulate
 from attlog.simulation import disturbances as dis
+from attlog.simulation.sensors import mag_model
 from attlog.simulation.simulate import FlightStream
 from attlog.simulation.trajectory import PAPER_ACCEL_RANGE_MS2, PAPER_GYRO_RANGE_DPS
 
@@ -89,7 +90,7 @@ def test_room_magnet_changes_the_reference_in_world_axes():
     # the truth attitude at the magnetometer times, read from the two logs' own difference
     q = base.truth.q_nb[np.searchsorted(base.truth.t, flight.log.mag.t[late]) - 1]
     got = flight.log.mag.m_b[late] - base.log.mag.m_b[late]
-    want = dis.field_in_body(q, b_n)
+    want = mag_model(q, b_n)
     assert np.median(np.linalg.norm(got - want, axis=1)) < 0.05 * np.linalg.norm(b_n)
 
 

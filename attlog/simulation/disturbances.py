@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from attlog.geometry.quaternion import quat_multiply, quat_to_dcm, rotvec_to_quat
+from attlog.geometry.quaternion import quat_multiply, rotvec_to_quat
 
 #: μ0/4π (T·m/A).
 MU0_OVER_4PI = 1e-7
@@ -217,12 +217,6 @@ def magnet_fields(d: Disturbances, draws: DisturbanceDraws, t: np.ndarray) -> tu
         b = dipole_field_ut(moment[None, :], mag.distance_m * draws.magnet_r[i][None, :])[0]
         (body if mag.kind == "attached" else world)[:] += ramp(t, mag.t_on, mag.t_off, mag.ramp_s)[:, None] * b
     return world, body
-
-
-def field_in_body(q_nb: np.ndarray, m_n: np.ndarray) -> np.ndarray:
-    """m_b = C_bn m_n per row (m_n (m, 3) or (3,))."""
-    c_nb = quat_to_dcm(q_nb)
-    return np.einsum("nji,nj->ni", c_nb, np.broadcast_to(m_n, (q_nb.shape[0], 3)))
 
 
 def delayed(q_nb: np.ndarray, omega_b: np.ndarray, delay: float) -> np.ndarray:

@@ -136,10 +136,11 @@ def specific_force(
 
 
 def mag_model(q_nb: np.ndarray, m_n: np.ndarray) -> np.ndarray:
-    """Error-free magnetometer output m_b = C_bn m_n (Earth field m_n in NED, any unit)."""
+    """Error-free magnetometer output m_b = C_bn m_n (field m_n in NED, any unit: one (3,) for
+    every row, or one per row (n, 3))."""
     c_nb = quat_to_dcm(q_nb)
     m = np.asarray(m_n, dtype=float)
-    return (c_nb[..., 0, :] * m[0] + c_nb[..., 1, :] * m[1]) + c_nb[..., 2, :] * m[2]
+    return (c_nb[..., 0, :] * m[..., 0:1] + c_nb[..., 1, :] * m[..., 1:2]) + c_nb[..., 2, :] * m[..., 2:3]
 
 
 def add_white_noise(

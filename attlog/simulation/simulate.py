@@ -345,7 +345,7 @@ class FlightStream:
         m_n = (np.broadcast_to(self.m_ref_n, (t_mag.shape[0], 3)) if d.wander is None
                else dis.wander_field(d.wander, self.draws.wander_phase, self.m_ref_n, t_read))
         world, body = dis.magnet_fields(d, self.draws, t_read)
-        m_b = dis.field_in_body(q_mag, m_n + world) + body
+        m_b = mag_model(q_mag, m_n + world) + body
         if d.mag_jitter_s > 0:
             drive = c.rng_jitter.standard_normal(t_mag.shape[0])
             t_mag = dis.jittered(t_mag, d.mag_jitter_s, drive, c.t_mag_last + 1e-6)
