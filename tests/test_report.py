@@ -417,3 +417,63 @@ def test_report_imports_no_io_pandas_or_pyplot():
     env.pop("MPLBACKEND", None)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     assert out.stdout.strip() == ""
+
+
+# --------------------------------------------------------------------------- layout
+
+
+def _drawn_texts(fig: Figure) -> list:
+    """(text, its window extent, the axes it belongs to or None) of every text drawn on fig: the
+    suptitle, and each panel's titles, axis labels, drawn tick labels and legend entries."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    r = canvas.get_renderer()
+    out = [(fig._suptitle, None)] if fig._suptitle is not None else []
+    for ax in fig.get_axes():
+        mine = [ax.title, ax._left_title, ax._right_title, ax.xaxis.label, ax.yaxis.label]
+        for axis in (ax.xaxis, ax.yaxis):  # the labels of the ticks inside the view only
+            lo, hi = sorted(axis.get_view_interval())
+            span = 1e-9 * (hi - lo)
+            mine += [lab for loc, lab in zip(axis.get_majorticklocs(), axis.get_majorticklabels())
+                     if lo - span <= loc <= hi + span]
+        if ax.get_legend() is not None:
+            mine += ax.get_legend().get_texts()
+        out += [(tx, ax) for tx in mine]
+    return [(tx, tx.get_window_extent(r), ax) for tx, ax in out if tx.get_visible() and tx.get_text().strip()]
+
+
+@pytest.mark.parametrize("which", ["attitude", "calibration", "errors"])
+def test_every_text_fits_the_figure_and_covers_no_other_panel(which):
+    """Fixed margins, no layout engine: the suptitle, legend, titles, labels and tick labels of
+    each run figure lie inside the canvas and over no panel but their own; the suptitle
+    overlaps no other text."""
+    t, q = _motion(3001)
+    res = _ekf_result(400)
+    title = "a_fairly_long_flight_name_2026-12-20: attitude by source (paper Fig. 5)"
+    if which == "attitude":
+        tracks = [AttitudeTrack(t, q, "gyro"), AttitudeTrack(t, q, "accel+mag"), AttitudeTrack(t, q, "ekf"),
+                  AttitudeTrack(t, q, "ekf smoothed"), AttitudeTrack(t, q, "reference")]
+        fig = figure_attitude(tracks, title=title, gated_spans=[(1.0, 2.0)])
+    elif which == "calibration":
+        fig = figure_gyro_calibration(res, truth_bias_b=np.radians([0.5, -0.3, 0.1]), truth_scale_b=[1.02, 0.99, 1.0],
+                                      title=title)
+    else:
+        fig = figure_errors(res.t, {"ekf/tilt": np.full(len(res), 1234.5), "gyro/heading": np.linspace(0, 1e3, len(res))},
+                            title=title)
+    assert fig.get_layout_engine() is None  # one draw per save
+    W, H = fig.bbox.width, fig.bbox.height
+    texts = _drawn_texts(fig)
+    assert len(texts) > 20
+    panels = [(ax, ax.get_window_extent()) for ax in fig.get_axes()]
+    suptitle = fig._suptitle
+    assert suptitle is not None and suptitle.get_text() == title
+    for tx, bb, own in texts:
+        name = repr(tx.get_text())
+        assert bb.x0 >= -0.5 and bb.y0 >= -0.5 and bb.x1 <= W + 0.5 and bb.y1 <= H + 0.5, (name, bb, W, H)
+        for ax, pb in panels:
+            if ax is not own:
+                assert not bb.overlaps(pb), (name, "over another panel")
+        if tx is not suptitle and suptitle is not None:
+            assert not bb.overlaps(suptitle.get_window_extent()), (name, "under the suptitle")

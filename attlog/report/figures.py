@@ -45,9 +45,28 @@ AXIS_NAMES = ("x", "y", "z")
 _FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
 
 
-def _new_figure(nrows: int, ncols: int, *, figsize: tuple[float, float] = FIGSIZE, dpi: int = DPI) -> tuple[Figure, np.ndarray]:
-    fig = Figure(figsize=figsize, dpi=dpi, layout="tight")
-    axes = fig.subplots(nrows, ncols, sharex=True, squeeze=False)
+#: Margins around the panels, in inches (left, right, bottom, top): room for the y tick labels
+#: and label, the x label, the suptitle.
+MARGINS_IN = (0.95, 0.2, 0.55, 0.45)
+
+
+def _new_figure(nrows: int, ncols: int, *, figsize: tuple[float, float] = FIGSIZE, dpi: int = DPI,
+                top_in: float = MARGINS_IN[3], hspace_in: float = 0.15,
+                wspace_in: float = 0.9) -> tuple[Figure, np.ndarray]:
+    """A figure of nrows × ncols panels sharing x, laid out by fixed margins in inches (top_in
+    above the panels, hspace_in / wspace_in between them) whatever its size: no layout engine,
+    whose text measurements would draw the figure twice for each save."""
+    fig = Figure(figsize=figsize, dpi=dpi)
+    w, h = figsize
+    left, right, bottom, _ = MARGINS_IN
+    span_w, span_h = w - left - right, h - bottom - top_in
+    ax_w = (span_w - (ncols - 1) * wspace_in) / ncols
+    ax_h = (span_h - (nrows - 1) * hspace_in) / nrows
+    if ax_w <= 0 or ax_h <= 0:
+        raise ValueError(f"a figure of {w:g} × {h:g} in is too small for {nrows} × {ncols} panels")
+    grid = dict(left=left / w, right=1.0 - right / w, bottom=bottom / h, top=1.0 - top_in / h,
+                wspace=wspace_in / ax_w, hspace=hspace_in / ax_h)
+    axes = fig.subplots(nrows, ncols, sharex=True, squeeze=False, gridspec_kw=grid)
     return fig, axes
 
 
@@ -94,7 +113,7 @@ def figure_attitude(
     :class:`~attlog.report.streaming.DecimatedTrack` brings its lines already decimated (a log
     seen chunk by chunk).
     """
-    fig, axes2d = _new_figure(3, 1)
+    fig, axes2d = _new_figure(3, 1, top_in=0.8)  # the suptitle, then the legend's row
     axes = axes2d[:, 0]
     names = ("roll φ (°)", "pitch θ (°)", "yaw ψ (°)")
     if gated_spans:
@@ -189,7 +208,7 @@ def figure_gyro_calibration(
     bands = result if isinstance(result, CalibrationBands) else calibration_bands(result, n_sigma=n_sigma,
                                                                                    max_points=max_points)
     t = np.asarray(result.t, dtype=float) if isinstance(result, EkfResult) else np.array([bands.t0, bands.t1])
-    fig, axes = _new_figure(2, 3)
+    fig, axes = _new_figure(2, 3, top_in=0.7, hspace_in=0.4)  # room for each panel's title
     ref_style = source_style("truth")
     ekf_color = source_style("ekf")["color"]
     band_name = "±σ" if n_sigma == 1.0 else f"±{n_sigma:g}σ"
