@@ -286,10 +286,6 @@ def damage_serial(data: bytes, op: tuple) -> bytes:
 @SETTINGS
 @hypothesis.given(ops=st.lists(SERIAL_DAMAGE, min_size=1, max_size=5))
 def test_serial_dump_damage_keeps_only_intact_samples_and_counts_every_loss(tmp_path_factory, serial_intact, ops):
-    # a re-sent buffer damaged afterwards is the known failure pinned below, not drawn here
-    kinds = [op[0] for op in ops]
-    hypothesis.assume(not ("resend" in kinds and any(k in ("flip", "insert", "delete")
-                                                        for k in kinds[kinds.index("resend") + 1:])))
     data, (imu0, mag0) = serial_intact
     for op in ops:
         data = damage_serial(data, op)
@@ -323,14 +319,28 @@ def test_serial_dump_damage_keeps_only_intact_samples_and_counts_every_loss(tmp_
     assert_sane(log)
 
 
-@pytest.mark.xfail(strict=True, reason="a re-sent serial buffer with a damaged frame after it is taken for a clock "
-                                       "reset, and the frames after it are kept at shifted device times")
 def test_damaged_resent_buffer_is_not_a_clock_reset(tmp_path_factory, serial_intact):
+    from attlog.io.serial_protocol import FRAME_IMU
+    from attlog.io.serial_reader import frame_spans
+
     data, (imu0, _) = serial_intact
-    for op in [("resend", 0.125, 90, 102), ("truncate", 0.5), ("flip", 0.25, 0)]:
+    for op in [("resend", 0.125, 90, 102), ("truncate", 0.5)]:
         data = damage_serial(data, op)
+    sp = frame_spans(data)
+    at = int(0.25 * len(data))  # the flipped byte: in the first copy of a frame the buffer re-sends
+    hit = int(np.flatnonzero(sp["start"] <= at)[-1])
+    assert at < sp["start"][hit] + sp["size"][hit] and sp["type"][hit] == FRAME_IMU
+    assert np.count_nonzero((sp["seq"] == sp["seq"][hit]) & (sp["t_us"] == sp["t_us"][hit])) == 2
+    data = damage_serial(data, ("flip", 0.25, 0))
     p = tmp_path_factory.getbasetemp() / "resent_damaged.bin"
     p.write_bytes(data)
     raw, log = read_serial_pair(p)
     imu, _ = serial_samples(raw, log)
     assert all(k in imu0 for k in imu)
+    # every IMU frame up to the cut once, at its own time, but the one damaged (its late copy dropped)
+    last_intact = int(sp["t_us"][sp["type"] == FRAME_IMU][-1])
+    assert sorted(imu) == sorted(k for k in imu0 if k <= last_intact and k != sp["t_us"][hit])
+    skipped = raw.report.skipped
+    assert "clock resets" not in skipped and skipped["crc failures"] == 1 and skipped["lost frames"] == 1
+    n_resent = int(np.sum(np.unique(np.column_stack([sp["seq"], sp["t_us"]]), axis=0, return_counts=True)[1] - 1))
+    assert skipped["duplicates"] == n_resent  # the re-sent frames, the damaged frame's copy among them

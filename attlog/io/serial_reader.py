@@ -11,8 +11,9 @@ reader
 * reads in chunks (default 8 MiB) with the partial frame at the end of a chunk carried over,
   so memory holds one chunk plus the decoded samples, never the whole file;
 * takes the accepted frames in stream order, in the same compiled pass: duplicates (same
-  type, sequence number and timestamp as the frame before: a repeated buffer) are dropped and
-  counted; sequence gaps count lost frames (no sample is invented: the time step over a gap
+  type, sequence number and timestamp as the frame before or as a recent one: a repeated or
+  re-sent buffer, told from a device reset even when its first copy was damaged) are dropped
+  and counted; sequence gaps count lost frames (no sample is invented: the time step over a gap
   is the real one); the u32 µs device clock is unwrapped (monotonic, 64-bit) and time is
   given in seconds since the first frame; a clock that jumps back (device reset) is counted
   and bridged by one nominal IMU period. IMU and MAG counts go straight into the float64
@@ -65,8 +66,13 @@ _MAX_RESERVE = 2 << 30  # file bytes for which sample arrays are reserved up fro
 S_STARTED, S_PREV_TYPE, S_PREV_SEQ, S_PREV_TS, S_LAST_SEQ, S_LAST_TS, S_LAST_REL = 0, 1, 2, 3, 4, 5, 6
 S_FIRST_TS, S_LAST_IMU, S_LAST_MAG, S_NOMINAL, S_NOMINAL_SET, S_RING_POS = 7, 8, 9, 10, 11, 12
 #: The last RING accepted frames' (type, seq, t_us), from state[S_RING]: a frame whose clock goes
-#: back and that is one of them is a re-sent buffer (a duplicate), not a device reset.
+#: back and that is one of them, or fits among them, is a re-sent buffer (a duplicate), not a
+#: device reset.
 S_RING, RING = 13, 1024
+#: A frame whose clock goes back and that the ring does not settle is judged by the frames in the
+#: LOOK_BYTES bytes after it (at most LOOK_FRAMES of them): the scan carries it over to the next
+#: chunk until those bytes are in, so the verdict does not depend on where chunks end.
+LOOK_BYTES, LOOK_FRAMES = 4096, 32
 N_STATE = S_RING + RING
 # Layout of the int64 `counts` vector: totals (accumulated) then per-call outputs.
 C_ROWS, C_CRC, C_SKIPPED, C_LOST, C_DUPS, C_TRUNC, C_UNKNOWN, C_MALFORMED, C_TIME = 0, 1, 2, 3, 4, 5, 6, 7, 8
@@ -82,8 +88,12 @@ def _decode_py(buf, n, final, table, state, counts, imu_t, gyro, accel, mag_t, m
     At each position: not a sync word → skip one byte; a sync word whose frame is incomplete
     → stop here (carry-over) unless `final`, when it marks a truncated frame and the scan goes
     on; CRC mismatch → count, skip one byte; CRC match → the frame is accepted and its bytes
-    consumed. Accepted frames: a repeat of the previous one (type, seq, t_us) is a duplicate;
-    otherwise the clock is unwrapped (steps taken modulo 2**32; a step ≥ 2**31 is the clock
+    consumed. Accepted frames: a repeat of the previous one (type, seq, t_us) is a duplicate,
+    and so is a frame whose clock goes back and that is re-sent: one of the last RING frames,
+    one whose seq and time fit among theirs (its first copy lost), or one followed, within
+    LOOK_BYTES, by such a copy or by a frame that carries on after the last one (seq and time
+    both ahead; a frame whose seq was taken with another time, or ahead with its time behind,
+    says reset instead, as does no verdict); otherwise the clock is unwrapped (steps taken modulo 2**32; a step ≥ 2**31 is the clock
     going back, bridged by one nominal period), sequence gaps counted as lost frames, and IMU
     / MAG payloads written out with their time (µs since the first frame) when that time is
     after the stream's previous one (imu_t / mag_t in s, counts as float64 into gyro, accel,
@@ -128,11 +138,99 @@ def _decode_py(buf, n, final, table, state, counts, imu_t, gyro, accel, mag_t, m
             skipped += 1
             continue
         # ---- an accepted frame
-        pending = 0
         ftype = np.int64(buf[p + 2])
         seq = np.int64(buf[p + 4]) | (np.int64(buf[p + 5]) << 8)
         ts = (np.int64(buf[p + 6]) | (np.int64(buf[p + 7]) << 8) | (np.int64(buf[p + 8]) << 16)
               | (np.int64(buf[p + 9]) << 24))
+        key = (ftype << 48) | (seq << 32) | ts
+        dup = False
+        if state[S_STARTED] == 1 and ftype == state[S_PREV_TYPE] and seq == state[S_PREV_SEQ] \
+                and ts == state[S_PREV_TS]:
+            dup = True
+        elif state[S_STARTED] == 1 and ((ts - state[S_LAST_TS]) & 0xFFFFFFFF) >= 0x80000000:
+            # The clock went back: a re-sent frame (a duplicate) or a device reset? A re-sent
+            # frame is one of the last RING frames, or (its first copy lost to damage) fits
+            # among them: its seq and time both between those of frames already taken.
+            last_seq = state[S_LAST_SEQ]
+            last_ts = state[S_LAST_TS]
+            db = (last_seq - seq) & 0xFFFF
+            older = False
+            fits = 0 < db < 0x8000
+            for i in range(RING):
+                e = state[S_RING + i]
+                if e == key:
+                    dup = True
+                    break
+                if e < 0 or not fits:
+                    continue
+                es = (e >> 32) & 0xFFFF
+                et = e & 0xFFFFFFFF
+                d = (last_seq - es) & 0xFFFF
+                if d >= 0x8000 or ((last_ts - et) & 0xFFFFFFFF) >= 0x80000000:
+                    continue  # not on the timeline that ends at the last frame (before a reset)
+                if d == db:
+                    fits = False  # its seq was taken with another time: not a copy
+                elif d > db:
+                    older = True
+                    if ((ts - et) & 0xFFFFFFFF) >= 0x80000000:
+                        fits = False
+                elif ((et - ts) & 0xFFFFFFFF) >= 0x80000000:
+                    fits = False
+            if not dup and fits and older:
+                dup = True
+            if not dup:
+                # Look ahead, over the frames in the next LOOK_BYTES bytes (up to LOOK_FRAMES):
+                # a copy of a frame taken, or one that carries on after the last frame (seq and
+                # time both ahead), makes this one a re-sent frame; a frame whose seq was taken
+                # with another time, or whose seq is ahead while its time is behind (or the
+                # reverse), makes it a reset, as does no decision.
+                limit = end + LOOK_BYTES
+                if limit > n:
+                    if not final:
+                        break  # decided when the next bytes are in: carried over from here
+                    limit = n
+                q = end
+                seen = 0
+                verdict = 0
+                while verdict == 0 and seen < LOOK_FRAMES and q + _MIN_FRAME <= limit:
+                    if buf[q] != SYNC0 or buf[q + 1] != SYNC1:
+                        q += 1
+                        continue
+                    fend = q + _MIN_FRAME + np.int64(buf[q + 3])
+                    if fend > limit:
+                        q += 1
+                        continue
+                    fcrc = np.int64(0xFFFF)
+                    for j in range(q + 2, fend - 2):
+                        fcrc = ((fcrc << 8) & 0xFFFF) ^ np.int64(table[((fcrc >> 8) ^ np.int64(buf[j])) & 0xFF])
+                    if fcrc != (np.int64(buf[fend - 2]) | (np.int64(buf[fend - 1]) << 8)):
+                        q += 1
+                        continue
+                    fseq = np.int64(buf[q + 4]) | (np.int64(buf[q + 5]) << 8)
+                    fts = (np.int64(buf[q + 6]) | (np.int64(buf[q + 7]) << 8) | (np.int64(buf[q + 8]) << 16)
+                           | (np.int64(buf[q + 9]) << 24))
+                    fkey = (np.int64(buf[q + 2]) << 48) | (fseq << 32) | fts
+                    for i in range(RING):
+                        e = state[S_RING + i]
+                        if e == fkey:
+                            verdict = 1
+                            break
+                        if e >= 0 and ((e >> 32) & 0xFFFF) == fseq \
+                                and ((last_seq - fseq) & 0xFFFF) < 0x8000 \
+                                and ((last_ts - (e & 0xFFFFFFFF)) & 0xFFFFFFFF) < 0x80000000:
+                            verdict = 2
+                            break
+                    if verdict == 0:
+                        seq_ahead = 0 < ((fseq - last_seq) & 0xFFFF) < 0x8000
+                        ts_ahead = ((fts - last_ts) & 0xFFFFFFFF) < 0x80000000
+                        if seq_ahead and ts_ahead:
+                            verdict = 1
+                        elif seq_ahead or ts_ahead:
+                            verdict = 2
+                    q = fend
+                    seen += 1
+                dup = verdict == 1
+        pending = 0
         start = p
         p = end
         counts[C_ROWS] += 1
@@ -143,21 +241,9 @@ def _decode_py(buf, n, final, table, state, counts, imu_t, gyro, accel, mag_t, m
             spans[n_spans, 3] = seq
             spans[n_spans, 4] = ts
             n_spans += 1
-        if state[S_STARTED] == 1 and ftype == state[S_PREV_TYPE] and seq == state[S_PREV_SEQ] \
-                and ts == state[S_PREV_TS]:
+        if dup:
             counts[C_DUPS] += 1
             continue
-        key = (ftype << 48) | (seq << 32) | ts
-        dts = (ts - state[S_LAST_TS]) & 0xFFFFFFFF
-        if state[S_STARTED] == 1 and dts >= 0x80000000:  # the clock went back: a re-sent frame?
-            resent = False
-            for i in range(RING):
-                if state[S_RING + i] == key:
-                    resent = True
-                    break
-            if resent:
-                counts[C_DUPS] += 1
-                continue
         state[S_RING + state[S_RING_POS]] = key
         state[S_RING_POS] = (state[S_RING_POS] + 1) % RING
         state[S_PREV_TYPE] = ftype
@@ -462,7 +548,7 @@ def read_serial_raw(
 def _decode_stream(fh: IO[bytes], dec: _Decoder, chunk_size: int, label: str) -> Iterator[None]:
     """Run `dec` over the stream's bytes, `chunk_size` at a time (the partial frame at the end of
     a chunk carried over); yields after each chunk is decoded."""
-    buf = np.empty(chunk_size + MAX_FRAME_SIZE, dtype=np.uint8)
+    buf = np.empty(chunk_size + MAX_FRAME_SIZE + LOOK_BYTES, dtype=np.uint8)
     view = memoryview(buf)
     have = 0
     while True:
