@@ -267,48 +267,59 @@ def reference_decoupled_measurement(qn, g_b, m_b, use_tilt, use_heading, E, m_re
     return z, np.array([use_tilt, use_tilt, heading, False]), dip_off
 
 
-def reference_innovation_gates(x, P, z, U, Uq, rows, t, clock, at_rest, calm, params):
+def reference_stretch(stretch, t, a, tol):
+    """The stretch of steady rejected innovations of one group, stretch = [start, [innovations]]
+    (start inf: none), after the rejected innovation a (2 angles, rad): it continues the stretch
+    when within tol of the mean of those before it, else starts a new one at t. Returns how long
+    the stretch has lasted, or −1 while it holds fewer than STEADY_MIN innovations."""
+    a = np.asarray(a, dtype=float)
+    if stretch[0] == np.inf or np.linalg.norm(a - np.mean(stretch[1], axis=0)) > tol:
+        stretch[0], stretch[1] = t, [a]
+        return -1.0
+    stretch[1].append(a)
+    return t - stretch[0] if len(stretch[1]) >= kern.STEADY_MIN else -1.0
+
+
+def reference_innovation_gates(x, P, z, U, Uq, rows, t, stretches, at_rest, params):
     """The tilt and heading innovation gates (once every gyro bias is known to GATE_BIAS_VAR): a
     rotation angle 2‖U(z − q)‖ about the tilt axes beyond tilt_gate + 3σ of P, about e₃ beyond
-    heading_gate + 3σ, rejects those rows, unless the rejection is re-acquired (at rest or after
-    P_REACQUIRE while calm for the tilt; after min(P_HEAD_REACQUIRE, P_REACQUIRE while calm) for
-    the heading), which widens P about those axes by the angle² and keeps the rows.
+    heading_gate + 3σ, rejects those rows, unless the rejection is re-acquired (the tilt at
+    rest; either after a steady stretch of rejections, each within half its gate of the mean of
+    those before, longer than P_REACQUIRE / P_HEAD_REACQUIRE), which widens P about those axes
+    by the angle² and keeps the rows. An accepted innovation ends its group's stretch.
     σ of P along the basis at the prediction, Uq. Returns rows, P, flags and the innovations
-    U(z − q); clock [.., tilt rejected since, heading rejected since] is updated."""
+    U(z − q); stretches {"tilt": [start, innovations], "heading": ...} is updated."""
     rows = rows.copy()
     flags = 0
     nu = U @ (z - x[:4])
     sig = np.array([2.0 * np.sqrt(max(Uq[r] @ P[:4, :4] @ Uq[r], 0.0)) for r in range(3)])
     known = max(P[4, 4], P[5, 5], P[6, 6]) < kern.GATE_BIAS_VAR
-    reacquire = params[kern.P_REACQUIRE]
     if rows[0]:
         ang = 2.0 * np.hypot(nu[0], nu[1])
-        if known and ang > params[kern.P_TILT_GATE] + 3.0 * np.hypot(sig[0], sig[1]):
-            if clock[1] == np.inf:
-                clock[1] = t
-            if at_rest or (t - clock[1] > reacquire and calm):
+        gate = params[kern.P_TILT_GATE]
+        if known and ang > gate + 3.0 * np.hypot(sig[0], sig[1]):
+            if at_rest or reference_stretch(stretches["tilt"], t, 2.0 * nu[0:2], 0.5 * gate) > params[kern.P_REACQUIRE]:
                 P = reference_inflate(P, U[0:2], ang * ang)
                 flags |= FLAG_REACQUIRED
-                clock[1] = np.inf
+                stretches["tilt"] = [np.inf, []]
             else:
                 rows[0] = rows[1] = False
                 flags |= FLAG_TILT_REJECTED
         else:
-            clock[1] = np.inf
+            stretches["tilt"] = [np.inf, []]
     if rows[2]:
         ang = abs(2.0 * nu[2])
-        if known and ang > params[kern.P_HEAD_GATE] + 3.0 * sig[2]:
-            if clock[2] == np.inf:
-                clock[2] = t
-            if t - clock[2] > min(params[kern.P_HEAD_REACQUIRE], reacquire if calm else np.inf):
+        gate = params[kern.P_HEAD_GATE]
+        if known and ang > gate + 3.0 * sig[2]:
+            if reference_stretch(stretches["heading"], t, [2.0 * nu[2], 0.0], 0.5 * gate) > params[kern.P_HEAD_REACQUIRE]:
                 P = reference_inflate(P, U[2:3], ang * ang)
                 flags |= FLAG_REACQUIRED
-                clock[2] = np.inf
+                stretches["heading"] = [np.inf, []]
             else:
                 rows[2] = False
                 flags |= FLAG_HEADING_REJECTED
         else:
-            clock[2] = np.inf
+            stretches["heading"] = [np.inf, []]
     return rows, P, flags, nu
 
 
@@ -352,7 +363,9 @@ def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate,
     n = t.shape[0]
     x = np.array(x, dtype=float)
     P = np.array(P, dtype=float)
-    clock = np.array([-np.inf, np.inf, np.inf, 0.0, 0.0, 0.0]) if clock is None else np.array(clock, dtype=float)
+    # [time of the last step, seconds at each gyro's rail]
+    clock = np.array([-np.inf, 0.0, 0.0, 0.0]) if clock is None else np.array(clock, dtype=float)
+    stretches = {"tilt": [np.inf, []], "heading": [np.inf, []]}
     if lp is None:
         lp = np.full(kern.N_LP, np.nan)
         lp[10:13] = x[4:7]
@@ -391,9 +404,9 @@ def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate,
                 at_rail = np.abs(omega_m[k]) >= level
                 if at_rail.any():
                     flags |= FLAG_SATURATED
-                ended = ~at_rail & (clock[3:6] > 0)
-                sat_var = float(np.sum((level[ended] * clock[3:6][ended]) ** 2))
-                clock[3:6] = np.where(at_rail, clock[3:6] + dt, 0.0)
+                ended = ~at_rail & (clock[1:4] > 0)
+                sat_var = float(np.sum((level[ended] * clock[1:4][ended]) ** 2))
+                clock[1:4] = np.where(at_rail, clock[1:4] + dt, 0.0)
                 if sat_var > 0:  # the run at a rail ended: one rail rate over the run, 1σ
                     gap_var = min(sat_var, 1.0)
                     P = reference_inflate(P, basis(x[:4], E)[0:3], gap_var)
@@ -427,12 +440,13 @@ def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate,
                     flags |= FLAG_MAG_DISTURBED
                 if not rows.any():
                     z = None
+        if flags & FLAG_MAG_DISTURBED:
+            stretches["heading"] = [np.inf, []]  # a disturbed field ends the heading's stretch
         if z is not None:
             U = basis(z, E)
-            calm = np.sum((omega_m[k] - x[4:7]) ** 2) < params[kern.P_CALM_RATE] ** 2
             Uq = basis(x[:4], E)
-            rows, P, gate_flags, nu = reference_innovation_gates(x, P, z, U, Uq, rows, t[k], clock,
-                                                                 bool(c & kern.MC_REST), calm, params)
+            rows, P, gate_flags, nu = reference_innovation_gates(x, P, z, U, Uq, rows, t[k], stretches,
+                                                                 bool(c & kern.MC_REST), params)
             flags |= gate_flags
             if model == kern.QUATERNION and gate_flags & (FLAG_TILT_REJECTED | FLAG_HEADING_REJECTED):
                 rows[:] = False  # the paper's quaternion: whole or not at all

@@ -53,12 +53,12 @@ P_MAX_DT = 10  # longest step propagated (s); longer is a gap
 P_GAP_RATE = 11  # attitude variance rate added over a gap ((rad/s)²)
 P_TILT_GATE = 12  # tilt innovation gate (rad, widened by 3σ of P); inf disables
 P_HEAD_GATE = 13  # heading innovation gate (rad, widened by 3σ of P); inf disables
-P_REACQUIRE = 14  # after this long (s) of rejected innovations, trust the measurement again
-P_CALM_RATE = 15  # body rate (rad/s) below which re-acquiring is allowed
+P_REACQUIRE = 14  # after a steady stretch of rejected tilt innovations this long (s), trust them again
+P_UNUSED = 15  # (free)
 P_DIP_REF = 16  # dip of the reference field (rad, + down)
 P_DIP_TOL = 17  # the field is disturbed when its dip (seen with the predicted tilt) is off by more (rad)
 P_SAT = 18  # 3 entries: gyro saturation level per axis (rad/s, inf when none)
-P_HEAD_REACQUIRE = 21  # after this long (s) of rejected heading from an undisturbed field, trust it again
+P_HEAD_REACQUIRE = 21  # the same for the heading (from a field that passed the norm and dip checks)
 P_LP_TAU = 22  # time constant (s) of each of the two stages of the long specific-force low-pass; 0 = raw
 P_GATE = 23  # accelerometer gate ε (m/s²): tilt not measured when (‖f̄‖ − g)² > ε²
 P_GRAVITY = 24  # g (m/s²)
@@ -79,6 +79,19 @@ N_LP = 20
 #: The innovation gates apply once every gyro bias is known to 0.2 °/s (1σ): before that a large
 #: innovation more likely means the prediction drifted than that the measurement is wrong.
 GATE_BIAS_VAR = (0.2 * np.pi / 180.0) ** 2
+
+#: Layout of the kernel's `clock` (N_CLOCK,): [0] the time of the last propagated sample (−inf
+#: before the first); [CLOCK_TILT : +4] and [CLOCK_HEAD : +4] the current stretch of steady
+#: rejected tilt / heading innovations: its start (inf: none), count and mean (2 entries, rad;
+#: steady_stretch); [CLOCK_SAT : +3] seconds each gyro axis has read its saturation level in the
+#: current run (0: none).
+CLOCK_TILT = 1
+CLOCK_HEAD = 5
+CLOCK_SAT = 9
+N_CLOCK = 12
+#: A stretch of rejected innovations is steady once it holds this many, each within half the
+#: gate of their running mean.
+STEADY_MIN = 10
 
 HEADING_OK = 0
 HEADING_UNDEFINED = 1  # field along the vertical
@@ -479,23 +492,42 @@ def rotate_toward(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndarray
         x[i] = q[i] * qn
 
 
+@njit(**HELPER_OPTIONS)
+def steady_stretch(clock: np.ndarray, c: int, t_k: float, a0: float, a1: float, tol: float) -> float:
+    """Extend the stretch of steady rejected innovations kept in clock[c] (its start),
+    clock[c + 1] (its count) and clock[c + 2 : c + 4] (their running mean, rad): the rejected
+    innovation (a0, a1) continues it when within tol of the mean, else starts a new one at t_k.
+    Returns how long the stretch has lasted (s), or −1 while it holds fewer than STEADY_MIN."""
+    n = clock[c + 1]
+    d0 = a0 - clock[c + 2]
+    d1 = a1 - clock[c + 3]
+    if clock[c] == np.inf or d0 * d0 + d1 * d1 > tol * tol:
+        clock[c] = t_k
+        clock[c + 1] = 1.0
+        clock[c + 2] = a0
+        clock[c + 3] = a1
+        return -1.0
+    n += 1.0
+    clock[c + 1] = n
+    clock[c + 2] += d0 / n
+    clock[c + 3] += d1 / n
+    return t_k - clock[c] if n >= STEADY_MIN else -1.0
+
+
 @njit(**LOOP_PART_OPTIONS)
 def innovation_gates(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndarray, E: np.ndarray,
-                     use_row: np.ndarray,
-                     t_k: float, omega_k: np.ndarray, at_rest: bool, params: np.ndarray, tilt_rejected_since: float,
-                     head_rejected_since: float, innov: np.ndarray, sig_p: np.ndarray,
-                     basis_q: np.ndarray) -> tuple[int, float, float]:
+                     use_row: np.ndarray, t_k: float, at_rest: bool, params: np.ndarray, clock: np.ndarray,
+                     innov: np.ndarray, sig_p: np.ndarray, basis_q: np.ndarray) -> int:
     """The innovation gates (docs/ekf.md §Innovation gates): the world-frame correction angles
     2·basis·(z − q) about the tilt axes and about e₃, against tilt / heading gate + 3σ of P,
     once the gyro biases are known. A rejected row is dropped (use_row), unless the prediction
-    is taken to be lost — the tilt at rest, or after P_REACQUIRE of rejection while the body
-    turns slowly; the heading after P_HEAD_REACQUIRE, or P_REACQUIRE while slow — and P is
-    widened about those axes instead. Returns (FLAG_* bits, the starts of the current runs of
-    rejected tilt and heading innovations (inf: none))."""
+    is taken to be lost — the tilt at rest; either after a steady stretch of rejections
+    (steady_stretch, within half its gate of their mean) longer than P_REACQUIRE (tilt) or
+    P_HEAD_REACQUIRE (heading) — and P is widened about those axes instead. The stretches are
+    kept in clock[CLOCK_TILT:] and clock[CLOCK_HEAD:] (start inf: none); an accepted
+    innovation ends its group's (and a disturbed field the heading's, in ekf_loop). Returns the
+    FLAG_* bits."""
     flags = 0
-    reacquire = params[P_REACQUIRE]
-    # re-acquiring is allowed only while the body turns slowly
-    calm = (omega_k[0] - x[4]) ** 2 + (omega_k[1] - x[5]) ** 2 + (omega_k[2] - x[6]) ** 2 < params[P_CALM_RATE] ** 2
     # innovation gates on the world-frame rotation angles (2·basis·(z − q)), widened by 3σ of P
     for r in range(4):
         innov[r] = (basis[r, 0] * (z[0] - x[0]) + basis[r, 1] * (z[1] - x[1])
@@ -505,44 +537,41 @@ def innovation_gates(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndar
     measurement_basis(x[0:4], E, basis_q)
     for r in range(3):
         sig_p[r] = 2.0 * np.sqrt(_row_variance(P, basis_q, r))
-    # a measurement rejected for longer than `reacquire` means the prediction, not the
-    # measurement, is lost: widen P along the rejected directions and take it
     # a prediction is only worth gating against once the gyro biases are known
     known = max(P[4, 4], max(P[5, 5], P[6, 6])) < GATE_BIAS_VAR
     if use_row[0]:
         ang = 2.0 * np.sqrt(innov[0] * innov[0] + innov[1] * innov[1])
-        if known and ang > params[P_TILT_GATE] + 3.0 * np.sqrt(sig_p[0] * sig_p[0] + sig_p[1] * sig_p[1]):
-            if tilt_rejected_since == np.inf:
-                tilt_rejected_since = t_k
-            if at_rest or (t_k - tilt_rejected_since > reacquire and calm):
-                # at rest the accelerometer is right and a large tilt innovation means
-                # the prediction is lost: widen P about the tilt axes and take it
+        gate = params[P_TILT_GATE]
+        if known and ang > gate + 3.0 * np.sqrt(sig_p[0] * sig_p[0] + sig_p[1] * sig_p[1]):
+            # at rest the accelerometer is right: a large tilt innovation means the prediction
+            # is lost; so does a steady one that lasts (the measurement agrees with itself)
+            if at_rest or steady_stretch(clock, CLOCK_TILT, t_k, 2.0 * innov[0], 2.0 * innov[1],
+                                         0.5 * gate) > params[P_REACQUIRE]:
                 inflate_attitude(P, basis[0:2], ang * ang)
                 flags |= FLAG_REACQUIRED
-                tilt_rejected_since = np.inf
+                clock[CLOCK_TILT] = np.inf
             else:
                 use_row[0] = False
                 use_row[1] = False
                 flags |= FLAG_TILT_REJECTED
         else:
-            tilt_rejected_since = np.inf
+            clock[CLOCK_TILT] = np.inf
     if use_row[2]:
         ang = abs(2.0 * innov[2])
-        if known and ang > params[P_HEAD_GATE] + 3.0 * sig_p[2]:
-            if head_rejected_since == np.inf:
-                head_rejected_since = t_k
-            # the field passed the norm and dip checks: after long rejection the heading
-            # prediction, not the field, is wrong
-            if t_k - head_rejected_since > min(params[P_HEAD_REACQUIRE], reacquire if calm else np.inf):
+        gate = params[P_HEAD_GATE]
+        if known and ang > gate + 3.0 * sig_p[2]:
+            # the field passed the norm and dip checks: a steady heading innovation that lasts
+            # means the heading prediction, not the field, is wrong
+            if steady_stretch(clock, CLOCK_HEAD, t_k, 2.0 * innov[2], 0.0, 0.5 * gate) > params[P_HEAD_REACQUIRE]:
                 inflate_attitude(P, basis[2:3], ang * ang)
                 flags |= FLAG_REACQUIRED
-                head_rejected_since = np.inf
+                clock[CLOCK_HEAD] = np.inf
             else:
                 use_row[2] = False
                 flags |= FLAG_HEADING_REJECTED
         else:
-            head_rejected_since = np.inf
-    return flags, tilt_rejected_since, head_rejected_since
+            clock[CLOCK_HEAD] = np.inf
+    return flags
 
 
 @njit(**LOOP_PART_OPTIONS)
@@ -602,9 +631,8 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
     accel_gate, accel_mag_measurement of the measurement model `model` (its code in
     measurement_models.MODELS), innovation_gates, apply_rows, the outputs.
 
-    clock (6,): [time of the last propagated sample (−inf before the first), start of the
-    current run of rejected tilt innovations, of heading innovations (inf: none), seconds each
-    gyro axis has read its saturation level in the current run (0: none)]; returns clock[0].
+    clock (N_CLOCK,): the time of the last propagated sample, the stretches of steady rejected
+    innovations, the runs at a gyro's rail (layout at N_CLOCK); returns clock[0].
     lp (N_LP,): the specific-force low-pass state (lowpass_step), carried like clock.
     Measurement inputs per IMU sample: f_m the specific force, meas_code bits (MC_*), meas_q the
     Wahba quaternion (paper model), m_dir the body field direction (decoupled model); E (3×3) the
@@ -654,9 +682,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
     grav = params[P_GRAVITY]
     max_dt = params[P_MAX_DT]
     t_prev = clock[0]
-    tilt_rejected_since = clock[1]
-    head_rejected_since = clock[2]
-    sat_run = clock[3:6].copy()
+    sat_run = clock[CLOCK_SAT:CLOCK_SAT + 3].copy()
     store = out_P.shape[0] == n
     for k in range(n):
         # the time step (docs/ekf.md §Time steps): skipped, time origin, bad, gap or prediction
@@ -757,11 +783,12 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                                                          m_ref_h, up_lo, up_hi, qn, v3, tmp, z, use_row)
             if dip_off:
                 flags |= FLAG_MAG_DISTURBED
+        if flags & FLAG_MAG_DISTURBED:
+            clock[CLOCK_HEAD] = np.inf  # a disturbed field ends a stretch of steady headings
         if have:
             measurement_basis(z, E, basis)
-            gate_flags, tilt_rejected_since, head_rejected_since = innovation_gates(
-                x, P, z, basis, E, use_row, t[k], omega_m[k], (code & MC_REST) != 0, params, tilt_rejected_since,
-                head_rejected_since, innov, sig_p, basis_q)
+            gate_flags = innovation_gates(x, P, z, basis, E, use_row, t[k], (code & MC_REST) != 0, params, clock,
+                                          innov, sig_p, basis_q)
             flags |= gate_flags
             if whole and gate_flags & (FLAG_TILT_REJECTED | FLAG_HEADING_REJECTED):
                 for r in range(4):
@@ -789,8 +816,6 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
             out_prop[k, 0] = dt_used
             out_prop[k, 1] = gap_var
     clock[0] = t_prev
-    clock[1] = tilt_rejected_since
-    clock[2] = head_rejected_since
     for a in range(3):
-        clock[3 + a] = sat_run[a]
+        clock[CLOCK_SAT + a] = sat_run[a]
     return t_prev

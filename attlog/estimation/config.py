@@ -49,7 +49,6 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "field_norm_tol": (0.0, 1e9, ""),
     "dip_tol_deg": (0.0, 1e9, "°"),
     "reacquire_s": (0.0, 1e9, "s"),
-    "reacquire_max_rate_dps": (0.0, 1e4, "°/s"),
     "heading_reacquire_s": (0.0, 1e9, "s"),
 }
 
@@ -124,10 +123,11 @@ class EkfConfig:
     |‖m‖/‖m₀‖ − 1| exceeds it (‖m₀‖ the field strength at start-up), dip_tol_deg when the
     field's dip seen with the predicted tilt differs from the reference's by more (decoupled
     model). inf disables each.
-    After reacquire_s of rejected innovations the prediction is taken to be lost: the attitude
-    variance is widened along the rejected axes and the measurement is used again, but only
-    while the body turns slower than reacquire_max_rate_dps. A heading from a field that passed
-    the norm and dip checks is trusted again after heading_reacquire_s of rejection.
+    A rejected tilt is trusted again at rest; otherwise, after a stretch of rejected
+    innovations that agree with each other (each within half its gate of their mean) lasting
+    longer than reacquire_s (tilt) or heading_reacquire_s (heading, from a field that passed the
+    norm and dip checks), the prediction is taken to be lost: the attitude variance is widened
+    along the rejected axes and the measurement is used again.
     gyro_range_dps: the gyro's measurement range per axis x, y, z (°/s; one number for all). None:
     the range the log's metadata records (resolve_sensor_ranges), else none. A reading within
     2 % of it, or at a rail the log itself shows (a level its readings pile up on), is taken
@@ -168,9 +168,8 @@ class EkfConfig:
     heading_gate_deg: float = 10.0
     field_norm_tol: float = 0.1
     dip_tol_deg: float = 2.0
-    reacquire_s: float = float("inf")
-    reacquire_max_rate_dps: float = 10.0
-    heading_reacquire_s: float = float("inf")
+    reacquire_s: float = 10.0
+    heading_reacquire_s: float = 5.0
     gyro_range_dps: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:

@@ -25,6 +25,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "field_norm_tol": float("inf"),
         "dip_tol_deg": float("inf"),
         "reacquire_s": float("inf"),
+        "heading_reacquire_s": float("inf"),
     },
 }
 

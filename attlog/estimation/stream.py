@@ -60,7 +60,6 @@ def kernel_params(config: EkfConfig, dt_median: float, update_rate_hz: float) ->
     p[kern.P_HEAD_GATE] = np.radians(config.heading_gate_deg)
     p[kern.P_REACQUIRE] = config.reacquire_s
     p[kern.P_HEAD_REACQUIRE] = config.heading_reacquire_s
-    p[kern.P_CALM_RATE] = np.radians(config.reacquire_max_rate_dps)
     p[kern.P_LP_TAU] = config.accel_lowpass_s
     p[kern.P_GATE] = config.accel_gate_mps2
     p[kern.P_LP_CAL_TAU] = FRAME_CALIBRATION_LAG_S
@@ -190,9 +189,9 @@ def initial_lowpass_state(x0: np.ndarray) -> np.ndarray:
 @dataclass
 class KernelState:
     """What the compiled loop carries from one call to the next, updated in place: the state
-    x, its covariance P, the clock (time of the last step, starts of the current runs of
-    rejected innovations, lengths of the current runs at a gyro's rail) and the accelerometer
-    low-pass."""
+    x, its covariance P, the clock (time of the last step, the current stretches of steady
+    rejected innovations, lengths of the current runs at a gyro's rail: _ekf_kernel.N_CLOCK) and
+    the accelerometer low-pass."""
 
     x: np.ndarray
     P: np.ndarray
@@ -203,8 +202,10 @@ class KernelState:
 def kernel_state(x0: np.ndarray, P0: np.ndarray) -> KernelState:
     """The compiled loop's state before the first sample."""
     x = np.array(x0, dtype=np.float64)
-    return KernelState(x, np.array(P0, dtype=np.float64), np.array([-np.inf, np.inf, np.inf, 0.0, 0.0, 0.0]),
-                       initial_lowpass_state(x))
+    clock = np.zeros(kern.N_CLOCK)
+    clock[0] = -np.inf
+    clock[kern.CLOCK_TILT] = clock[kern.CLOCK_HEAD] = np.inf
+    return KernelState(x, np.array(P0, dtype=np.float64), clock, initial_lowpass_state(x))
 
 
 @dataclass(frozen=True)
