@@ -355,6 +355,19 @@ def reference_sigmas(x, P):
     return np.concatenate([att, np.sqrt(np.maximum(np.diag(P)[4:], 0.0))])
 
 
+def reference_bound_scales(x, P, bound):
+    """Each scale factor beyond 1 ± bound projected onto it: the estimate that minimises
+    (x' − x)ᵀ P⁻¹ (x' − x) with s_i' at the bound, x' = x + P e_i (d − s_i) / P_ii."""
+    x = x.copy()
+    for i in range(7, 10):
+        d = np.clip(x[i], 1.0 - bound, 1.0 + bound)
+        if d != x[i] and P[i, i] > 0.0:
+            x = x + P[:, i] * (d - x[i]) / P[i, i]
+            x[i] = d
+    x[7:10] = np.clip(x[7:10], 1.0 - bound, 1.0 + bound)  # one projection may push another out
+    return x
+
+
 def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate, model, E, m_ref_h,
                   clock=None, lp=None):
     """The filter over prepared kernel inputs (as _ekf_kernel.ekf_loop takes them), one sample
@@ -465,6 +478,8 @@ def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate,
                 if rows[0]:
                     out_rtilt[k] = r_tilt
                 flags |= FLAG_MAG_USED
+        if calibrate:
+            x = reference_bound_scales(x, P, params[kern.P_SCALE_BOUND])
         out_x[k] = x
         out_P[k] = P
         out_sigma[k] = reference_sigmas(x, P)

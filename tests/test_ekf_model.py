@@ -77,6 +77,7 @@ def _params(**kw):
     p[kern.P_TILT_GATE] = np.inf
     p[kern.P_HEAD_GATE] = np.inf
     p[kern.P_SAT:kern.P_SAT + 3] = np.inf
+    p[kern.P_SCALE_BOUND] = np.inf  # the step of reference_step: scale factors unbounded
     p[kern.P_GATE] = np.inf  # P_LP_TAU = 0: the raw specific force; P_TILT_DYN = 0
     p[kern.P_GRAVITY] = 9.8
     return p
@@ -249,3 +250,57 @@ def test_every_registered_model_has_its_own_code_and_kernel_branch(name):
     used = run.result.flags & FLAG_MAG_USED != 0
     assert used.mean() > 0.1
     assert np.isfinite(run.nis[used]).all()
+
+
+def test_scale_bound_is_the_constrained_estimate():
+    """bound_scales puts a scale factor beyond 1 ± bound on the bound and moves the states
+    correlated with it as the estimate nearest to x in P⁻¹'s metric with that scale factor on
+    the bound does (Lagrange: x + P e_i (d − s_i)/P_ii): the compiled helper equals the
+    reference, no direction along the constraint lowers that distance, and P is untouched;
+    factors within the bound are left alone."""
+    from ekf_reference import reference_bound_scales
+
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        x = random_state(rng)
+        x[7:10] = [1.0 + rng.uniform(0.06, 0.2), 1.0 - rng.uniform(0.0, 0.04), 1.0]  # one out, two in
+        A = rng.normal(size=(10, 10)) * 0.05
+        P = A @ A.T + np.eye(10) * 1e-4
+        P[7, 8:10] = P[8:10, 7] = 0.0  # the projection of s_x leaves s_y and s_z as they are
+        P0 = P.copy()
+        xk = x.copy()
+        kern.bound_scales(xk, P, 0.05)
+        np.testing.assert_array_equal(P, P0)
+        np.testing.assert_allclose(xk, reference_bound_scales(x, P0, 0.05), atol=1e-15, rtol=0)
+        assert xk[7] == 1.05 and xk[8] == x[8] and xk[9] == x[9]
+        # optimality: the gradient P⁻¹ (x' − x) of the distance is normal to the constraint
+        # s_x = 1.05, i.e. along e_x alone, so no direction along it lowers the distance
+        grad = np.linalg.solve(P0, xk - x)
+        assert np.all(np.abs(np.delete(grad, 7)) <= 1e-8 * abs(grad[7])), grad
+        assert np.abs(xk - x).max() > abs(xk[7] - x[7]) * 1e-3  # other states did move
+    inside = random_state(rng)
+    inside[7:10] = [1.01, 0.97, 1.049]
+    kept = inside.copy()
+    kern.bound_scales(kept, np.eye(10), 0.05)
+    np.testing.assert_array_equal(kept, inside)
+
+
+def test_scale_factors_stay_within_their_bound_where_the_paper_model_runs_away(simulated):
+    """The paper's model (quaternion measurement, raw accelerometer, no gates or field checks)
+    with a magnet fixed 4 cm from the sensor lets a scale factor run away (by ~50 %); with
+    scale_bound = 0.05 none leaves 1 ± 5 %, at any sample, and the attitude is no worse."""
+    from attlog.estimation.ekf import run_ekf
+    from attlog.estimation.presets import preset_config
+    from attlog.metrics import attitude_errors_deg
+
+    flight = simulated("magnet-attached-4cm", duration=120.0, seed=21)
+    dec = flight.log.meta.extra["declination_deg"]
+    runs = {b: run_ekf(flight.log.imu, flight.log.mag, preset_config("paper").updated(declination_deg=dec,
+                                                                                        scale_bound=b))
+            for b in (np.inf, 0.05)}
+    free = np.abs(runs[np.inf].result.scale_b - 1.0).max()
+    bounded = np.abs(runs[0.05].result.scale_b - 1.0).max()
+    assert free > 0.05 and bounded <= 0.05 + 1e-12, (free, bounded)
+    err = {b: np.sqrt(np.nanmean(attitude_errors_deg(r.result.q_nb, flight.truth.q_nb)[0] ** 2))
+           for b, r in runs.items()}
+    assert err[0.05] <= err[np.inf] * 1.05, err

@@ -54,7 +54,7 @@ P_GAP_RATE = 11  # attitude variance rate added over a gap ((rad/s)²)
 P_TILT_GATE = 12  # tilt innovation gate (rad, widened by 3σ of P); inf disables
 P_HEAD_GATE = 13  # heading innovation gate (rad, widened by 3σ of P); inf disables
 P_REACQUIRE = 14  # after a steady stretch of rejected tilt innovations this long (s), trust them again
-P_UNUSED = 15  # (free)
+P_SCALE_BOUND = 15  # the scale factors are kept within 1 ± this (inf: unbounded)
 P_DIP_REF = 16  # dip of the reference field (rad, + down)
 P_DIP_TOL = 17  # the field is disturbed when its dip (seen with the predicted tilt) is off by more (rad)
 P_SAT = 18  # 3 entries: gyro saturation level per axis (rad/s, inf when none)
@@ -574,6 +574,25 @@ def innovation_gates(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndar
     return flags
 
 
+@njit(**HELPER_OPTIONS)
+def bound_scales(x: np.ndarray, P: np.ndarray, bound: float) -> None:
+    """Keep each scale factor within 1 ± bound (docs/ekf.md §Scale-factor bound): one beyond it
+    is projected onto the bound with the states correlated with it (x += P e_s (d − s)/P_ss, the
+    estimate projection of a constrained Kalman filter); P is kept. One projection can move
+    another scale factor past its bound: that one is then set on it."""
+    for a in range(3):
+        i = 7 + a
+        s = x[i]
+        d = min(max(s, 1.0 - bound), 1.0 + bound)
+        if d != s and P[i, i] > 0.0:
+            c = (d - s) / P[i, i]
+            for j in range(N_STATE):
+                x[j] += P[j, i] * c
+            x[i] = d
+    for i in range(7, 10):
+        x[i] = min(max(x[i], 1.0 - bound), 1.0 + bound)
+
+
 @njit(**LOOP_PART_OPTIONS)
 def apply_rows(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndarray, use_row: np.ndarray, r_tilt: float,
                rvar: np.ndarray, h: np.ndarray, u: np.ndarray, K: np.ndarray, turned_tilt: bool,
@@ -804,6 +823,8 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                 if use_row[0]:
                     out_rtilt[k] = r_tilt
                 flags |= FLAG_MAG_USED
+        if calibrate:
+            bound_scales(x, P, params[P_SCALE_BOUND])
         # outputs
         for i in range(N_STATE):
             out_x[k, i] = x[i]

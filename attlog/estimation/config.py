@@ -31,6 +31,7 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "init_bias_sigma_dps": (1e-6, 100.0, "°/s"),
     "no_still_bias_sigma_dps": (1e-6, 100.0, "°/s"),
     "init_scale_sigma": (1e-6, 1.0, ""),
+    "scale_bound": (1e-4, 1.0, ""),
     "gyro_range_dps": (1.0, 1e5, "°/s"),
     "norm_obs_sigma": (1e-9, 1.0, ""),
     "norm_rw_sigma": (0.0, 1.0, ""),
@@ -54,7 +55,7 @@ RANGES: dict[str, tuple[float, float, str]] = {
 
 #: Settings that also take inf, which turns their check or limit off (Python and presets; a
 #: config file cannot write inf, and the largest value of the range does the same there).
-INF_MEANS_OFF = frozenset({"max_update_hz", "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "dip_tol_deg",
+INF_MEANS_OFF = frozenset({"scale_bound", "max_update_hz", "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "dip_tol_deg",
                            "reacquire_s", "heading_reacquire_s"})
 
 
@@ -128,6 +129,9 @@ class EkfConfig:
     longer than reacquire_s (tilt) or heading_reacquire_s (heading, from a field that passed the
     norm and dip checks), the prediction is taken to be lost: the attitude variance is widened
     along the rejected axes and the measurement is used again.
+    scale_bound: the gyro scale factors are kept within 1 ± scale_bound (a MEMS gyro's
+    sensitivity is within a few % of its nominal value; inf: unbounded, as the paper): an
+    estimate beyond it is projected back onto it, with the states correlated with it.
     gyro_range_dps: the gyro's measurement range per axis x, y, z (°/s; one number for all). None:
     the range the log's metadata records (resolve_sensor_ranges), else none. A reading within
     2 % of it, or at a rail the log itself shows (a level its readings pile up on), is taken
@@ -151,6 +155,7 @@ class EkfConfig:
     init_bias_sigma_dps: float = 0.05
     no_still_bias_sigma_dps: float = 1.0
     init_scale_sigma: float = 0.02
+    scale_bound: float = 0.05
     norm_obs_sigma: float = 1e-4
     norm_rw_sigma: float = 1e-5
     meas_norm_sigma: float = 1e-2

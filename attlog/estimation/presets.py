@@ -26,6 +26,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "dip_tol_deg": float("inf"),
         "reacquire_s": float("inf"),
         "heading_reacquire_s": float("inf"),
+        "scale_bound": float("inf"),
     },
 }
 

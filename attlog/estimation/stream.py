@@ -59,6 +59,7 @@ def kernel_params(config: EkfConfig, dt_median: float, update_rate_hz: float) ->
     p[kern.P_TILT_GATE] = np.radians(config.tilt_gate_deg)
     p[kern.P_HEAD_GATE] = np.radians(config.heading_gate_deg)
     p[kern.P_REACQUIRE] = config.reacquire_s
+    p[kern.P_SCALE_BOUND] = config.scale_bound
     p[kern.P_HEAD_REACQUIRE] = config.heading_reacquire_s
     p[kern.P_LP_TAU] = config.accel_lowpass_s
     p[kern.P_GATE] = config.accel_gate_mps2
