@@ -57,23 +57,46 @@ def test_consumer_still_log_is_detected_as_still(shared_data):
     assert est.ekf.init.still.duration > 100.0
 
 
-# Floors on BROAD trials (total RMSE, °, movement rows): regressions, not targets.
-BROAD_FLOORS = {
-    "01_undisturbed_slow_rotation_A": 4.0,
-    "06_undisturbed_fast_rotation_A": 7.0,
-    "10_undisturbed_slow_translation_A": 4.0,
-    "15_undisturbed_fast_translation_A": 4.0,
-    "24_disturbed_tapping_A": 3.0,
-    "26_disturbed_phone_vibration_A": 3.0,
-    "28_disturbed_stationary_magnet_A": 7.0,
-    "33_disturbed_attached_magnet_2cm": 6.0,
-}
+README = Path(__file__).resolve().parents[1] / "README.md"
+#: How far a BROAD score may move before the README's table has to say so (°).
+README_TOLERANCE = 0.05
 
 
-@pytest.mark.parametrize("trial", sorted(BROAD_FLOORS))
-def test_broad_trials(shared_data, trial):
-    path = shared_data / "broad-dev" / f"{trial}.csv.gz"
-    log = read_csv_log(path)
-    est = estimate(log)
-    score = score_trial(path, est.ekf.result.q_nb, est.ekf.result.t, log)
-    assert score.total < BROAD_FLOORS[trial], score
+def readme_broad_table() -> dict[str, tuple[float, float]]:
+    """The README's BROAD dev table: trial number (e.g. "01", and "mean") → (attlog EKF, attlog +
+    RTS), the two last columns, in degrees."""
+    rows = {}
+    for line in README.read_text(encoding="utf-8").splitlines():
+        cells = [c.strip().strip("*") for c in line.strip().strip("|").split("|")]
+        if len(cells) != 7 or not cells[5].endswith("°"):
+            continue
+        key = cells[0].replace("*", "").split()[0]
+        if key.isdigit() or key == "mean":
+            rows[key] = (float(cells[5].rstrip("°")), float(cells[6].rstrip("°")))
+    return rows
+
+
+@pytest.fixture(scope="module")
+def broad_scores(shared_data):
+    """Causal and smoothed total RMSE (°, movement rows) of every BROAD dev trial, default settings."""
+    scores = {}
+    for path in sorted((shared_data / "broad-dev").glob("*.csv.gz")):
+        log = read_csv_log(path)
+        est = estimate(log, smooth=True)
+        causal = score_trial(path, est.ekf.result.q_nb, est.ekf.result.t, log).total
+        smoothed = score_trial(path, est.result.q_nb, est.result.t, log).total
+        scores[path.name[:2]] = (causal, smoothed)
+    return scores
+
+
+def test_broad_scores_are_the_readmes(broad_scores):
+    """Every BROAD dev trial scores what the README's table says, causal and smoothed, to
+    ±0.05°, and so do the means: a change that moves them must change the README (and say why)."""
+    table = readme_broad_table()
+    assert set(broad_scores) | {"mean"} == set(table), sorted(table)
+    for key, (causal, smoothed) in broad_scores.items():
+        assert abs(causal - table[key][0]) <= README_TOLERANCE, (key, causal, table[key])
+        assert abs(smoothed - table[key][1]) <= README_TOLERANCE, (key, smoothed, table[key])
+    means = np.mean(list(broad_scores.values()), axis=0)
+    assert abs(means[0] - table["mean"][0]) <= README_TOLERANCE, means
+    assert abs(means[1] - table["mean"][1]) <= README_TOLERANCE, means
