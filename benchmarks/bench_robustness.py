@@ -10,7 +10,7 @@ aim is at least 50 % on every run). Simulated errors are scored after the still 
 BROAD's over the movement rows.
 
     python benchmarks/bench_robustness.py [--seeds 101 102 103] [--duration 300] [--skip-broad]
-        [--set reacquire_s=2 ...]
+        [--preset paper] [--set reacquire_s=2 online_calibration=false ...]
 """
 from __future__ import annotations
 
@@ -63,7 +63,7 @@ HEADER = (f"{'log':<34} {'total':>6} {'head.':>6} {'incl.':>6} {'worst':>6} {'1Ï
           f"{'RTS smoother':^36}")
 
 
-def simulated(seeds: list[int], duration: float, settings: dict[str, float]) -> None:
+def simulated(seeds: list[int], duration: float, settings: dict[str, object]) -> None:
     print(f"harder simulated scenarios, {duration:g} s, held-out seeds {' '.join(map(str, seeds))} "
           "(RMSE in Â°, after the still start-up)")
     print(HEADER)
@@ -79,7 +79,7 @@ def simulated(seeds: list[int], duration: float, settings: dict[str, float]) -> 
             sys.stdout.flush()
 
 
-def broad(settings: dict[str, float]) -> None:
+def broad(settings: dict[str, object]) -> None:
     paths = trial_paths()
     if not paths:
         print(f"\nBROAD dev trials not found at {DATA}: skipped")
@@ -103,9 +103,14 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=300.0)
     ap.add_argument("--skip-broad", action="store_true")
     ap.add_argument("--skip-simulated", action="store_true")
-    ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE", help="filter settings (EkfConfig fields)")
+    ap.add_argument("--preset", default=None, help="a named set of settings (default, paper)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
+                    help="filter settings (EkfConfig fields; true/false for a switch)")
     args = ap.parse_args()
-    settings = {k: float(v) for k, _, v in (a.partition("=") for a in args.set)}
+    settings: dict[str, object] = {k: (v == "true") if v in ("true", "false") else float(v)
+                                   for k, _, v in (a.partition("=") for a in args.set)}
+    if args.preset:
+        settings["preset"] = args.preset
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"attlog {attlog.__version__}")
     if not args.skip_simulated:
