@@ -147,7 +147,7 @@ def damage_text(lines: list[str], origin: list, ops: list) -> tuple[bytes, list]
         data = data[:cut]
         kept = data.decode("latin-1").split("\r\n")
         rows = [r for r in rows[:len(kept)]]
-        if rows and kept[-1] != rows[len(kept) - 1][0]:  # the last line cut
+        if rows and len(kept) <= len(rows) and kept[-1] != rows[len(kept) - 1][0]:  # the last line cut
             last = rows[len(kept) - 1]
             rows[len(kept) - 1] = [kept[-1], last[1], set(range(10))]
         if kept[-1] == "":

@@ -654,7 +654,8 @@ def build_log(
     layout's time unit; with ``time_wrap_bits`` they are unwrapped with period
     ``wrap_period`` (default 2**bits: the counter is the time value itself). Samples whose time is not later than every earlier kept sample of
     their stream are dropped ("time not increasing", "duplicate time"; the CSV reader's rule, which
-    drops a lone forward spike rather than everything after it)."""
+    keeps the longest time-increasing run: a short stretch out of order is dropped rather than
+    the timeline after it)."""
 
     streams = {"imu": imu, "mag": mag}
     if units.time_wrap_bits:

@@ -37,7 +37,7 @@ REASONS = (
     "banner/noise lines",  # no data prefix, or a wrong field count with a field that is not a number
     "partial lines",  # a data line with a wrong field count (cut short, or two lines run together)
     "non-numeric",  # right field count, but a used field is not a number (or a group is partly empty)
-    "time not increasing",  # earlier than a kept sample of the same stream (or a lone forward spike)
+    "time not increasing",  # earlier than a kept sample of the same stream, or a short stretch out of order
     "duplicate time",  # same time as the previous kept sample of the stream
     "truncated file",  # the gzip stream ended early (counted once)
 )

@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from bisect import bisect_left
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,7 +55,7 @@ REASONS = (
     "non-finite time",  # empty, NaN or infinite time cell
     "partial sensor row",  # some but not all cells of a sensor group (that group is dropped)
     "no sensor data",  # a time and nothing else
-    "time not increasing",  # earlier than a kept sample of the same stream (or a lone spike)
+    "time not increasing",  # earlier than a kept sample of the same stream, or a short stretch out of order
     "duplicate time",  # same time as the previous kept sample of the stream (later row dropped)
     "non-finite values",  # NaN/inf sensor values: KEPT, counted so the user knows
     "truncated file",  # the gzip stream ended early (counted once; the tail is lost)
@@ -220,36 +221,132 @@ def _first_line(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
-def _order(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """keep, not-increasing, duplicate masks for the candidate times of one stream.
+#: Candidates a stream looks ahead to decide one (bounded memory: a stream holds this many
+#: undecided). A stretch of lines out of time order shorter than half of it is told from the
+#: timeline around it.
+LOOKAHEAD = 64
 
-    A sample is kept when it is later than every earlier sample of the stream (a duplicate
-    time is the later row dropped); a lone forward spike (later than both neighbours and the
-    one after) is dropped instead of everything that follows it."""
+
+def _lis(values: list[float]) -> int:
+    """Length of the longest strictly increasing subsequence of `values`."""
+    tails: list[float] = []
+    for v in values:
+        j = bisect_left(tails, v)
+        if j == len(tails):
+            tails.append(v)
+        else:
+            tails[j] = v
+    return len(tails)
+
+
+def _decide(t: np.ndarray, k: int, top: float, before: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """keep, not-increasing, duplicate masks of the candidates t[:k] of one stream, in file
+    order; t[k:] (LOOKAHEAD of them unless the stream ends) is look-ahead only. `top` is the
+    latest time kept before t[0], `before` the candidate just before t[0] (NaN: none); returns
+    the new top as well.
+
+    A candidate not later than `top` is dropped (a duplicate when at `top`). A later one is
+    kept when keeping it gives the longest time-increasing run through the LOOKAHEAD
+    candidates after it: when 1 + the longest run above it is at least the longest run above
+    `top` without it (on a tie, a lone forward spike, later than the two after it while the one
+    before is earlier than the next, is dropped). So a short stretch out of order, ahead of the
+    timeline or behind it, is what goes, never the timeline around it; each decision depends
+    only on the LOOKAHEAD candidates after it, so blocks of any size give the same result."""
+    m = t.shape[0]
+    keep = np.zeros(k, bool)
+    back = np.zeros(k, bool)
+    dup = np.zeros(k, bool)
+    if k == 0:
+        return keep, back, dup, top
+    # clean[i]: t rises strictly from i over the LOOKAHEAD candidates after it
+    desc = np.flatnonzero(~(t[1:] > t[:-1])) + 1
+    idx = np.arange(k)
+    pos = np.searchsorted(desc, idx, side="right")
+    next_desc = np.append(desc, m)[pos]
+    not_clean = np.flatnonzero(next_desc <= idx + LOOKAHEAD)
+    # stays[i]: t[i] is later than the candidate before it and no candidate of its look-ahead
+    # lies between the two; right after a kept candidate, a run of these is kept (each one's
+    # look-ahead has nothing between the top and it). Only a candidate that is not clean can
+    # have one between in its look-ahead (a clean one has nothing at or before t[i]).
+    not_stays = _NO_ROWS
+    if not_clean.size:
+        prev_t = np.concatenate(([before], t[:k - 1]))
+        pad = np.concatenate((t, np.full(LOOKAHEAD, np.inf)))
+        win = np.lib.stride_tricks.sliding_window_view(pad[1:], LOOKAHEAD)
+        bad = [np.flatnonzero(~(t[:k] > prev_t))]
+        for a in range(0, not_clean.size, 16384):
+            at = not_clean[a:a + 16384]
+            w = win[at]
+            bad.append(at[((w > prev_t[at, None]) & (w <= t[at, None])).any(axis=1)])
+        not_stays = np.unique(np.concatenate(bad))
+    i = 0
+    while i < k:
+        x = t[i]
+        if not x > top:  # behind the timeline: this one and those after it up to one later than top
+            j = i + 1
+            while j < k:
+                seg = t[j:min(k, j + 4096)]
+                later = np.flatnonzero(seg > top)
+                if later.size:
+                    j += int(later[0])
+                    break
+                j += seg.shape[0]
+            seg = t[i:j]
+            back[i:j] = seg < top
+            dup[i:j] = seg == top
+            i = j
+            continue
+        prev = t[i - 1] if i else before
+        if prev == top:
+            c = int(np.searchsorted(not_stays, i))
+            j = int(not_stays[c]) if c < not_stays.size else k
+            if j > i:
+                keep[i:j] = True
+                top = float(t[j - 1])
+                i = j
+                continue
+        c = int(np.searchsorted(not_clean, i))
+        j = int(not_clean[c]) if c < not_clean.size else k
+        if j > i:  # a clean rise from a time later than top: all kept
+            keep[i:j] = True
+            top = float(t[j - 1])
+            i = j
+            continue
+        w = t[i + 1:i + 1 + LOOKAHEAD]
+        above = w[w > top]
+        if np.any(above <= x):  # a later candidate between top and x: which run is longer?
+            with_x = 1 + _lis(above[above > x].tolist())
+            without = _lis(above.tolist())
+            nxt = t[i + 1] if i + 1 < m else np.nan
+            nxt2 = t[i + 2] if i + 2 < m else -np.inf
+            spike = x > nxt and prev < nxt and x > nxt2
+            take = with_x > without or (with_x == without and not spike)
+        else:
+            take = True
+        if take:
+            keep[i] = True
+            top = float(x)
+        else:
+            back[i] = True
+        i += 1
+    return keep, back, dup, top
+
+
+def _order(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """keep, not-increasing, duplicate masks for the candidate times of one stream, read whole
+    (the rule of _decide)."""
     n = t.shape[0]
-    keep = np.ones(n, bool)
-    none = np.zeros(n, bool)
     if n < 2 or np.all(np.diff(t) > 0):
+        keep = np.ones(n, bool)
+        none = np.zeros(n, bool)
         return keep, none, none
-    spike = np.zeros(n, bool)
-    if n >= 3:
-        nxt2 = np.append(t[3:], -np.inf) if n > 3 else np.full(1, -np.inf)
-        spike[1:-1] = (t[1:-1] > t[2:]) & (t[:-2] < t[2:]) & (t[1:-1] > nxt2[: n - 2])
-    rest = np.flatnonzero(~spike)
-    tt = t[rest]
-    prev = np.concatenate(([-np.inf], np.maximum.accumulate(tt)[:-1]))
-    back = np.zeros(n, bool)
-    dup = np.zeros(n, bool)
-    back[rest] = tt < prev
-    dup[rest] = tt == prev
-    back |= spike
-    keep = ~(back | dup)
+    keep, back, dup, _ = _decide(t, n, -np.inf, np.nan)
     return keep, back, dup
 
 
 class _Stream:
     """One sensor group's candidate samples, in file order, turned into kept samples as blocks
-    arrive, by the rule of _order: a sample is decided once the two after it are known."""
+    arrive, by the rule of _decide: a sample is decided once the LOOKAHEAD after it are known."""
 
     def __init__(self, width: int) -> None:
         self.t = np.zeros(0)
@@ -276,40 +373,28 @@ class _Stream:
         return float(self.rows[0]) if self.rows.size else np.inf
 
     def feed(self, t: np.ndarray, v: np.ndarray, rows: np.ndarray, final: bool = False) -> tuple[np.ndarray, ...]:
-        """Take the next candidates (times, values, row numbers); decide all but the last two
-        (all when final). Returns the rows found not increasing, duplicate, and kept with a
-        non-finite value."""
+        """Take the next candidates (times, values, row numbers); decide all but the last
+        LOOKAHEAD (all when final). Returns the rows found not increasing, duplicate, and kept
+        with a non-finite value."""
         p = self.t.shape[0]
         tt = np.concatenate([self.t, t])
         rr = np.concatenate([self.rows, rows])
         m = tt.shape[0]
-        k = m if final else max(m - 2, 0)
+        k = m if final else max(m - LOOKAHEAD, 0)
         if k == 0:
             self.t, self.rows, self.v = tt, rr, np.concatenate([self.v, v])
             return _NO_ROWS, _NO_ROWS, _NO_ROWS
-        t_k = tt[:k]
-        prev = np.concatenate(([self.before], tt[:k - 1]))
-        nxt = np.full(k, np.nan)
-        nxt[:min(k, m - 1)] = tt[1:min(k, m - 1) + 1]
-        nxt2 = np.full(k, -np.inf)
-        if m > 2:
-            nxt2[:min(k, m - 2)] = tt[2:min(k, m - 2) + 2]
-        spike = (t_k > nxt) & (prev < nxt) & (t_k > nxt2)
-        rest = np.flatnonzero(~spike)
-        t_rest = t_k[rest]
-        top = np.maximum.accumulate(np.concatenate(([self.top], t_rest)))
-        back = t_rest < top[:-1]
-        dup = t_rest == top[:-1]
-        self.top = float(top[-1])
-        self.before = float(t_k[-1])
-        keep = rest[~(back | dup)]
+        keep_mask, back, dup, self.top = _decide(tt, k, self.top, self.before)
+        self.before = float(tt[k - 1])
+        keep = np.flatnonzero(keep_mask)
         pieces = self._kept_values(v, p, k, keep)
-        self.kept_t.append(t_k[keep])
+        self.kept_t.append(tt[keep])
         self.kept_v.extend(pieces)
         finite = np.concatenate([np.all(np.isfinite(piece), axis=1) for piece in pieces]) if pieces else keep < 0
         self.v = v[k - p:].copy() if k >= p else np.concatenate([self.v[k:], v])
         self.t, self.rows = tt[k:], rr[k:]
-        return np.concatenate([rr[:k][spike], rr[rest[back]]]), rr[rest[dup]], rr[keep][~finite]
+        decided = rr[:k]
+        return decided[back], decided[dup], rr[keep][~finite]
 
     def _kept_values(self, v: np.ndarray, p: int, k: int, keep: np.ndarray) -> list[np.ndarray]:
         """The values of the kept candidates `keep` (indices into the p pending ones, then v),
