@@ -171,6 +171,7 @@ FLAG_HEADING_REJECTED = 64  # the heading innovation exceeded its gate: magnetom
 FLAG_MAG_DISTURBED = 128  # the field norm or dip departed from the reference: magnetometer not used
 FLAG_REACQUIRED = 256  # a rejected measurement was trusted again (at rest, or after rejection for too long)
 FLAG_SATURATED = 512  # a gyro axis read its saturation level: attitude uncertainty widened
+FLAG_NEW_FIELD = 1024  # a changed field, steady and fixed in the world, became the reference
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ from attlog.types import (
     FLAG_INVALID_MEAS,
     FLAG_MAG_DISTURBED,
     FLAG_MAG_USED,
+    FLAG_NEW_FIELD,
     FLAG_REACQUIRED,
     FLAG_SATURATED,
     FLAG_SKIPPED,
@@ -355,6 +356,49 @@ def reference_sigmas(x, P):
     return np.concatenate([att, np.sqrt(np.maximum(np.diag(P)[4:], 0.0))])
 
 
+def reference_learn_field(field, candidate, t, qn, m_b, ratio, e3, params, turn):
+    """A field off the reference (norm or dip) followed as a candidate: its readings (norm ratio,
+    dip, unit horizontal direction in the world seen with the predicted attitude qn) continue
+    it while the ratio stays within P_NORM_TOL of their mean ratio and the dip within P_DIP_TOL
+    of their mean sin(dip)'s; else it starts again at this one. After P_NEW_FIELD seconds, with
+    the body turned through NEW_FIELD_TURN since it started, the mean of the horizontal
+    directions at least NEW_FIELD_COHERENCE long and the means more than twice a tolerance off
+    the reference's, the means become the reference field."""
+    v = dcm(qn) @ m_b
+    up = v @ e3
+    h = v - up * e3
+    if np.linalg.norm(h) < 1e-6 or not np.isfinite(ratio):
+        candidate.clear()
+        return False
+    if candidate:
+        n = len(candidate["ratio"])
+        mean_ratio = candidate["ratio_mean"]
+        mean_up = candidate["up_mean"]
+        if (abs(ratio - mean_ratio) > params[kern.P_NORM_TOL] * mean_ratio
+                or abs(np.arcsin(np.clip(up, -1, 1)) - np.arcsin(np.clip(mean_up, -1, 1))) > params[kern.P_DIP_TOL]):
+            candidate.clear()
+    if not candidate:
+        candidate.update(t0=t, turn0=turn, ratio=[], up=[], h=[], ratio_mean=0.0, up_mean=0.0)
+    candidate["ratio"].append(ratio)
+    candidate["up"].append(up)
+    candidate["h"].append(h / np.linalg.norm(h))
+    # running means, as the kernel keeps them (the same rounding as np.mean to ~1e-16)
+    n = len(candidate["ratio"])
+    candidate["ratio_mean"] += (ratio - candidate["ratio_mean"]) / n
+    candidate["up_mean"] += (up - candidate["up_mean"]) / n
+    h_sum = np.sum(candidate["h"], axis=0)
+    if (t - candidate["t0"] < params[kern.P_NEW_FIELD] or turn - candidate["turn0"] < kern.NEW_FIELD_TURN
+            or np.linalg.norm(h_sum) < kern.NEW_FIELD_COHERENCE * n):
+        return False
+    dip = float(np.arcsin(np.clip(candidate["up_mean"], -1, 1)))
+    if (abs(candidate["ratio_mean"] / field["ratio"] - 1.0) <= 2.0 * params[kern.P_NORM_TOL]
+            and abs(dip - field["dip"]) <= 2.0 * params[kern.P_DIP_TOL]):
+        return False  # within twice the tolerances of the reference: that field, wandering
+    field.update(ratio=candidate["ratio_mean"], dip=dip, h=h_sum / np.linalg.norm(h_sum), learnt=True)
+    candidate.clear()
+    return True
+
+
 def reference_bound_scales(x, P, bound):
     """Each scale factor beyond 1 ± bound projected onto it: the estimate that minimises
     (x' − x)ᵀ P⁻¹ (x' − x) with s_i' at the bound, x' = x + P e_i (d − s_i) / P_ii."""
@@ -379,6 +423,11 @@ def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate,
     # [time of the last step, seconds at each gyro's rail]
     clock = np.array([-np.inf, 0.0, 0.0, 0.0]) if clock is None else np.array(clock, dtype=float)
     stretches = {"tilt": [np.inf, []], "heading": [np.inf, []]}
+    # the reference field (norm ratio, dip, world horizontal direction) and a changed one seen
+    start_field = {"ratio": 1.0, "dip": params[kern.P_DIP_REF], "h": np.array(m_ref_h, dtype=float), "learnt": False}
+    field = dict(start_field)
+    candidate: dict = {}
+    turn = 0.0
     if lp is None:
         lp = np.full(kern.N_LP, np.nan)
         lp[10:13] = x[4:7]
@@ -410,6 +459,7 @@ def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate,
                 gap_var = var
                 clock[0] = t[k]
             else:
+                turn += np.linalg.norm((omega_m[k] - x[4:7]) / x[7:10]) * dt  # the angle turned through
                 x, P = reference_predict(x, P, omega_m[k], dt, params, calibrate)
                 dt_used = dt
                 clock[0] = t[k]
@@ -429,10 +479,18 @@ def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate,
         c = int(code[k])
         if c & kern.MC_INVALID:
             flags |= FLAG_INVALID_MEAS
-        if c & kern.MC_MAG_DISTURBED:
-            flags |= FLAG_MAG_DISTURBED
         tilt_ok = bool(c & kern.MC_TILT)
         head_ok = bool(c & kern.MC_HEADING)
+        ratio = m_dir[k, 3]
+        if head_ok and finite and field["learnt"] and abs(ratio - 1.0) <= params[kern.P_NORM_TOL]:
+            # the start-up field is back (norm and dip): the learnt reference gives way to it
+            up = (dcm(x[:4] / np.linalg.norm(x[:4])) @ m_dir[k, :3]) @ E[2]
+            if params[kern.P_DIP_TOL] >= np.pi or abs(np.arcsin(np.clip(up, -1, 1)) - params[kern.P_DIP_REF]) \
+                    <= params[kern.P_DIP_TOL]:
+                field.update(start_field)
+        if head_ok and abs(ratio / field["ratio"] - 1.0) > params[kern.P_NORM_TOL]:
+            head_ok = False  # the field-norm check against the reference field's norm
+            flags |= FLAG_MAG_DISTURBED
         r_tilt = rvar[0]
         g_b = None
         if tilt_ok:
@@ -448,11 +506,18 @@ def reference_run(t, omega_m, f_m, meas_q, m_dir, code, x, P, params, calibrate,
             elif model == kern.DECOUPLED:
                 qn = x[:4] / np.linalg.norm(x[:4])
                 z, rows, dip_off = reference_decoupled_measurement(
-                    qn, g_b, m_dir[k], tilt_ok, head_ok, E, m_ref_h, params[kern.P_DIP_REF], params[kern.P_DIP_TOL])
+                    qn, g_b, m_dir[k, :3], tilt_ok, head_ok, E, field["h"], field["dip"], params[kern.P_DIP_TOL])
                 if dip_off:
                     flags |= FLAG_MAG_DISTURBED
                 if not rows.any():
                     z = None
+        if finite and c & kern.MC_HEADING and params[kern.P_NEW_FIELD] < np.inf:
+            if flags & FLAG_MAG_DISTURBED:
+                if reference_learn_field(field, candidate, t[k], x[:4] / np.linalg.norm(x[:4]), m_dir[k, :3], ratio,
+                                         E[2], params, turn):
+                    flags |= FLAG_NEW_FIELD
+            else:
+                candidate.clear()  # the reference field is back
         if flags & FLAG_MAG_DISTURBED:
             stretches["heading"] = [np.inf, []]  # a disturbed field ends the heading's stretch
         if z is not None:

@@ -78,6 +78,7 @@ def _params(**kw):
     p[kern.P_HEAD_GATE] = np.inf
     p[kern.P_SAT:kern.P_SAT + 3] = np.inf
     p[kern.P_SCALE_BOUND] = np.inf  # the step of reference_step: scale factors unbounded
+    p[kern.P_NORM_TOL] = p[kern.P_NEW_FIELD] = np.inf  # no field-norm check, no field learnt
     p[kern.P_GATE] = np.inf  # P_LP_TAU = 0: the raw specific force; P_TILT_DYN = 0
     p[kern.P_GRAVITY] = 9.8
     return p
@@ -110,9 +111,9 @@ def test_kernel_step_matches_reference(with_meas):
         state.clock[0] = 0.0
         settings_k = KernelSettings(params, np.eye(3), np.array([1.0, 0, 0]), 1.0, model=MODELS["quaternion"], calibrate=True,
                                     use_mag=True)
-        nan3 = np.full((1, 3), np.nan)
+        nan4 = np.full((1, 4), np.nan)
         f = np.array([[0.0, 0.0, -9.8]])
-        run_kernel(state, settings_k, t[1:], om[1:], f, mq[1:], nan3, code[1:], KernelOutputs.allocate(1))
+        run_kernel(state, settings_k, t[1:], om[1:], f, mq[1:], nan4, code[1:], KernelOutputs.allocate(1))
         xk, Pk = state.x, state.P
         assert state.clock[0] == dt
         np.testing.assert_allclose(xk, x_ref, atol=1e-10, rtol=0)
@@ -153,8 +154,8 @@ def _disturbed_flight():
     """A minute of the paper flight with every path of the filter in it (with the tight gates of
     _GATED): a gyro axis clipped at 70 °/s, a non-finite gyro and accelerometer sample, a 0.6 s
     gap, an accelerometer reading 25 % high for 3 s (gated), the field turned 15° about the body
-    z for 6 s (heading rejected, then re-acquired, turned on the rotation itself) and tilted 8° towards it for 3 s (dip
-    check)."""
+    z for 6 s (heading rejected, then re-acquired, turned on the rotation itself), tilted 8° towards it for 3 s (dip
+    check) and 30 % stronger for 9 s while the body turns (norm check, then learnt)."""
     from attlog.simulation import simulate
     from attlog.types import ImuSamples, MagSamples
 
@@ -173,13 +174,14 @@ def _disturbed_flight():
     tilted = (tm > 50.0) & (tm < 53.0)
     c, s = np.cos(np.radians(8.0)), np.sin(np.radians(8.0))
     m[tilted] = m[tilted] @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]).T
+    m[(tm > 20.0) & (tm < 29.0)] *= 1.3  # a stronger field for 9 s while the body turns: learnt
     return ImuSamples(t[keep], w[keep], f[keep]), MagSamples(tm, m)
 
 
 #: Gates tight enough to be crossed on a short flight, by corrections small enough (a few
 #: degrees) that the norm update after a re-acquisition stays well conditioned: after a 25°
 #: correction its S is 1e-9 out of a P of 0.2 rad², and two summation orders differ by 1e-8.
-_GATED = dict(tilt_gate_deg=1.0, heading_gate_deg=3.0, reacquire_s=3.0, heading_reacquire_s=4.0,
+_GATED = dict(tilt_gate_deg=1.0, heading_gate_deg=3.0, reacquire_s=3.0, heading_reacquire_s=4.0, new_field_s=3.0,
               init_tilt_sigma_deg=0.2, gap_rate_dps=3.0, mag_delay_s=0.0, tilt_noise_deg_rthz=1.0,
               heading_noise_deg_rthz=4.0)
 
@@ -200,6 +202,7 @@ def test_kernel_matches_the_dense_reference_over_a_flight(model):
         FLAG_HEADING_REJECTED,
         FLAG_MAG_DISTURBED,
         FLAG_MAG_USED,
+        FLAG_NEW_FIELD,
         FLAG_REACQUIRED,
         FLAG_SATURATED,
         FLAG_SKIPPED,
@@ -224,7 +227,7 @@ def test_kernel_matches_the_dense_reference_over_a_flight(model):
         settings.calibrate, settings.model.code, settings.world_axes, settings.m_ref_h)
     np.testing.assert_array_equal(out.flags, ref_flags)
     for bit in (FLAG_BAD_DT, FLAG_GATED, FLAG_HEADING_REJECTED, FLAG_MAG_USED, FLAG_REACQUIRED, FLAG_SATURATED,
-                FLAG_SKIPPED, FLAG_TILT_REJECTED) + ((FLAG_MAG_DISTURBED,) if model == "decoupled" else ()):
+                FLAG_SKIPPED, FLAG_TILT_REJECTED, FLAG_MAG_DISTURBED, FLAG_NEW_FIELD):
         assert np.any(out.flags & bit), bit  # every path was taken
     np.testing.assert_allclose(out.x, ref_x, atol=5e-12, rtol=0)
     np.testing.assert_allclose(out.P, ref_P, atol=1e-12, rtol=0)

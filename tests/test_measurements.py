@@ -95,14 +95,14 @@ def test_summary_counts_per_update_instant_and_reports_both_rates():
     assert 0 < s.gated_pct < 30
 
 
-def _stream(valid, disturbed, m_dir, imu_index, t):
+def _stream(valid, ratio, m_dir, imu_index, t):
     from attlog.estimation.measurements import AccelMagMeasurements
 
     m = len(valid)
     q = np.where(np.asarray(valid)[:, None], [1.0, 0.0, 0.0, 0.0], np.nan)
     return AccelMagMeasurements(np.asarray(imu_index), np.asarray(t, dtype=float), np.full((m, 3), np.nan),
                                 np.asarray(m_dir, dtype=float), q, np.asarray(valid), np.zeros(m, dtype=bool),
-                                np.asarray(disturbed))
+                                np.asarray(ratio, dtype=float))
 
 
 def test_each_model_prepares_its_own_kernel_inputs():
@@ -114,7 +114,6 @@ def test_each_model_prepares_its_own_kernel_inputs():
     from attlog.estimation.measurement_models import (
         MC_HEADING,
         MC_INVALID,
-        MC_MAG_DISTURBED,
         MC_REST,
         MC_TILT,
         MODELS,
@@ -124,7 +123,7 @@ def test_each_model_prepares_its_own_kernel_inputs():
     t_imu = np.arange(6) * 0.01
     rest = np.array([True, True, False, False, True, True])
     nan3 = [np.nan] * 3
-    meas = _stream(valid=[True, False, True, True], disturbed=[False, False, True, False],
+    meas = _stream(valid=[True, False, True, True], ratio=[1.0, 1.01, 1.5, 0.98],
                    m_dir=[[1, 0, 0], [0, 1, 0], [1, 0, 0], nan3], imu_index=[1, 2, 3, 3],
                    t=[0.005, 0.015, 0.021, 0.029])
     q, m, code = measurement_inputs(t_imu, meas, "quaternion", rest)
@@ -136,11 +135,11 @@ def test_each_model_prepares_its_own_kernel_inputs():
     _, m, code = measurement_inputs(t_imu, meas, MODELS["decoupled"], rest)
     np.testing.assert_array_equal(code, [0, MC_TILT | MC_HEADING | MC_REST, MC_TILT | MC_HEADING,
                                          MC_TILT | MC_INVALID, 0, 0])
-    np.testing.assert_array_equal(m[1], [1, 0, 0])
+    np.testing.assert_array_equal(m[1], [1, 0, 0, 1.0])  # direction, then the norm ratio
     without = measurement_inputs(t_imu, None, "decoupled", rest)[2]
     np.testing.assert_array_equal(without, MC_TILT | np.where(rest, MC_REST, 0))
     np.testing.assert_array_equal(measurement_inputs(t_imu, None, "quaternion", rest)[2], np.where(rest, MC_REST, 0))
-    assert not np.any(code & MC_MAG_DISTURBED)  # the disturbed sample lost at IMU sample 3
+    assert m[3, 3] == 0.98 and np.isnan(m[0]).all()  # the last sample of IMU interval 3 wins
     from attlog.errors import ConfigError
 
     with pytest.raises(ConfigError, match="measurement_model must be one of quaternion, decoupled"):

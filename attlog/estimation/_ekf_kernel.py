@@ -14,6 +14,7 @@ from ..types import (
     FLAG_INVALID_MEAS,
     FLAG_MAG_DISTURBED,
     FLAG_MAG_USED,
+    FLAG_NEW_FIELD,
     FLAG_REACQUIRED,
     FLAG_SATURATED,
     FLAG_SKIPPED,
@@ -34,7 +35,6 @@ from .measurement_models import (  # noqa: F401 - the MC_* bits are the kernel's
     DECOUPLED,
     MC_HEADING,
     MC_INVALID,
-    MC_MAG_DISTURBED,
     MC_REST,
     MC_TILT,
     QUATERNION,
@@ -65,7 +65,9 @@ P_GRAVITY = 24  # g (m/s²)
 P_TILT_DYN = 25  # tilt variance per update added per (m/s²)² of low-passed ‖f̄‖ − g
 P_LP_CAL_TAU = 26  # time constant (s) with which the frame's calibration follows the estimate
 P_LP_QUIET = 27  # time constant (s) of the quiet low-pass, used when it passes the gate
-N_PARAMS = 28
+P_NORM_TOL = 28  # the field is disturbed when |‖m‖/‖m_ref‖ − 1| exceeds this (inf disables)
+P_NEW_FIELD = 29  # a changed field steady and fixed in the world this long (s) becomes the reference (inf: never)
+N_PARAMS = 30
 
 # Layout of the low-pass state `lp` carried across calls: the non-turning frame q_s (body → s,
 # never corrected by measurements) [0:4], the long and the quiet low-passed specific force in
@@ -84,11 +86,27 @@ GATE_BIAS_VAR = (0.2 * np.pi / 180.0) ** 2
 #: before the first); [CLOCK_TILT : +4] and [CLOCK_HEAD : +4] the current stretch of steady
 #: rejected tilt / heading innovations: its start (inf: none), count and mean (2 entries, rad;
 #: steady_stretch); [CLOCK_SAT : +3] seconds each gyro axis has read its saturation level in the
-#: current run (0: none).
+#: current run (0: none); [CLOCK_FIELD : +5] the reference field: its norm (as a ratio to the
+#: start-up norm), dip (rad) and unit horizontal direction in the world (NaN before the first
+#: call: then the settings'); [CLOCK_CAND : +8] the changed field seen since (inf: none), its
+#: count, mean norm ratio and sin(dip), the sum of its unit horizontal directions in the world
+#: (3) and CLOCK_TURN when it started; [CLOCK_TURN] the angle the body has turned through
+#: since the first sample (rad, ∫‖ω − b‖dt); [CLOCK_LEARNT] 1 while the reference is a learnt one.
 CLOCK_TILT = 1
 CLOCK_HEAD = 5
 CLOCK_SAT = 9
-N_CLOCK = 12
+CLOCK_FIELD = 12
+CLOCK_CAND = 17
+CLOCK_TURN = 25
+CLOCK_LEARNT = 26
+N_CLOCK = 27
+#: A changed field becomes the reference only after the body turned through this much while it
+#: held (rad): a field fixed to the body (a magnet on the board) keeps its norm when still,
+#: but not its direction in the world when the body turns.
+NEW_FIELD_TURN = 0.5 * np.pi
+#: ... and only when its directions in the world agree: the mean of their unit horizontal
+#: directions at least this long (cos 10°).
+NEW_FIELD_COHERENCE = np.cos(10.0 * np.pi / 180.0)
 #: A stretch of rejected innovations is steady once it holds this many, each within half the
 #: gate of their running mean.
 STEADY_MIN = 10
@@ -493,6 +511,77 @@ def rotate_toward(x: np.ndarray, P: np.ndarray, z: np.ndarray, basis: np.ndarray
 
 
 @njit(**HELPER_OPTIONS)
+def dip_bounds(dip: float, tol: float) -> tuple[float, float]:
+    """The dip check's bounds on sin(dip) (monotonic on ±90°: no arcsin per sample) for the
+    reference dip ± tol (rad); no bounds when tol ≥ π."""
+    if tol >= np.pi:
+        return -2.0, 2.0
+    return np.sin(max(dip - tol, -0.5 * np.pi)), np.sin(min(dip + tol, 0.5 * np.pi))
+
+
+@njit(**HELPER_OPTIONS)
+def learn_field(clock: np.ndarray, t_k: float, qn: np.ndarray, m_b: np.ndarray, ratio: float, E: np.ndarray,
+                norm_tol: float, dip_tol: float, hold_s: float, v: np.ndarray) -> bool:
+    """Follow a field that departs from the reference (docs/ekf.md §A field that changes and
+    stays changed): the candidate in clock[CLOCK_CAND:] continues while each reading's norm
+    ratio stays within norm_tol of the candidate's mean and its dip (seen with the predicted
+    attitude qn) within dip_tol, else starts again at this one. When it has held for hold_s,
+    while the body turned through NEW_FIELD_TURN, with its horizontal directions in the world
+    agreeing (NEW_FIELD_COHERENCE), and differing from the reference by more than twice a
+    tolerance in norm or dip, it becomes the reference in clock[CLOCK_FIELD:] — its mean norm,
+    dip and horizontal direction (the heading the gyro carried through the change) — and True
+    is returned. v: 3-element scratch."""
+    rotate_into(qn, m_b, v)
+    up = v[0] * E[2, 0] + v[1] * E[2, 1] + v[2] * E[2, 2]
+    hx = v[0] - up * E[2, 0]
+    hy = v[1] - up * E[2, 1]
+    hz = v[2] - up * E[2, 2]
+    hn = np.sqrt(hx * hx + hy * hy + hz * hz)
+    if hn < 1e-6 or ratio != ratio:
+        clock[CLOCK_CAND] = np.inf
+        return False
+    c = CLOCK_CAND
+    n = clock[c + 1]
+    fresh = clock[c] == np.inf
+    if not fresh:
+        fresh = (abs(ratio - clock[c + 2]) > norm_tol * clock[c + 2]
+                 or abs(np.arcsin(min(max(up, -1.0), 1.0)) - np.arcsin(min(max(clock[c + 3], -1.0), 1.0))) > dip_tol)
+    if fresh:
+        clock[c] = t_k
+        n = 0.0
+        clock[c + 2] = 0.0
+        clock[c + 3] = 0.0
+        clock[c + 4] = 0.0
+        clock[c + 5] = 0.0
+        clock[c + 6] = 0.0
+        clock[c + 7] = clock[CLOCK_TURN]
+    n += 1.0
+    clock[c + 1] = n
+    clock[c + 2] += (ratio - clock[c + 2]) / n
+    clock[c + 3] += (up - clock[c + 3]) / n
+    clock[c + 4] += hx / hn
+    clock[c + 5] += hy / hn
+    clock[c + 6] += hz / hn
+    if t_k - clock[c] < hold_s or clock[CLOCK_TURN] - clock[c + 7] < NEW_FIELD_TURN:
+        return False
+    sn = np.sqrt(clock[c + 4] ** 2 + clock[c + 5] ** 2 + clock[c + 6] ** 2)
+    if sn < NEW_FIELD_COHERENCE * n:
+        return False
+    # a field within twice the checks' tolerances of the reference is that field wandering,
+    # which the reference outlasts: only a clear change is learnt
+    f = CLOCK_FIELD
+    dip = np.arcsin(min(max(clock[c + 3], -1.0), 1.0))
+    if abs(clock[c + 2] / clock[f] - 1.0) <= 2.0 * norm_tol and abs(dip - clock[f + 1]) <= 2.0 * dip_tol:
+        return False
+    clock[f] = clock[c + 2]
+    clock[f + 1] = dip
+    for i in range(3):
+        clock[f + 2 + i] = clock[c + 4 + i] / sn
+    clock[c] = np.inf
+    return True
+
+
+@njit(**HELPER_OPTIONS)
 def steady_stretch(clock: np.ndarray, c: int, t_k: float, a0: float, a1: float, tol: float) -> float:
     """Extend the stretch of steady rejected innovations kept in clock[c] (its start),
     clock[c + 1] (its count) and clock[c + 2 : c + 4] (their running mean, rad): the rejected
@@ -654,7 +743,8 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
     innovations, the runs at a gyro's rail (layout at N_CLOCK); returns clock[0].
     lp (N_LP,): the specific-force low-pass state (lowpass_step), carried like clock.
     Measurement inputs per IMU sample: f_m the specific force, meas_code bits (MC_*), meas_q the
-    Wahba quaternion (paper model), m_dir the body field direction (decoupled model); E (3×3) the
+    Wahba quaternion (paper model), m_dir (n, 4) the unit body field direction (decoupled model) and
+    the field's norm as a ratio to the start-up norm (NaN: unknown); E (3×3) the
     world axes (rows, e₃ vertical) and m_ref_h the unit horizontal reference field. The tilt is
     measured from the low-passed specific force, gated on its norm (paper §3).
     Outputs: out_x (n,10) state, out_sigma (n,9) 1σ of [attitude about body x,y,z (rad), b, s],
@@ -693,9 +783,14 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
     rvar[3] = params[P_MEAS_NORM]
     inv_tau = 1.0 / params[P_LP_TAU] if params[P_LP_TAU] > 0.0 else np.inf
     inv_tau_quiet = 1.0 / params[P_LP_QUIET] if params[P_LP_QUIET] > 0.0 else np.inf
-    # the dip check on sin(dip) (monotonic on ±90°): no arcsin per sample
-    up_lo = np.sin(max(params[P_DIP_REF] - params[P_DIP_TOL], -0.5 * np.pi)) if params[P_DIP_TOL] < np.pi else -2.0
-    up_hi = np.sin(min(params[P_DIP_REF] + params[P_DIP_TOL], 0.5 * np.pi)) if params[P_DIP_TOL] < np.pi else 2.0
+    # the reference field: the settings' before the first sample, then the one carried in clock
+    if clock[CLOCK_FIELD] != clock[CLOCK_FIELD]:
+        clock[CLOCK_FIELD] = 1.0
+        clock[CLOCK_FIELD + 1] = params[P_DIP_REF]
+        for i in range(3):
+            clock[CLOCK_FIELD + 2 + i] = m_ref_h[i]
+    m_ref = clock[CLOCK_FIELD + 2:CLOCK_FIELD + 5].copy()
+    up_lo, up_hi = dip_bounds(clock[CLOCK_FIELD + 1], params[P_DIP_TOL])
     inv_cal = 1.0 / params[P_LP_CAL_TAU] if params[P_LP_CAL_TAU] > 0.0 else np.inf
     gate2 = params[P_GATE] ** 2
     grav = params[P_GRAVITY]
@@ -737,6 +832,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
                 propagate_covariance(P, A, G, x, omega, dt, params, calibrate, T, B, omega_m[k])
                 dt_used = dt
                 t_prev = t[k]
+                clock[CLOCK_TURN] += np.sqrt(omega[0] * omega[0] + omega[1] * omega[1] + omega[2] * omega[2]) * dt
                 # a run of readings at a gyro's rail missed a rotation that grows with the run,
                 # not with its square root: when the run ends, widen the attitude by one rail
                 # rate over the run (1σ: a true rate up to twice the rail)
@@ -786,10 +882,30 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
         out_rtilt[k] = np.nan
         if code & MC_INVALID:
             flags |= FLAG_INVALID_MEAS
-        if code & MC_MAG_DISTURBED:
-            flags |= FLAG_MAG_DISTURBED
         tilt_ok = (code & MC_TILT) != 0
         head_ok = (code & MC_HEADING) != 0
+        ratio = m_dir[k, 3]
+        if head_ok and finite and clock[CLOCK_LEARNT] > 0.0 and abs(ratio - 1.0) <= params[P_NORM_TOL]:
+            # a learnt reference gives way to the start-up field whenever that one is back
+            qnorm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
+            for i in range(4):
+                qn[i] = x[i] / qnorm
+            rotate_into(qn, m_dir[k], v3)
+            up = v3[0] * E[2, 0] + v3[1] * E[2, 1] + v3[2] * E[2, 2]
+            lo0, hi0 = dip_bounds(params[P_DIP_REF], params[P_DIP_TOL])
+            if lo0 <= up <= hi0:
+                clock[CLOCK_FIELD] = 1.0
+                clock[CLOCK_FIELD + 1] = params[P_DIP_REF]
+                for i in range(3):
+                    clock[CLOCK_FIELD + 2 + i] = m_ref_h[i]
+                    m_ref[i] = m_ref_h[i]
+                clock[CLOCK_LEARNT] = 0.0
+                up_lo, up_hi = lo0, hi0
+        # the field-norm check against the reference's norm (docs/ekf.md §Magnetic disturbance checks)
+        norm_off = head_ok and abs(ratio / clock[CLOCK_FIELD] - 1.0) > params[P_NORM_TOL]
+        if norm_off:
+            head_ok = False
+            flags |= FLAG_MAG_DISTURBED
         r_tilt = rvar[0]
         if tilt_ok:
             tilt_ok, gated, r_tilt = accel_gate(lp, grav, gate2, rvar[0], params[P_TILT_DYN], g_b, tmp)
@@ -799,9 +915,24 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
         whole = False
         if finite and (tilt_ok or head_ok):
             have, whole, dip_off = accel_mag_measurement(model, meas_q[k], m_dir[k], x, g_b, tilt_ok, head_ok, E,
-                                                         m_ref_h, up_lo, up_hi, qn, v3, tmp, z, use_row)
+                                                         m_ref, up_lo, up_hi, qn, v3, tmp, z, use_row)
             if dip_off:
                 flags |= FLAG_MAG_DISTURBED
+        if finite and code & MC_HEADING and params[P_NEW_FIELD] < np.inf:
+            if flags & FLAG_MAG_DISTURBED:
+                # a field that departs from the reference may be a new one (learn_field)
+                qnorm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
+                for i in range(4):
+                    qn[i] = x[i] / qnorm
+                if learn_field(clock, t[k], qn, m_dir[k], ratio, E, params[P_NORM_TOL], params[P_DIP_TOL],
+                               params[P_NEW_FIELD], v3):
+                    flags |= FLAG_NEW_FIELD
+                    clock[CLOCK_LEARNT] = 1.0
+                    for i in range(3):
+                        m_ref[i] = clock[CLOCK_FIELD + 2 + i]
+                    up_lo, up_hi = dip_bounds(clock[CLOCK_FIELD + 1], params[P_DIP_TOL])
+            else:
+                clock[CLOCK_CAND] = np.inf  # the reference field is back
         if flags & FLAG_MAG_DISTURBED:
             clock[CLOCK_HEAD] = np.inf  # a disturbed field ends a stretch of steady headings
         if have:

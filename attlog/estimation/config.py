@@ -48,6 +48,7 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "tilt_gate_deg": (0.0, 1e9, "°"),
     "heading_gate_deg": (0.0, 1e9, "°"),
     "field_norm_tol": (0.0, 1e9, ""),
+    "new_field_s": (0.0, 1e9, "s"),
     "dip_tol_deg": (0.0, 1e9, "°"),
     "reacquire_s": (0.0, 1e9, "s"),
     "heading_reacquire_s": (0.0, 1e9, "s"),
@@ -55,7 +56,7 @@ RANGES: dict[str, tuple[float, float, str]] = {
 
 #: Settings that also take inf, which turns their check or limit off (Python and presets; a
 #: config file cannot write inf, and the largest value of the range does the same there).
-INF_MEANS_OFF = frozenset({"scale_bound", "max_update_hz", "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "dip_tol_deg",
+INF_MEANS_OFF = frozenset({"scale_bound", "max_update_hz", "tilt_gate_deg", "heading_gate_deg", "field_norm_tol", "new_field_s", "dip_tol_deg",
                            "reacquire_s", "heading_reacquire_s"})
 
 
@@ -123,7 +124,9 @@ class EkfConfig:
     (plus 3σ of the prediction) is rejected; field_norm_tol rejects the magnetometer when
     |‖m‖/‖m₀‖ − 1| exceeds it (‖m₀‖ the field strength at start-up), dip_tol_deg when the
     field's dip seen with the predicted tilt differs from the reference's by more (decoupled
-    model). inf disables each.
+    model). inf disables each. new_field_s: a field that departed from the reference and then
+    held its norm, dip and direction in the world this long while the body turned through
+    90° becomes the reference (a new room, a new mounting); inf: never.
     A rejected tilt is trusted again at rest; otherwise, after a stretch of rejected
     innovations that agree with each other (each within half its gate of their mean) lasting
     longer than reacquire_s (tilt) or heading_reacquire_s (heading, from a field that passed the
@@ -172,6 +175,7 @@ class EkfConfig:
     tilt_gate_deg: float = 5.0
     heading_gate_deg: float = 10.0
     field_norm_tol: float = 0.1
+    new_field_s: float = 45.0
     dip_tol_deg: float = 2.0
     reacquire_s: float = 10.0
     heading_reacquire_s: float = 5.0

@@ -20,17 +20,16 @@ from .measurements import AccelMagMeasurements, update_instants
 
 # Bits of the per-IMU-sample measurement code handed to the kernel.
 MC_TILT = 1  # a measurement instant for the tilt (the kernel gates the accelerometer itself)
-MC_HEADING = 2  # a magnetometer direction that passed the disturbance checks (heading measurable)
+MC_HEADING = 2  # a magnetometer direction (the kernel checks its norm and dip against its reference)
 MC_INVALID = 8  # a magnetometer sample arrived but no valid accel+mag attitude could be formed
-MC_MAG_DISTURBED = 16  # the field norm departed from the reference: heading not measured
 MC_REST = 32  # the body has been at rest for a while: the accelerometer sees gravity alone
 
 # The kernel's code of each model.
 QUATERNION = 0  # the paper's: the Wahba quaternion as a whole
 DECOUPLED = 1  # tilt from the accelerometer, heading about the vertical from the magnetometer
 
-#: (q, m, code): per IMU sample the Wahba quaternion (n, 4), the body field direction (n, 3)
-#: (NaN where none) and the MC_* bits (n,) int8.
+#: (q, m, code): per IMU sample the Wahba quaternion (n, 4), the unit body field direction and
+#: its norm over the start-up norm (n, 4) (NaN where none) and the MC_* bits (n,) int8.
 KernelMeasurements = tuple[np.ndarray, np.ndarray, np.ndarray]
 #: prepare(t_imu, meas, rest, max_update_hz, next_t_imu, next_t_meas) -> KernelMeasurements
 Prepare = Callable[[np.ndarray, Optional[AccelMagMeasurements], Optional[np.ndarray], float,
@@ -59,7 +58,7 @@ def _no_magnetometer(n: int, tilt_instants: np.ndarray | None, rest: np.ndarray 
         code[:] = np.where(tilt_instants, MC_TILT, 0)
     if rest is not None:
         code |= np.where(rest, MC_REST, 0).astype(np.int8)
-    return np.full((n, 4), np.nan), np.full((n, 3), np.nan), code
+    return np.full((n, 4), np.nan), np.full((n, 4), np.nan), code
 
 
 def _at_imu_samples(n: int, meas: AccelMagMeasurements, tilt: np.ndarray, valid: np.ndarray,
@@ -68,11 +67,10 @@ def _at_imu_samples(n: int, meas: AccelMagMeasurements, tilt: np.ndarray, valid:
     at most max_update_hz instants are kept, and the last one wins where several fall in one
     IMU interval."""
     q = np.full((n, 4), np.nan)
-    m = np.full((n, 3), np.nan)
+    m = np.full((n, 4), np.nan)
     code = np.zeros(n, dtype=np.int8)
-    c = tilt | np.where(valid & ~meas.mag_disturbed, MC_HEADING, 0)
+    c = tilt | np.where(valid, MC_HEADING, 0)
     c |= np.where(~valid, MC_INVALID, 0)
-    c |= np.where(meas.mag_disturbed, MC_MAG_DISTURBED, 0)
     keep = update_instants(meas.t, max_update_hz, next_t_meas)
     k = meas.imu_index[keep]  # fancy assignment keeps the last of repeated indices
     c = c[keep]
@@ -80,7 +78,8 @@ def _at_imu_samples(n: int, meas: AccelMagMeasurements, tilt: np.ndarray, valid:
         c |= np.where(rest[k], MC_REST, 0)
     code[k] = c
     q[k] = meas.q_nb[keep]
-    m[k] = meas.m_dir_b[keep]
+    m[k, :3] = meas.m_dir_b[keep]
+    m[k, 3] = meas.field_ratio[keep]
     return q, m, code
 
 

@@ -17,7 +17,8 @@ class AccelMagMeasurements:
     """Per magnetometer sample j: the IMU index k it attaches to (t_imu[k−1] < t_mag[j] ≤ t_imu[k]),
     the body gravity and field directions, the accel+mag quaternion (NaN where invalid), and
     the decisions: valid (a quaternion could be formed), gated ((‖f‖ − g)² > ε²: accelerometer
-    not trusted), mag_disturbed (field norm off the reference: magnetometer not trusted)."""
+    not trusted); field_ratio ‖m‖ over the start-up field norm (NaN where unknown), which the
+    filter checks against its reference field."""
 
     imu_index: np.ndarray  # (m,) int
     t: np.ndarray  # (m,) magnetometer times
@@ -26,7 +27,7 @@ class AccelMagMeasurements:
     q_nb: np.ndarray  # (m, 4)
     valid: np.ndarray  # (m,) bool
     gated: np.ndarray  # (m,) bool
-    mag_disturbed: np.ndarray  # (m,) bool
+    field_ratio: np.ndarray  # (m,) ‖m‖ / start-up norm
 
     def rows(self, i: int, j: int, imu_offset: int = 0) -> "AccelMagMeasurements":
         """Samples i..j−1, their imu_index less imu_offset (the piece of a log starting there)."""
@@ -93,11 +94,10 @@ def accel_mag_measurements(
     gate: float,
     method: str,
     field_norm: float | None = None,
-    field_norm_tol: float = np.inf,
     max_carry_s: float = np.inf,
 ) -> AccelMagMeasurements:
     """Accel+mag attitude at every magnetometer sample (paper §2.2), the gate (‖f‖ − g)² > ε²
-    (paper §3), and the field-norm check |‖m‖/field_norm − 1| > field_norm_tol. Each field
+    (paper §3), and the field's norm over field_norm (the filter's field-norm check). Each field
     reading is carried by the gyro from its own time to the IMU instant t[k] it is used at
     (`carry_field`), so that it and the accelerometer describe the same attitude; not over more
     than max_carry_s (a reading before the first IMU sample or across a gap: one gyro sample
@@ -111,12 +111,9 @@ def accel_mag_measurements(
     q, valid = accel_mag_quaternion(f, m, m_ref, method=method, g_ref_n=g_ref)
     with np.errstate(invalid="ignore"):
         gated = (np.linalg.norm(f, axis=1) - gravity) ** 2 > gate**2
-        if field_norm is not None and np.isfinite(field_norm_tol):
-            disturbed = np.abs(np.linalg.norm(m, axis=1) / field_norm - 1.0) > field_norm_tol
-        else:
-            disturbed = np.zeros(k.shape[0], dtype=bool)
+        ratio = np.linalg.norm(m, axis=1) / field_norm if field_norm else np.full(k.shape[0], np.nan)
     return AccelMagMeasurements(k, mag.t[keep], _unit_rows(-f), _unit_rows(m), q, valid,
-                                gated & valid, disturbed & valid)
+                                gated & valid, ratio)
 
 
 def accel_mag_track(meas: AccelMagMeasurements) -> AttitudeTrack:

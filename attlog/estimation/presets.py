@@ -23,6 +23,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "tilt_gate_deg": float("inf"),
         "heading_gate_deg": float("inf"),
         "field_norm_tol": float("inf"),
+        "new_field_s": float("inf"),
         "dip_tol_deg": float("inf"),
         "reacquire_s": float("inf"),
         "heading_reacquire_s": float("inf"),

@@ -60,6 +60,8 @@ def kernel_params(config: EkfConfig, dt_median: float, update_rate_hz: float) ->
     p[kern.P_HEAD_GATE] = np.radians(config.heading_gate_deg)
     p[kern.P_REACQUIRE] = config.reacquire_s
     p[kern.P_SCALE_BOUND] = config.scale_bound
+    p[kern.P_NORM_TOL] = config.field_norm_tol
+    p[kern.P_NEW_FIELD] = config.new_field_s
     p[kern.P_HEAD_REACQUIRE] = config.heading_reacquire_s
     p[kern.P_LP_TAU] = config.accel_lowpass_s
     p[kern.P_GATE] = config.accel_gate_mps2
@@ -156,21 +158,20 @@ class ChunkInputs:
 
     measurements: AccelMagMeasurements | None  # imu_index into this chunk
     meas_q: np.ndarray  # (n, 4) Wahba quaternion per IMU sample (NaN where none)
-    m_dir: np.ndarray  # (n, 3) body field direction
+    m_dir: np.ndarray  # (n, 4) unit body field direction, norm ratio to the start-up norm
     code: np.ndarray  # (n,) MC_* bits
 
 
 def chunk_inputs(chunk: LogChunk, config: EkfConfig, init: EkfInit, settings: KernelSettings,
                  rest: np.ndarray) -> ChunkInputs:
     """The accel+mag measurements of a chunk (pairing, Wahba quaternions, gate, field-norm
-    check) and the per-sample kernel inputs of the settings' measurement model; `rest` marks
+    ratio) and the per-sample kernel inputs of the settings' measurement model; `rest` marks
     its samples at rest (rest_mask, with the second before the chunk)."""
     meas = None
     if settings.use_mag:
         meas = accel_mag_measurements(chunk.imu, chunk.mag_or_empty(), init.g_ref, init.m_ref,
                                       gravity=config.gravity_mps2, gate=config.accel_gate_mps2,
                                       method=config.wahba_method, field_norm=init.field_norm,
-                                      field_norm_tol=config.field_norm_tol,
                                       max_carry_s=float(settings.params[kern.P_MAX_DT]))
     meas_q, m_dir, code = settings.model.prepare(chunk.imu.t, meas, rest, config.max_update_hz,
                                                  chunk.next_t_imu, chunk.next_t_mag)
@@ -205,7 +206,8 @@ def kernel_state(x0: np.ndarray, P0: np.ndarray) -> KernelState:
     x = np.array(x0, dtype=np.float64)
     clock = np.zeros(kern.N_CLOCK)
     clock[0] = -np.inf
-    clock[kern.CLOCK_TILT] = clock[kern.CLOCK_HEAD] = np.inf
+    clock[kern.CLOCK_TILT] = clock[kern.CLOCK_HEAD] = clock[kern.CLOCK_CAND] = np.inf
+    clock[kern.CLOCK_FIELD:kern.CLOCK_FIELD + 5] = np.nan  # the settings' reference field
     return KernelState(x, np.array(P0, dtype=np.float64), clock, initial_lowpass_state(x))
 
 
