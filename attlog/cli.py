@@ -146,11 +146,12 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def _read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[Path], imu_topic: Optional[str],
-                  mag_topic: Optional[str], time_source: str, frame: Optional[str]) -> dict[str, Any]:
+                  mag_topic: Optional[str], time_source: str, frame: Optional[str], imu: Optional[int] = None,
+                  mag: Optional[int] = None) -> dict[str, Any]:
     """Reader options of `attlog.io.readers.read_log`, checked (usage errors exit 2)."""
     from .settings import read_options
 
-    return read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame)
+    return read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu=imu, mag=mag)
 
 
 # ------------------------------------------------------------------------------------------
@@ -226,6 +227,8 @@ def run(
     mag_topic: Annotated[Optional[str], typer.Option("--mag-topic", help="MCAP: the magnetometer topic ('' for none).")] = None,
     time_source: Annotated[str, typer.Option("--time", help="MCAP: header (header.stamp) or log (log_time).")] = "header",
     frame: Annotated[Optional[str], typer.Option("--frame", help="MCAP: body axes of the messages, flu (ROS, default) or frd.")] = None,
+    imu: Annotated[Optional[int], typer.Option("--imu", metavar="N", help="Flight-controller log (PX4 ULog): the IMU instance to read (default 0, the primary).")] = None,
+    mag: Annotated[Optional[int], typer.Option("--mag", metavar="N", help="Flight-controller log (PX4 ULog): the magnetometer instance to read (default 0, the primary).")] = None,
     include_raw: Annotated[bool, typer.Option("--include-raw", help="With MCAP in and .mcap out: copy the input's sensor channels byte for byte.")] = False,
     preset: Annotated[Optional[str], typer.Option("--preset", help="Named settings under --config: default, or paper (the method as published: improved-TRIAD quaternion measurement, norm gate only).")] = None,
     world: Annotated[str, typer.Option("--world", help="World frame of the output quaternion and Euler angles: ned (default) or enu.")] = "ned",
@@ -245,7 +248,7 @@ def run(
                       init=init, truth=truth, fmt=fmt, layout=layout, profile=profile, imu_topic=imu_topic,
                       mag_topic=mag_topic, time_source=time_source, frame=frame, include_raw=include_raw,
                       preset=preset, world=world, tune=tune, smooth=smooth, as_json=as_json, columns=columns,
-                      gyro_range=gyro_range)
+                      gyro_range=gyro_range, imu=imu, mag=mag)
     if rs.batch:
         _run_batch(list(rs.logs), rs.output, jobs=jobs, out_format=out_format, strict=strict, quiet=quiet,
                    as_json=as_json, plots_dir=rs.plots_dir, protect=rs.protect, run_kwargs=rs.run_kwargs,
@@ -366,12 +369,14 @@ def info(
     fmt: Annotated[Optional[str], typer.Option("--format", help="Input format instead of detection.")] = None,
     layout: Annotated[Optional[Path], typer.Option("--layout", help="Layout TOML of a text dump or custom binary frame.")] = None,
     profile: Annotated[Optional[Path], typer.Option("--profile", help="Device profile TOML for raw counts.")] = None,
+    imu: Annotated[Optional[int], typer.Option("--imu", metavar="N", help="Flight-controller log: the IMU instance (default 0).")] = None,
+    mag: Annotated[Optional[int], typer.Option("--mag", metavar="N", help="Flight-controller log: the magnetometer instance (default 0).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print as JSON.")] = False,
 ) -> None:
     """What a log holds: format, streams and their rates (median, jitter), duration, gaps, damage, still periods, the magnetometer's delay behind the gyro."""
     from .info import log_info
 
-    d = log_info(log, **_read_options(fmt, layout, profile, None, None, "header", None))
+    d = log_info(log, **_read_options(fmt, layout, profile, None, None, "header", None, imu, mag))
     if as_json:
         typer.echo(json.dumps(_json_safe(d), indent=2, default=str))
         return
@@ -384,6 +389,8 @@ def info(
         typer.echo(f"  {name:<9} {st['samples']} samples over {st['duration_s']:.2f} s, {st['rate_hz']:.2f} Hz "
                    f"(median step; mean {st.get('mean_rate_hz', 0):.2f} Hz), jitter {st['jitter_pct']:.1f} %, "
                    f"{st['gaps']} gaps" + (f" (longest {st['longest_gap_s']:.3f} s)" if st["gaps"] else ""))
+    if d.get("sources"):
+        typer.echo("  from      " + ", ".join(f"{k} {v}" for k, v in d["sources"].items() if v))
     rep = d["read_report"]
     skipped = {k: v for k, v in rep["skipped"].items() if v}
     typer.echo(f"  read      {rep['rows']} records" + (f"; skipped {skipped}" if skipped else "; nothing skipped")
@@ -396,6 +403,8 @@ def info(
         typer.echo(f"  timing    magnetometer {md['delay_ms']:.1f} ms behind the gyro"
                    + (f" (quarters of the log {quarters} ms)" if not md["reason"] else
                       f" (not corrected: {md['reason']})"))
+    if "ulog" in d:
+        _print_ulog_info(d["ulog"])
     if "mcap" in d:
         m = d["mcap"]
         typer.echo(f"  mcap      {len(m.get('channels', []))} channels; "
@@ -405,6 +414,24 @@ def info(
         for ch in m.get("channels", []):  # names from the file, escaped (no terminal control sequences)
             typer.echo(f"    {printable(str(ch.get('topic')))}  {printable(str(ch.get('schema')))}  {ch.get('messages')} msgs  "
                        f"{ch.get('rate_hz') or 0:.1f} Hz")
+
+
+def _print_ulog_info(u: dict[str, Any]) -> None:
+    """The ULog part of `attlog info`: system, dropouts, parameters used, every topic."""
+    system = u.get("system", {})
+    drops = u.get("dropouts", [])
+    typer.echo(f"  ulog      {system.get('sys_name', 'PX4')} {system.get('version', '')} on {system.get('ver_hw', '?')}; "
+               f"{len(u.get('topics', []))} topic instances; {len(drops)} dropouts"
+               + (f" ({u.get('dropout_ms_total', 0)} ms in all)" if drops else "")
+               + f"; appended data sections {u.get('appended_data_sections', 0)}; corrupt {'yes' if u.get('corrupt') else 'no'}")
+    params = u.get("parameters_used", {})
+    typer.echo("    parameters " + (", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
+                                              for k, v in params.items()) or "none of those attlog uses"))
+    for d in drops:
+        typer.echo(f"    dropout of {d['duration_ms']} ms after {d['t_boot_s']:.3f} s since boot (the last sensor time before it)")
+    for t in u.get("topics", []):
+        typer.echo(f"    {t['topic']}[{t['instance']}]  {t['messages']} msgs  {t['rate_hz'] or 0:.1f} Hz  "
+                   f"{t['duration_s']:.2f} s")
 
 
 @app.command()
@@ -419,6 +446,8 @@ def convert(
     mag_topic: Annotated[Optional[str], typer.Option("--mag-topic", help="MCAP input: the magnetometer topic.")] = None,
     time_source: Annotated[str, typer.Option("--time", help="MCAP input: header or log.")] = "header",
     frame: Annotated[Optional[str], typer.Option("--frame", help="MCAP input: flu or frd.")] = None,
+    imu: Annotated[Optional[int], typer.Option("--imu", metavar="N", help="Flight-controller log: the IMU instance (default 0).")] = None,
+    mag: Annotated[Optional[int], typer.Option("--mag", metavar="N", help="Flight-controller log: the magnetometer instance (default 0).")] = None,
 ) -> None:
     """Convert a sensor log between formats, keeping every sample and the time base."""
     from .atomic import check_not_input
@@ -428,7 +457,7 @@ def convert(
     if log != "-":
         check_not_input(output, [log])
     _check_can_create(output)
-    opts = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame)
+    opts = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu, mag)
     report = run_convert(log, str(output), **opts)
     typer.echo(f"wrote {output} ({', '.join(f'{k}: {v}' for k, v in report.counts.items() if k.startswith('written'))})")
 
@@ -556,7 +585,7 @@ def _parse_spans(text: str) -> list[tuple[float, float]]:
 @error_boundary
 def compare(
     est: Annotated[str, typer.Argument(help="Attitude to score: an attlog output table (or any file with t, q_w..q_z).")],
-    ref: Annotated[str, typer.Argument(help="Reference: an attlog table, a truth file, or a log with qw..qz columns.")],
+    ref: Annotated[Optional[str], typer.Argument(help="Reference: an attlog table, a truth file, or a log with qw..qz columns. Default: EST's own ref_* columns (the log's reference attitude, e.g. a PX4 log's vehicle_attitude).")] = None,
     world_est: Annotated[Optional[str], typer.Option("--world-est", help="ned or enu for EST (default: from its metadata).")] = None,
     world_ref: Annotated[Optional[str], typer.Option("--world-ref", help="ned or enu for REF (default: from the file; BROAD logs are enu).")] = None,
     align_heading: Annotated[bool, typer.Option("--align-heading", help="Remove a constant heading offset first (references with an arbitrary yaw).")] = False,
@@ -567,7 +596,8 @@ def compare(
     no_declination_correction: Annotated[bool, typer.Option("--no-declination-correction", help="Score EST as it is even when it was made with another declination than REF's world records (default: turned into REF's world, and said so).")] = False,
 ) -> None:
     """Time-align two attitude logs and report total / heading / inclination error (BROAD's metric)."""
-    from .compare import compare_tracks, declination_correction, declination_note, load_attitude_declination, turn_world
+    from .compare import (compare_tracks, declination_correction, declination_note, load_attitude_declination,
+                          load_table_reference, turn_world)
 
     for name, w in (("'--world-est'", world_est), ("'--world-ref'", world_ref)):
         if w is not None and w not in ("ned", "enu"):
@@ -581,9 +611,13 @@ def compare(
 
         plot_path = plots / f"{Path(est).name.split('.')[0]}_errors.png"
         _check_plot_dir(plots)
-        check_not_inputs([plot_path], [est, ref])  # before any work
+        check_not_inputs([plot_path], [est] + ([ref] if ref is not None else []))  # before any work
     e, d_est = load_attitude_declination(est, world_est)
-    r, d_ref = load_attitude_declination(ref, world_ref)
+    if ref is None:
+        r, d_ref = load_table_reference(est, world_ref)
+    else:
+        r, d_ref = load_attitude_declination(ref, world_ref)
+    ref_name = ref if ref is not None else f"{est}'s ref_* columns"
     turn = 0.0 if no_declination_correction else declination_correction(d_est, d_ref)
     if turn:
         e = turn_world(e, turn)
@@ -596,7 +630,7 @@ def compare(
         for lo, hi in spans:
             rows |= (e.t >= lo) & (e.t <= hi)
     c = compare_tracks(e, r, align_heading=align_heading, max_time_offset_s=max_offset, mask=rows)
-    out = {"est": est, "ref": ref, **c.to_dict(), "declination_est_deg": d_est, "declination_ref_deg": d_ref,
+    out = {"est": est, "ref": ref_name, **c.to_dict(), "declination_est_deg": d_est, "declination_ref_deg": d_ref,
            "declination_correction_deg": turn, "world_est": e.world, "world_ref": r.world}
     if plot_path is not None:
         from .report import figure_errors, save_figure
@@ -605,12 +639,12 @@ def compare(
         fig = figure_errors(c.t, {k: np.where(c.scored, v, np.nan) for k, v in
                                   (("total", c.total_deg), ("heading", c.heading_deg), ("inclination", c.inclination_deg))},
                             groups={"total": ["total"], "heading and inclination": ["heading", "inclination"]},
-                            title=f"{Path(est).name} against {Path(ref).name}")
+                            title=f"{Path(est).name} against " + (Path(ref).name if ref is not None else "its reference"))
         out["plot"] = str(save_figure(fig, plot_path))
     if as_json:
         typer.echo(json.dumps(_json_safe(out), indent=2))
         return
-    typer.echo(f"{est} against {ref}: {out['rows_scored']} rows scored, time offset {c.time_offset_s:+.3f} s"
+    typer.echo(f"{est} against {ref_name}: {out['rows_scored']} rows scored, time offset {c.time_offset_s:+.3f} s"
                + (f", heading offset {c.heading_offset_deg:+.2f}°" if align_heading else ""))
     if note:
         typer.echo(f"  {note}")

@@ -103,6 +103,31 @@ def load_attitude_declination(path: str, world: str | None = None) -> tuple[Atti
 
 
 _Q_COLUMNS = ("q_w", "q_x", "q_y", "q_z")
+_REF_COLUMNS = ("ref_q_w", "ref_q_x", "ref_q_y", "ref_q_z")
+
+
+def load_table_reference(path: str, world: str | None = None) -> tuple[AttitudeTrack, float | None]:
+    """The reference an attlog output table carries in its ref_q_w..ref_q_z columns (the log's
+    own reference attitude, e.g. a PX4 log's vehicle_attitude: attlog.schema.REFERENCE_COLUMNS),
+    in the table's world, and the declination its north refers to (`ref_declination_deg`, None
+    when the log recorded none). InputError when the table has no such columns."""
+    cols, meta = read_attitude_table(path)
+    if not all(c in cols for c in ("t", *_REF_COLUMNS)):
+        raise InputError("no reference columns (ref_q_w..ref_q_z): the log had no reference attitude; "
+                         "give the reference file as REF", file=path)
+    if world is None:
+        world = meta.get("world_frame", "NED").strip().lower()
+        if world not in ("ned", "enu"):
+            raise InputError(f"attitude relative to a start frame ({world}); compare needs --world-ref ned|enu",
+                             file=path)
+    ref = {"t": cols["t"], **{q: cols[r] for q, r in zip(_Q_COLUMNS, _REF_COLUMNS)}}
+    try:
+        d = float(meta["ref_declination_deg"]) if "ref_declination_deg" in meta else None
+    except ValueError:
+        raise InputError(f"metadata ref_declination_deg: not a number ({shown(meta['ref_declination_deg'])})",
+                         file=path) from None
+    track = _table_track(path, ref, world)
+    return AttitudeTrack(track.t, track.q_nb, "reference", world), d
 
 
 def _table_track(path: str, cols: dict[str, np.ndarray], world: str) -> AttitudeTrack:

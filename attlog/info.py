@@ -51,6 +51,9 @@ def log_info(path: str, **read_options: Any) -> dict[str, Any]:
         "read_report": {"rows": log.report.rows, "skipped": dict(log.report.skipped),
                         "counts": dict(log.report.counts)},
     }
+    sources = {k: log.meta.extra.get(f"{k}_source") for k in ("imu", "mag", "reference")}
+    if any(sources.values()):  # a log of named topics or messages (flight-controller logs)
+        out["sources"] = sources
     stills = detect_still_periods(log.imu.t, log.imu.omega_b, log.imu.f_b)
     out["still_periods"] = [{"t_start": s.period.t_start, "t_end": s.period.t_end} for s in stills]
     if log.mag is not None:

@@ -8,7 +8,7 @@ import numpy as np
 from .conventions import Q_ENU_NED
 from .errors import ConfigError
 from .geometry.euler import quat_to_euler
-from .geometry.quaternion import quat_multiply, quat_positive
+from .geometry.quaternion import quat_conj, quat_multiply, quat_normalize, quat_positive, quat_slerp
 from .types import FLAG_BAD_DT, FLAG_GATED, FLAG_MAG_USED, FLAG_SKIPPED, AttitudeTrack, EkfResult
 
 #: (name, unit, meaning) of every column, in output order.
@@ -59,6 +59,24 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
 )
 
 COLUMN_NAMES: tuple[str, ...] = tuple(c[0] for c in COLUMNS)
+
+#: The columns written after COLUMNS when the log carries a reference attitude (a PX4 log's
+#: vehicle_attitude, a CSV log's qw..qz) and the attitude is absolute (init ned).
+REFERENCE_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("ref_q_w", "", "the log's reference attitude at this sample (slerp between its samples; empty outside them "
+                    "or across a gap), body→world like q, w"),
+    ("ref_q_x", "", "reference quaternion, x"),
+    ("ref_q_y", "", "reference quaternion, y"),
+    ("ref_q_z", "", "reference quaternion, z"),
+    ("ref_roll_deg", "°", "reference roll φ (ZYX)"),
+    ("ref_pitch_deg", "°", "reference pitch θ (ZYX)"),
+    ("ref_yaw_deg", "°", "reference yaw ψ (ZYX), in (−180, 180]"),
+)
+REFERENCE_COLUMN_NAMES: tuple[str, ...] = tuple(c[0] for c in REFERENCE_COLUMNS)
+#: A reference is not interpolated across a gap between its samples longer than this (s), nor
+#: longer than this many of its median steps, whichever is longer.
+REFERENCE_MAX_GAP_S = 0.25
+REFERENCE_MAX_GAP_STEPS = 5.0
 
 
 def _xyz(prefix: str, suffix: str, a: np.ndarray) -> dict[str, np.ndarray]:
@@ -116,18 +134,45 @@ def result_columns(result: EkfResult, gyro: AttitudeTrack, accel_mag: AttitudeTr
     return cols
 
 
+def reference_columns(t: np.ndarray, reference: AttitudeTrack, world: str = "ned") -> dict[str, np.ndarray]:
+    """REFERENCE_COLUMNS on the times t: the reference slerped between its samples (NaN outside
+    them and across a gap: REFERENCE_MAX_GAP_S), turned into `world` (the output's) from its
+    own, w ≥ 0."""
+    t = np.asarray(t, dtype=np.float64)
+    q = np.full((t.shape[0], 4), np.nan)
+    rt, rq = reference.t, reference.q_nb
+    if rt.shape[0] >= 2 and t.shape[0]:
+        q = quat_slerp(t, rt, rq)
+        i = np.clip(np.searchsorted(rt, t, side="right") - 1, 0, rt.shape[0] - 2)
+        step = float(np.median(np.diff(rt)))
+        gap = (rt[i + 1] - rt[i]) > max(REFERENCE_MAX_GAP_S, REFERENCE_MAX_GAP_STEPS * step)
+        q[gap] = np.nan
+    elif rt.shape[0] == 1:
+        q[t == rt[0]] = rq[0]
+    if reference.world != world:
+        if world not in ("ned", "enu"):
+            raise ValueError(f"world must be ned or enu, got {world!r}")
+        turn = Q_ENU_NED if world == "enu" else quat_conj(Q_ENU_NED)
+        q = quat_multiply(turn, q)
+    ok = np.all(np.isfinite(q), axis=1)
+    q[ok] = quat_positive(quat_normalize(q[ok]))
+    return _quat("ref_", q) | _euler("ref_", q, np.flatnonzero(ok))
+
+
 def select_columns(names: str | Sequence[str]) -> tuple[str, ...]:
     """A column selection for `attlog run --columns`: a comma list ("t,q_w,q_x") or a sequence of
-    names from COLUMN_NAMES, in the order given. Raises ValueError (naming the valid columns) for
-    an unknown, repeated or empty selection."""
+    names from COLUMN_NAMES (or REFERENCE_COLUMN_NAMES, for a log with a reference attitude), in
+    the order given. Raises ValueError (naming the valid columns) for an unknown, repeated or
+    empty selection."""
     items = names.split(",") if isinstance(names, str) else list(names)
     chosen = tuple(str(n).strip() for n in items if str(n).strip())
     if not chosen:
         raise ConfigError("no column named; valid: " + ",".join(COLUMN_NAMES))
-    unknown = [n for n in chosen if n not in COLUMN_NAMES]
+    unknown = [n for n in chosen if n not in COLUMN_NAMES and n not in REFERENCE_COLUMN_NAMES]
     if unknown:
         raise ConfigError(f"unknown column{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; "
-                          "valid: " + ",".join(COLUMN_NAMES))
+                          "valid: " + ",".join(COLUMN_NAMES) + "; for a log with a reference attitude also "
+                          + ",".join(REFERENCE_COLUMN_NAMES))
     repeated = sorted({n for n in chosen if chosen.count(n) > 1})
     if repeated:
         raise ConfigError(f"column{'s' if len(repeated) > 1 else ''} {', '.join(repeated)} named twice")

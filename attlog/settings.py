@@ -120,8 +120,10 @@ def check_degrees(name: str, value: Optional[float], option: str) -> None:
 
 
 def read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[Path], imu_topic: Optional[str],
-                 mag_topic: Optional[str], time_source: str, frame: Optional[str]) -> dict[str, Any]:
-    """Reader options of `attlog.io.readers.read_log`, checked (OptionError names the option)."""
+                 mag_topic: Optional[str], time_source: str, frame: Optional[str], *,
+                 imu: Optional[int] = None, mag: Optional[int] = None) -> dict[str, Any]:
+    """Reader options of `attlog.io.readers.read_log`, checked (OptionError names the option);
+    imu and mag (--imu, --mag: a flight-controller log's sensor instances) only when given."""
     from .io.formats import FORMATS
 
     if fmt is not None and fmt not in FORMATS:
@@ -130,8 +132,14 @@ def read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[P
         raise OptionError(f"{time_source!r} is not header or log", option="'--time'")
     if frame is not None and frame not in ("flu", "frd"):
         raise OptionError(f"{frame!r} is not flu or frd", option="'--frame'")
-    return {"fmt": fmt, "layout": str(layout) if layout else None, "profile": str(profile) if profile else None,
-            "imu_topic": imu_topic, "mag_topic": mag_topic, "time": time_source, "frame": frame}
+    options = {"fmt": fmt, "layout": str(layout) if layout else None, "profile": str(profile) if profile else None,
+               "imu_topic": imu_topic, "mag_topic": mag_topic, "time": time_source, "frame": frame}
+    for key, value, option in (("imu_instance", imu, "'--imu'"), ("mag_instance", mag, "'--mag'")):
+        if value is not None:
+            if value < 0:
+                raise OptionError(f"{value} is not an instance number (0, 1, ...)", option=option)
+            options[key] = int(value)
+    return options
 
 
 # ------------------------------------------------------------------------------------------
@@ -204,7 +212,8 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
                  mag_topic: Optional[str] = None, time_source: str = "header", frame: Optional[str] = None,
                  include_raw: bool = False, preset: Optional[str] = None, world: str = "ned", tune: bool = False,
                  smooth: bool = False, as_json: bool = False, columns: Optional[str] = None,
-                 gyro_range: Optional[str] = None) -> RunSettings:
+                 gyro_range: Optional[str] = None, imu: Optional[int] = None,
+                 mag: Optional[int] = None) -> RunSettings:
     """The options of `attlog run` (named as its parameters; from_list: the logs came from
     --from-list) checked and turned into RunSettings, before any work: a usage problem is an
     OptionError naming the option; the calibration and config files are read (ConfigError);
@@ -270,7 +279,7 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
         raise OptionError(f"{world!r} is not ned or enu", option="'--world'")
     cfg = layered_config(config, calibration=calib, preset=preset, declination_deg=declination,
                          inclination_deg=inclination, init=init, gyro_range_dps=gyro_range_dps)
-    options = read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame)
+    options = read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu=imu, mag=mag)
     inputs = [str(p) for p in (log, truth, config, calibration, layout, profile) if p is not None]
     run_kwargs = dict(config=cfg, plot_format=plot_format, truth_path=truth, smooth=smooth, calibration=calib,
                       read_options=options, include_raw=include_raw, world=world, tune=tune, columns=columns_sel)

@@ -30,6 +30,10 @@ from .units import check_units
 from .validity import invalid_readings
 
 
+#: Formats whose logs hold numbered sensor instances (read_log's imu_instance, mag_instance).
+INSTANCE_FORMATS = ("ulog",)
+
+
 def sniff_format(head: bytes) -> str | None:
     """Format of a log from its first bytes (gzip is looked through), or None (attlog.io.formats.detect)."""
     return detect(head)
@@ -89,14 +93,16 @@ class _Prefixed(io.RawIOBase):
 def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: Any = None,
              profile: Any = None, imu_topic: str | None = None, mag_topic: str | None = None,
              time: str = "header", frame: str | None = None, retime: bool = True,
-             label: str | None = None) -> ImuLog:
+             label: str | None = None, imu_instance: int | None = None,
+             mag_instance: int | None = None) -> ImuLog:
     """Read a log in any supported format (attlog.io.formats.FORMATS), in SI units.
 
     fmt overrides detection; mapping (tables.mapping.ColumnMapping) renames CSV columns; layout (a
     layout TOML path or object, docs/layouts.md) describes a text dump or a custom binary frame;
     profile (a device profile path or DeviceModel) turns raw counts into SI (default: the
     paper's device); imu_topic, mag_topic, time ("header"|"log") and frame ("flu"|"frd") are
-    for MCAP; retime gives bursty host-side time stamps back their steady sample rate
+    for MCAP; imu_instance and mag_instance choose the sensor instance of a flight-controller log
+    (INSTANCE_FORMATS; default 0, the primary); retime gives bursty host-side time stamps back their steady sample rate
     (attlog.timebase). Raises LogFormatError (one line naming the path) for a missing, unreadable, empty
     or unrecognised file, for anything the format's reader refuses, and for a log with fewer
     than two IMU samples whose gyro and accelerometer values are all finite. label names the
@@ -138,8 +144,17 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
                                       ("time", None if time == "header" else time)) if v is not None]
     if mcap_only and fmt != "mcap":
         raise LogFormatError(f"{label}: options {', '.join(mcap_only)} apply to MCAP input only (this is {fmt})")
+    instance = [name for name, v in (("imu_instance (--imu)", imu_instance), ("mag_instance (--mag)", mag_instance))
+                if v is not None]
+    if instance and fmt not in INSTANCE_FORMATS:
+        raise LogFormatError(f"{label}: options {', '.join(instance)} apply to flight-controller logs only "
+                             f"({', '.join(INSTANCE_FORMATS)}; this is {fmt})")
+    for name, v in (("imu_instance", imu_instance), ("mag_instance", mag_instance)):
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0):
+            raise LogFormatError(f"{label}: {name} must be an instance number >= 0, got {v!r}")
     log = FORMATS[fmt].read(source, label, mapping=mapping, layout=layout, profile=profile,
-                            imu_topic=imu_topic, mag_topic=mag_topic, time=time, frame=frame)
+                            imu_topic=imu_topic, mag_topic=mag_topic, time=time, frame=frame,
+                            imu_instance=imu_instance, mag_instance=mag_instance)
     log = check_units(_steady_time(log) if retime else log)
     return _check_usable(check_reference_world(invalid_readings(log)), label)
 

@@ -94,13 +94,14 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
             if smooth:
                 stream, store = smoothed_stream(stream, stage)
             try:
-                meta = run_metadata(label, stream.init.mode, source.meta, config, smooth, world)
+                meta = run_metadata(label, stream.init.mode, source.meta, config, smooth, world, source.reference)
                 stats = source.stats
                 counts = SummaryCounts(config.measurement_model == "quaternion")
                 figs = FigureSink(stats.n_imu, stats.n_mag_attached, smooth) if plots_dir is not None else None
                 protect = [log_path] if log_path and log_path != "-" else []
                 with open_table(out, meta, protect=protect, background=True) as writer:
-                    sink = TableSink(writer, world, columns)
+                    sink = TableSink(writer, world, columns,
+                                     source.reference if stream.init.mode == "ned" else None)
                     for piece in stream:
                         sink.add(piece)
                         counts.add(piece)

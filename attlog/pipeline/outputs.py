@@ -12,8 +12,8 @@ from ..errors import ConfigError
 from ..estimation.config import EkfConfig
 from ..io.formats import NAME_SUFFIXES, TABLE_SUFFIXES, output_format
 from ..io.tables.writers import open_table
-from ..schema import result_columns, select_columns
-from ..types import LogMeta
+from ..schema import REFERENCE_COLUMN_NAMES, reference_columns, result_columns, select_columns
+from ..types import AttitudeTrack, LogMeta
 from .chunks import EstimateChunk
 
 if TYPE_CHECKING:
@@ -21,8 +21,11 @@ if TYPE_CHECKING:
 
 
 def run_metadata(input_name: str, init_mode: str, meta: LogMeta, config: EkfConfig, smoothed: bool,
-                 world: str = "ned") -> dict[str, str]:
-    """Metadata written beside the output table: frames, quaternion convention, provenance."""
+                 world: str = "ned", reference: AttitudeTrack | None = None) -> dict[str, str]:
+    """Metadata written beside the output table: frames, quaternion convention, provenance; with
+    a reference attitude (its ref_* columns), where it comes from and the declination its north
+    refers to (`ref_declination_deg`, when the log records one: attlog compare OUT uses it)."""
+    more = _reference_metadata(meta, world) if reference is not None and init_mode == "ned" else {}
     if init_mode == "ned":
         world = world.upper()
     else:
@@ -39,12 +42,25 @@ def run_metadata(input_name: str, init_mode: str, meta: LogMeta, config: EkfConf
         "config": repr(config),
     } | {k: str(v) for k, v in (("t0_utc_ns", meta.t0_utc_ns),
                                 ("t_first_s", meta.extra.get("t_first_s"))) if v is not None} | (
-        {"declination_deg": repr(float(config.declination_deg or 0.0))} if init_mode == "ned" else {})
+        {"declination_deg": repr(float(config.declination_deg or 0.0))} if init_mode == "ned" else {}) | more
+
+
+def _reference_metadata(meta: LogMeta, world: str) -> dict[str, str]:
+    from ..world import world_of
+
+    src = meta.extra.get("reference_source") or "the log's reference quaternions"
+    out = {"reference": f"ref_* columns: {src}, body→{world.upper()} (turned from its own world if need be), "
+                        "slerp onto the IMU times"}
+    w = world_of(meta)
+    if w is not None and w.declination_deg is not None:
+        out["ref_declination_deg"] = repr(float(w.declination_deg))
+    return out
 
 
 def output_metadata(est: Estimate, input_name: str, world: str = "ned") -> dict[str, str]:
     """Metadata written beside the output table of an Estimate (run_metadata)."""
-    return run_metadata(input_name, est.ekf.init.mode, est.log.meta, est.config, est.smoothed is not None, world)
+    return run_metadata(input_name, est.ekf.init.mode, est.log.meta, est.config, est.smoothed is not None, world,
+                        est.drawn_reference)
 
 
 #: Name endings default_output_path removes, once each, in this order: those of the formats
@@ -78,17 +94,26 @@ def check_columns(columns: str | Sequence[str] | None, output: str | Path | None
 
 
 class TableSink:
-    """The output table of a run, written chunk by chunk (attlog.io.tables.writers.open_table)."""
+    """The output table of a run, written chunk by chunk (attlog.io.tables.writers.open_table);
+    with a reference attitude (the log's, for an absolute attitude), its REFERENCE_COLUMNS too."""
 
-    def __init__(self, writer: Any, world: str, columns: Sequence[str] | None) -> None:
+    def __init__(self, writer: Any, world: str, columns: Sequence[str] | None,
+                 reference: AttitudeTrack | None = None) -> None:
         self.writer = writer
         self.world = world
         self.columns = columns
+        self.reference = reference if reference is not None and len(reference) else None
+        wanted = [c for c in (columns or ()) if c in REFERENCE_COLUMN_NAMES]
+        if wanted and self.reference is None:
+            raise ConfigError(f"column{'s' if len(wanted) > 1 else ''} {', '.join(wanted)}: the log has no "
+                              "reference attitude (or the attitude is relative to the start)")
 
     def add(self, piece: EstimateChunk) -> None:
         meas = piece.measurements
         cols = result_columns(piece.result, piece.gyro, piece.accel_mag,
                               meas.imu_index if meas is not None else None, self.world)
+        if self.reference is not None:
+            cols |= reference_columns(piece.result.t, self.reference, self.world)
         if self.columns is not None:
             cols = {name: cols[name] for name in self.columns}
         self.writer.write(cols)
@@ -121,7 +146,7 @@ def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include
         fmt.write_result(out, est, include_raw_from=raw, world=world, metadata=meta, protect=protect)
         return out
     with open_table(out, meta, protect=protect) as writer:
-        sink = TableSink(writer, world, columns)
+        sink = TableSink(writer, world, columns, est.drawn_reference)
         for piece in est.pieces(WRITE_ROWS):
             sink.add(piece)
     return out

@@ -1,0 +1,112 @@
+"""What the flight-controller log readers (PX4 ULog: attlog.io.ulog; ArduPilot DataFlash:
+attlog.io.dataflash) share: keeping a stream's samples in time order, the time base (seconds
+since the log's first sample, the log's own clock kept in meta.extra["t_first_s"]) and the
+assembly of the ImuLog with its reference attitude and world.
+
+Both autopilots log in attlog's frames: body FRD, world NED (their attitude quaternion rotates
+body vectors into NED, Hamilton, scalar first), time stamps in µs since boot.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..types import AttitudeTrack, ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
+
+#: Gauss (PX4) and milligauss (ArduPilot) to µT.
+GAUSS_TO_UT = 100.0
+MILLIGAUSS_TO_UT = 0.1
+US = 1e-6
+
+
+@dataclass
+class Stream:
+    """One stream as read: times in µs since boot (int64) and its (n, k) values."""
+
+    t_us: np.ndarray
+    values: np.ndarray
+    source: str  # e.g. "sensor_combined[0]", "IMU[0]"
+
+    def __len__(self) -> int:
+        return int(self.t_us.shape[0])
+
+
+def in_time_order(stream: Stream, skipped: Counter, kind: str) -> Stream:
+    """The stream's samples that can be used: time stamp not zero (unset), and later than every
+    earlier sample (a clock that goes back drops what follows until it passes its old maximum);
+    the samples left out counted in `skipped` by reason."""
+    t, v = stream.t_us, stream.values
+    keep = t > 0
+    if not keep.all():
+        skipped[f"zero time stamp ({kind})"] += int(np.count_nonzero(~keep))
+        t, v = t[keep], v[keep]
+    if t.size > 1:
+        before = np.maximum.accumulate(t)[:-1]
+        ok = np.concatenate([[True], t[1:] > before])
+        if not ok.all():
+            dup = np.concatenate([[False], t[1:] == before])
+            skipped[f"duplicate time ({kind})"] += int(np.count_nonzero(dup))
+            skipped[f"time not increasing ({kind})"] += int(np.count_nonzero(~ok & ~dup))
+            t, v = t[ok], v[ok]
+    return Stream(t, v, stream.source)
+
+
+@dataclass
+class FlightLog:
+    """What a flight-controller reader found, before it becomes an ImuLog (:func:`assemble`)."""
+
+    fmt: str
+    source: str
+    imu: Stream  # values (n, 6): gyro rad/s, then specific force m/s², body FRD
+    mag: Stream | None = None  # values (n, 3) µT, body FRD
+    reference: Stream | None = None  # values (n, 4) q_nb body FRD → NED, w x y z
+    declination_deg: float | None = None
+    t0_utc_ns: int | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def assemble(fl: FlightLog, *, rows: int, skipped: Counter, counts: Counter) -> ImuLog:
+    """The ImuLog of a flight log: t = (t_us − t0) · 1e-6 s, t0 the first sample of any stream
+    (its source-clock time, s since boot, in meta.extra["t_first_s"]); a declination in
+    meta.extra["world"]; the reference as an AttitudeTrack in NED."""
+    from ..world import World
+
+    streams = [s for s in (fl.imu, fl.mag, fl.reference) if s is not None and len(s)]
+    t0 = int(min(int(s.t_us[0]) for s in streams))
+
+    def secs(t: np.ndarray) -> np.ndarray:
+        return (t - t0).astype(np.float64) * US
+
+    imu = ImuSamples(secs(fl.imu.t_us), fl.imu.values[:, :3], fl.imu.values[:, 3:6])
+    mag = MagSamples(secs(fl.mag.t_us), fl.mag.values) if fl.mag is not None and len(fl.mag) else None
+    reference = None
+    if fl.reference is not None and len(fl.reference):
+        reference = AttitudeTrack(secs(fl.reference.t_us), fl.reference.values, source="reference", world="ned")
+    extra = dict(fl.extra)
+    extra["t_first_s"] = t0 * US
+    extra["time"] = "µs since boot (the log's clock); t = 0 at its first sample of the streams read"
+    extra["imu_source"] = fl.imu.source
+    extra["mag_source"] = fl.mag.source if mag is not None else None
+    extra["reference_source"] = fl.reference.source if reference is not None else None
+    if reference is not None:
+        extra["reference_frame"] = "body FRD → NED, Hamilton, scalar first (the autopilot's own estimate)"
+    if fl.declination_deg is not None:
+        extra["world"] = World(declination_deg=float(fl.declination_deg))
+    t0_utc = None if fl.t0_utc_ns is None else int(fl.t0_utc_ns)
+    meta = LogMeta(source=fl.source, format=fl.fmt, t0_utc_ns=t0_utc, body_frame="FRD", world_frame="NED",
+                   extra=extra)
+    report = ReadReport(rows=int(rows), skipped={k: int(v) for k, v in skipped.items() if v},
+                        counts={k: int(v) for k, v in counts.items() if v})
+    return ImuLog(imu=imu, mag=mag, reference=reference, meta=meta, report=report)
+
+
+def rate_hz(t_us: np.ndarray) -> float | None:
+    """Median sample rate of µs time stamps, None for fewer than two."""
+    if t_us.shape[0] < 2:
+        return None
+    d = np.diff(np.sort(t_us.astype(np.int64)))
+    d = d[d > 0]
+    return float(1e6 / np.median(d)) if d.size else None
