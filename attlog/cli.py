@@ -227,8 +227,8 @@ def run(
     mag_topic: Annotated[Optional[str], typer.Option("--mag-topic", help="MCAP: the magnetometer topic ('' for none).")] = None,
     time_source: Annotated[str, typer.Option("--time", help="MCAP: header (header.stamp) or log (log_time).")] = "header",
     frame: Annotated[Optional[str], typer.Option("--frame", help="MCAP: body axes of the messages, flu (ROS, default) or frd.")] = None,
-    imu: Annotated[Optional[int], typer.Option("--imu", metavar="N", help="Flight-controller log (PX4 ULog): the IMU instance to read (default 0, the primary).")] = None,
-    mag: Annotated[Optional[int], typer.Option("--mag", metavar="N", help="Flight-controller log (PX4 ULog): the magnetometer instance to read (default 0, the primary).")] = None,
+    imu: Annotated[Optional[int], typer.Option("--imu", metavar="N", help="Flight-controller log (PX4 ULog, ArduPilot DataFlash): the IMU instance to read (default 0, the primary).")] = None,
+    mag: Annotated[Optional[int], typer.Option("--mag", metavar="N", help="Flight-controller log (PX4 ULog, ArduPilot DataFlash): the magnetometer instance to read (default 0, the primary).")] = None,
     include_raw: Annotated[bool, typer.Option("--include-raw", help="With MCAP in and .mcap out: copy the input's sensor channels byte for byte.")] = False,
     preset: Annotated[Optional[str], typer.Option("--preset", help="Named settings under --config: default, or paper (the method as published: improved-TRIAD quaternion measurement, norm gate only).")] = None,
     world: Annotated[str, typer.Option("--world", help="World frame of the output quaternion and Euler angles: ned (default) or enu.")] = "ned",
@@ -405,6 +405,8 @@ def info(
                       f" (not corrected: {md['reason']})"))
     if "ulog" in d:
         _print_ulog_info(d["ulog"])
+    if "dataflash" in d:
+        _print_dataflash_info(d["dataflash"])
     if "mcap" in d:
         m = d["mcap"]
         typer.echo(f"  mcap      {len(m.get('channels', []))} channels; "
@@ -432,6 +434,18 @@ def _print_ulog_info(u: dict[str, Any]) -> None:
     for t in u.get("topics", []):
         typer.echo(f"    {t['topic']}[{t['instance']}]  {t['messages']} msgs  {t['rate_hz'] or 0:.1f} Hz  "
                    f"{t['duration_s']:.2f} s")
+
+
+def _print_dataflash_info(b: dict[str, Any]) -> None:
+    """The DataFlash part of `attlog info`: message types, instances, parameters used, damage."""
+    damage = b.get("damage") or {}
+    typer.echo(f"  dataflash {b.get('messages', 0)} messages of {len(b.get('message_types', []))} types; "
+               f"IMU instances {b.get('imu_instances')}, MAG instances {b.get('mag_instances')}; "
+               + (f"damage {damage}" if damage else "no damage found"))
+    params = b.get("parameters_used", {})
+    typer.echo("    parameters " + (", ".join(f"{k}={v:.6g}" for k, v in params.items()) or "none of those attlog uses"))
+    for t in b.get("message_types", []):
+        typer.echo(f"    {t['name']}  {t['messages']} msgs  {t['rate_hz'] or 0:.1f} Hz  ({t['format']})")
 
 
 @app.command()

@@ -31,7 +31,7 @@ from .validity import invalid_readings
 
 
 #: Formats whose logs hold numbered sensor instances (read_log's imu_instance, mag_instance).
-INSTANCE_FORMATS = ("ulog",)
+INSTANCE_FORMATS = ("ulog", "dataflash")
 
 
 def sniff_format(head: bytes) -> str | None:
