@@ -41,7 +41,7 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("skipped", "0/1", "sample not used (non-finite values, bad time step or gap): state held"),
     ("flags", "bits", "1 mag used, 2 gated, 4 non-finite sample, 8 bad time step/gap, 16 invalid accel+mag, "
                       "32 tilt innovation rejected, 64 heading innovation rejected, 128 field disturbed, "
-                      "256 re-acquired, 512 gyro saturated"),
+                      "256 re-acquired, 512 gyro saturated, 1024 new reference field learnt"),
     ("gyro_roll_deg", "°", "gyro-only integration roll"),
     ("gyro_pitch_deg", "°", "gyro-only integration pitch"),
     ("gyro_yaw_deg", "°", "gyro-only integration yaw"),
@@ -77,6 +77,14 @@ REFERENCE_COLUMN_NAMES: tuple[str, ...] = tuple(c[0] for c in REFERENCE_COLUMNS)
 #: longer than this many of its median steps, whichever is longer.
 REFERENCE_MAX_GAP_S = 0.25
 REFERENCE_MAX_GAP_STEPS = 5.0
+
+
+#: Decimal places of each column's CSV text, by unit (Parquet keeps every bit): time to the µs,
+#: angles and rates to 1e-6 (° or °/s), quaternions, scale factors and their σ to 1e-9 (a
+#: quaternion step of 1e-9 is 1e-7°).
+DECIMALS_BY_UNIT = {"s": 6, "°": 6, "°/s": 6, "": 9}
+CSV_DECIMALS: dict[str, int] = {name: DECIMALS_BY_UNIT[unit] for name, unit, _ in COLUMNS + REFERENCE_COLUMNS
+                                if unit in DECIMALS_BY_UNIT}
 
 
 def _xyz(prefix: str, suffix: str, a: np.ndarray) -> dict[str, np.ndarray]:

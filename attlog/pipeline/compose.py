@@ -11,6 +11,7 @@ from ..estimation.config import EkfConfig, resolve_sensor_ranges
 from ..estimation.tuning import tune as tune_noise
 from ..io.formats import output_format
 from ..io.tables.writers import open_table
+from ..schema import CSV_DECIMALS
 from ..simulation.files import read_truth
 from ..types import ImuLog
 from ..world import resolve_declination
@@ -99,7 +100,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
                 counts = SummaryCounts(config.measurement_model == "quaternion")
                 figs = FigureSink(stats.n_imu, stats.n_mag_attached, smooth) if plots_dir is not None else None
                 protect = [log_path] if log_path and log_path != "-" else []
-                with open_table(out, meta, protect=protect, background=True) as writer:
+                with open_table(out, meta, protect=protect, background=True, decimals=CSV_DECIMALS) as writer:
                     sink = TableSink(writer, world, columns,
                                      source.reference if stream.init.mode == "ned" else None)
                     for piece in stream:

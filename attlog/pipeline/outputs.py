@@ -12,7 +12,7 @@ from ..errors import ConfigError
 from ..estimation.config import EkfConfig
 from ..io.formats import NAME_SUFFIXES, TABLE_SUFFIXES, output_format
 from ..io.tables.writers import open_table
-from ..schema import REFERENCE_COLUMN_NAMES, reference_columns, result_columns, select_columns
+from ..schema import CSV_DECIMALS, REFERENCE_COLUMN_NAMES, reference_columns, result_columns, select_columns
 from ..types import AttitudeTrack, LogMeta
 from .chunks import EstimateChunk
 
@@ -145,7 +145,7 @@ def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include
         raw = input_name if include_raw else None
         fmt.write_result(out, est, include_raw_from=raw, world=world, metadata=meta, protect=protect)
         return out
-    with open_table(out, meta, protect=protect) as writer:
+    with open_table(out, meta, protect=protect, decimals=CSV_DECIMALS) as writer:
         sink = TableSink(writer, world, columns, est.drawn_reference)
         for piece in est.pieces(WRITE_ROWS):
             sink.add(piece)

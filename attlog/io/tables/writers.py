@@ -89,14 +89,21 @@ class TableWriter:
 
 
 class _CsvWriter(TableWriter):
-    """`# key: value` lines, a header, then rows in shortest round-trip form (pyarrow)."""
+    """`# key: value` lines, a header, then rows in shortest round-trip form (pyarrow); a
+    column named in `decimals` is rounded to that many decimal places first, so that it reads
+    as the decimal it stands for (0.05, not 0.049999999999999996)."""
 
-    def __init__(self, fh: Any, metadata: Mapping[str, Any] | None) -> None:
+    def __init__(self, fh: Any, metadata: Mapping[str, Any] | None, decimals: Mapping[str, int] | None = None) -> None:
         self.fh = fh
         self.metadata = metadata
+        self.decimals = decimals or {}
         self.writer: Any = None
 
     def write(self, columns: Mapping[str, Any]) -> None:
+        if self.decimals:
+            columns = {name: np.round(values, self.decimals[name])
+                       if name in self.decimals and np.asarray(values).dtype.kind == "f" else values
+                       for name, values in columns.items()}
         table = _to_table(columns)
         if self.writer is None:
             self.fh.write(_metadata_lines(self.metadata))
@@ -236,15 +243,17 @@ class _TextStdout:
 
 @contextlib.contextmanager
 def open_table(path: PathLike, metadata: Mapping[str, Any] | None = None, *,
-               protect: Sequence[PathLike] = (), background: bool = False) -> Iterator[TableWriter]:
+               protect: Sequence[PathLike] = (), background: bool = False,
+               decimals: Mapping[str, int] | None = None) -> Iterator[TableWriter]:
     """A TableWriter onto `path`: .parquet, .csv, .csv.gz, or '-' for CSV on stdout. Files are
     written atomically (attlog.atomic: a temporary file renamed into place when the block
     ends normally, removed on any exception); stdout gets the rows as they are written.
-    background: encode and write on a thread while the caller computes the next rows."""
+    background: encode and write on a thread while the caller computes the next rows.
+    decimals: column → decimal places its CSV text is rounded to (Parquet keeps every bit)."""
     if str(path) == "-":
         buf = getattr(sys.stdout, "buffer", None)
         sys.stdout.flush()
-        with _threaded(_CsvWriter(buf if buf is not None else _TextStdout(), metadata), background) as w:
+        with _threaded(_CsvWriter(buf if buf is not None else _TextStdout(), metadata, decimals), background) as w:
             yield w
         (buf or sys.stdout).flush()
         return
@@ -257,10 +266,10 @@ def open_table(path: PathLike, metadata: Mapping[str, Any] | None = None, *,
         with open(tmp_path, "wb") as fh:
             if target.name.endswith(".gz"):
                 with gzip.GzipFile(filename="", fileobj=fh, mode="wb", compresslevel=6, mtime=0) as z:
-                    with _threaded(_CsvWriter(z, metadata), background) as w:
+                    with _threaded(_CsvWriter(z, metadata, decimals), background) as w:
                         yield w
             else:
-                with _threaded(_CsvWriter(fh, metadata), background) as w:
+                with _threaded(_CsvWriter(fh, metadata, decimals), background) as w:
                     yield w
 
 
