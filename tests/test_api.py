@@ -13,7 +13,7 @@ import attlog
 from attlog.cli import app
 from attlog.errors import ConfigError, LogFormatError
 from attlog.io.tables.reader import read_attitude_table
-from attlog.schema import COLUMN_NAMES, COLUMNS
+from attlog.schema import COLUMNS, COLUMN_NAMES, CSV_DECIMALS
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 DUMP = SAMPLES / "flight.bin"
@@ -39,8 +39,10 @@ def test_to_dataframe_has_the_csv_columns_and_values(sample_estimate, tmp_path):
     assert list(df.columns) == list(cols) == list(COLUMN_NAMES)
     assert len(df) == len(cols["t"]) == len(sample_estimate.log.imu)
     for name in COLUMN_NAMES:
-        np.testing.assert_allclose(df[name].to_numpy(dtype=float), cols[name], rtol=1e-12, atol=1e-12,
-                                   equal_nan=True, err_msg=name)
+        # the CSV holds each value rounded to its column's decimal places, the frame every bit
+        full = df[name].to_numpy(dtype=float)
+        np.testing.assert_array_equal(np.round(full, CSV_DECIMALS[name]) if name in CSV_DECIMALS else full,
+                                      cols[name], err_msg=name)
     units = {n: u for n, u, _ in COLUMNS}
     assert df.attrs["units"] == units
     assert df.attrs["units"]["bias_x_dps"] == "°/s"
