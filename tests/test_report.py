@@ -477,3 +477,38 @@ def test_every_text_fits_the_figure_and_covers_no_other_panel(which):
                 assert not bb.overlaps(pb), (name, "over another panel")
         if tx is not suptitle and suptitle is not None:
             assert not bb.overlaps(suptitle.get_window_extent()), (name, "under the suptitle")
+
+
+@pytest.mark.parametrize("fmt", ["svg", "pdf"])
+def test_vector_figures_stay_small_whatever_the_log_length(paper_flight_300s, tmp_path, fmt):
+    """A vector figure keeps every point it is given, so the run's figures are drawn with at
+    most VECTOR_MAX_POINTS a line (min/max-preserving, a band never narrowed): on 30 000 samples
+    each line and band has at most that many points (plus its wrap breaks), and each file is
+    under 1 MB; a PNG keeps the finer DEFAULT_MAX_POINTS."""
+    from attlog.pipeline import estimate
+    from attlog.pipeline.figures import figure_sink
+    from attlog.report.axes import DEFAULT_MAX_POINTS, VECTOR_MAX_POINTS
+
+    est = estimate(paper_flight_300s.log)
+    sink = figure_sink(est)
+    paths = sink.draw(tmp_path, "f", fmt)
+    assert len(paths) == 2
+    for p in paths:
+        assert os.path.getsize(p) < 1_000_000, (p, os.path.getsize(p))
+    for max_points in (VECTOR_MAX_POINTS, None):
+        cap = max_points or DEFAULT_MAX_POINTS
+        figs = sink.figures("f", max_points=max_points)
+        longest = 0
+        for fig in figs:
+            for ax in fig.get_axes():
+                for line in ax.get_lines():
+                    n = np.count_nonzero(np.isfinite(np.asarray(line.get_ydata(), dtype=float)))
+                    longest = max(longest, n)
+                    assert n <= cap + 2, n
+                for coll in ax.collections:
+                    for path in coll.get_paths():
+                        assert len(path.vertices) <= 2 * cap + 10, len(path.vertices)
+        if max_points:
+            assert longest > VECTOR_MAX_POINTS // 2  # the lines are really decimated to the cap, not emptied
+        else:
+            assert longest > VECTOR_MAX_POINTS  # the PNG keeps more than the vector cap

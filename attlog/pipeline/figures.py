@@ -66,17 +66,24 @@ class FigureSink:
 
     def draw(self, plots_dir: str | Path, stem: str, fmt: str = "png", *, reference: AttitudeTrack | None = None,
              truth: Truth | None = None) -> list[str]:
-        """Save both figures (plot_paths); reference and truth tracks are drawn whole."""
+        """Save both figures (plot_paths); reference and truth tracks are drawn whole; a vector
+        format (svg, pdf) with at most VECTOR_MAX_POINTS a line, so that its size stays small
+        for any log length."""
         from ..report import save_figure  # matplotlib: as in __init__
+        from ..report.axes import VECTOR_MAX_POINTS
 
         paths = []
-        for fig, path in zip(self.figures(stem, reference=reference, truth=truth), plot_paths(plots_dir, stem, fmt)):
+        cap = min(self.max_points, VECTOR_MAX_POINTS) if fmt.lower() in ("svg", "pdf") else None
+        figures = self.figures(stem, reference=reference, truth=truth, max_points=cap)
+        for fig, path in zip(figures, plot_paths(plots_dir, stem, fmt)):
             paths.append(str(save_figure(fig, path)))
         return paths
 
     def figures(self, stem: str, *, reference: AttitudeTrack | None = None,
-                truth: Truth | None = None) -> tuple[Figure, Figure]:
-        """The Fig. 5-style attitude and Fig. 6-style gyro calibration figures (matplotlib)."""
+                truth: Truth | None = None, max_points: int | None = None) -> tuple[Figure, Figure]:
+        """The Fig. 5-style attitude and Fig. 6-style gyro calibration figures (matplotlib), each
+        line at most max_points (default: the cap the data were decimated to)."""
+        mp = max_points or self.max_points
         from ..report import figure_attitude, figure_gyro_calibration  # matplotlib: as in __init__
         from ..report.streaming import CalibrationBands, DecimatedTrack
 
@@ -91,13 +98,13 @@ class FigureSink:
         if truth is not None:
             tracks.append(AttitudeTrack(truth.t, truth.q_nb, "truth"))
         fig5 = figure_attitude(tracks, title=f"{stem}: attitude by source (paper Fig. 5)",
-                               gated_spans=self.gated.finish(), max_points=self.max_points)
+                               gated_spans=self.gated.finish(), max_points=mp)
         kw = {}
         if truth is not None:
             kw = dict(truth_t=truth.t, truth_bias_b=truth.bias_b, truth_scale_b=truth.scale_b)
         bands = CalibrationBands({k: e.envelope() for k, e in self.bands.items()}, self.t0 or 0.0, self.t1)
         fig6 = figure_gyro_calibration(bands, title=f"{stem}: gyro bias and scale factor (paper Fig. 6)",
-                                       max_points=self.max_points, **kw)
+                                       max_points=mp, **kw)
         return fig5, fig6
 
 

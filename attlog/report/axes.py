@@ -14,6 +14,9 @@ import numpy as np
 
 #: Default cap on the number of points drawn per line.
 DEFAULT_MAX_POINTS = 20000
+#: The cap for vector figures (SVG, PDF), whose size grows with every point kept: 2000 per
+#: line (min/max-preserving) is still finer than the figure's width in print.
+VECTOR_MAX_POINTS = 2000
 
 #: Fixed styles of the sources attlog produces (label shown in legends, colour, width, dash).
 SOURCE_STYLES: dict[str, dict[str, Any]] = {
@@ -356,8 +359,10 @@ def draw_band(
     alpha: float = 0.25,
 ) -> tuple[Any, Any]:
     """Draw a decimated band (:func:`band_envelope`, or attlog.report.streaming's): the centre line
-    and the band (fill_between). Returns (Line2D, PolyCollection)."""
+    and the band (fill_between), each at most max_points (the band never narrowed). Returns
+    (Line2D, PolyCollection)."""
     (xb, lob, hib), (xc, yc) = envelope
+    xb, lob, hib = bucket_envelope(xb, lob, hib, max_points)
     ok = np.isfinite(lob) & np.isfinite(hib)
     band = ax.fill_between(xb, lob, hib, where=ok, color=color, alpha=alpha, linewidth=0, label=band_label)
     line = plot_line(ax, xc, yc, max_points=max_points, color=color, linewidth=1.3, label=label)
