@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from attlog.cli import app
 from attlog.io.tables.reader import read_attitude_table
-from attlog.schema import COLUMN_NAMES, select_columns
+from attlog.schema import COLUMN_NAMES, CSV_DECIMALS, select_columns
 from attlog.errors import ConfigError
 
 PICK = "t,q_w,q_x,q_y,q_z,roll_deg,pitch_deg,yaw_deg"
@@ -24,7 +24,8 @@ def log(tmp_path_factory, sim_file):
 
 @pytest.fixture(scope="module")
 def full(log, tmp_path_factory):
-    out = tmp_path_factory.mktemp("full") / "f.csv"
+    """Every column of the run at full precision (Parquet)."""
+    out = tmp_path_factory.mktemp("full") / "f.parquet"
     res = CliRunner().invoke(app, ["run", str(log), "-o", str(out), "--no-plots", "-q"])
     assert res.exit_code == 0, res.output
     return read_attitude_table(out)[0]
@@ -43,7 +44,9 @@ def test_file_outputs_hold_only_the_chosen_columns(log, full, tmp_path, suffix):
     assert list(cols) == PICK.split(",")
     assert meta["quaternion"].startswith("Hamilton")  # the metadata stays
     for name in cols:
-        np.testing.assert_array_equal(cols[name], full[name])
+        # a CSV holds each value rounded to its column's decimal places, Parquet every bit
+        want = full[name] if suffix == ".parquet" else np.round(full[name], CSV_DECIMALS[name])
+        np.testing.assert_array_equal(cols[name], want)
 
 
 def test_stdout_and_order_as_given(log, full):
@@ -52,7 +55,7 @@ def test_stdout_and_order_as_given(log, full):
     body = "".join(line + "\n" for line in res.stdout.splitlines() if not line.startswith("#"))
     table = pacsv.read_csv(io.BytesIO(body.encode()))
     assert table.column_names == ["yaw_deg", "t", "flags"]
-    np.testing.assert_array_equal(table.column("t").to_numpy(), full["t"])
+    np.testing.assert_array_equal(table.column("t").to_numpy(), np.round(full["t"], CSV_DECIMALS["t"]))
 
 
 def test_batch_with_columns(log, tmp_path, sim_file):
