@@ -213,7 +213,7 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
                  include_raw: bool = False, preset: Optional[str] = None, world: str = "ned", tune: bool = False,
                  smooth: bool = False, as_json: bool = False, columns: Optional[str] = None,
                  gyro_range: Optional[str] = None, imu: Optional[int] = None,
-                 mag: Optional[int] = None) -> RunSettings:
+                 mag: Optional[int] = None, mcap_profile: str = "ros2") -> RunSettings:
     """The options of `attlog run` (named as its parameters; from_list: the logs came from
     --from-list) checked and turned into RunSettings, before any work: a usage problem is an
     OptionError naming the option; the calibration and config files are read (ConfigError);
@@ -277,12 +277,16 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
         check_choice(preset, tuple(PRESETS), "'--preset'")
     if world not in WORLDS:
         raise OptionError(f"{world!r} is not ned or enu", option="'--world'")
+    from .io.formats.mcap import PROFILES as MCAP_PROFILES
+
+    check_choice(mcap_profile, MCAP_PROFILES, "'--mcap-profile'")
     cfg = layered_config(config, calibration=calib, preset=preset, declination_deg=declination,
                          inclination_deg=inclination, init=init, gyro_range_dps=gyro_range_dps)
     options = read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu=imu, mag=mag)
     inputs = [str(p) for p in (log, truth, config, calibration, layout, profile) if p is not None]
     run_kwargs = dict(config=cfg, plot_format=plot_format, truth_path=truth, smooth=smooth, calibration=calib,
-                      read_options=options, include_raw=include_raw, world=world, tune=tune, columns=columns_sel)
+                      read_options=options, include_raw=include_raw, world=world, tune=tune, columns=columns_sel,
+                      mcap_profile=mcap_profile)
     if batch:
         return RunSettings(tuple(paths), out, True, None if no_plots or plots is None else str(plots), cfg,
                            run_kwargs, tuple(inputs[1:]))

@@ -14,6 +14,15 @@ RSS (ru_maxrss) belongs to that run alone:
   seeking reader's iter_messages(log_time_order=False) for its peak RSS.
 
 The aim: 150,000 msg/s end to end on a 1e6-message file.
+
+Output (docs/mcap.md, "Writing results as a ROS 2 bag"): `attlog run DUMP -o OUT.mcap --no-plots`
+in a fresh process on the paper flight simulated for 15 min and for --output-hours (1 h) at
+100 Hz (attlog serial dumps made as benchmarks/bench_memory.py makes them): bytes per IMU sample
+of the ROS 2 bag and the run's peak RSS (wait4's ru_maxrss), to show memory flat in the log's
+length; --foxglove also measures the Foxglove profile (whole estimate in memory). The aim:
+≤ 300 bytes a sample and < 600 MB for the hour.
+
+    python benchmarks/bench_mcap.py --skip-input [--output-hours 1] [--foxglove] [--keep DIR]
 """
 from __future__ import annotations
 
@@ -97,16 +106,46 @@ def child(mode: str, path: Path) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def bench_output(d: Path, hours: float, foxglove: bool) -> None:
+    """bytes/sample and peak RSS of `attlog run DUMP -o X.mcap` (see the module docstring)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_memory import _GEN, _timed
+
+    print(f"\n{'attlog run -> .mcap':<44} {'samples':>9} {'s':>7} {'MB':>8} {'B/sample':>9} {'peak RSS MB':>12}")
+    for minutes in (15, int(round(hours * 60))):
+        dump = d / f"flight_{minutes}min_100hz.bin"
+        if not dump.exists():
+            gen = _GEN.replace("duration=3600.0", f"duration={minutes * 60.0}")
+            subprocess.run([sys.executable, "-c", gen, str(dump), "1", "100", "20"], check=True)
+        for profile in ("ros2", "foxglove") if foxglove else ("ros2",):
+            out = d / f"out_{minutes}min_{profile}.mcap"
+            wall, rss, _ = _timed([sys.executable, "-m", "attlog", "run", str(dump), "-o", str(out), "--no-plots",
+                                   "-q", "--mcap-profile", profile])
+            n = int(minutes * 60 * 100)
+            size = out.stat().st_size
+            print(f"{f'{minutes} min at 100 Hz, profile {profile}':<44} {n:>9} {wall:7.1f} {size / 1e6:8.1f} "
+                  f"{size / n:9.0f} {rss:12.0f}", flush=True)
+            out.unlink()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--messages", type=int, default=1_000_000, help="Imu messages in the large file")
     ap.add_argument("--generic", type=int, default=100_000, help="Imu messages for the generic-decoder run")
     ap.add_argument("--keep", type=Path, default=None, help="directory to keep the bags in")
     ap.add_argument("--no-seeking", action="store_true", help="skip the seeking-reader memory run")
+    ap.add_argument("--skip-input", action="store_true", help="skip the reading runs")
+    ap.add_argument("--skip-output", action="store_true", help="skip the `attlog run -> .mcap` runs")
+    ap.add_argument("--output-hours", type=float, default=1.0, help="length of the long output run")
+    ap.add_argument("--foxglove", action="store_true", help="also measure the Foxglove output profile")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         d = args.keep or Path(tmp)
         d.mkdir(parents=True, exist_ok=True)
+        if not args.skip_output:
+            bench_output(d, args.output_hours, args.foxglove)
+        if args.skip_input:
+            return
         sizes = {"large": args.messages, "quarter": args.messages // 4, "generic": args.generic}
         paths = {}
         for name, n in sizes.items():

@@ -6,7 +6,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
-from ..errors import NothingToTune
+from ..errors import ConfigError, NothingToTune
 from ..estimation.config import EkfConfig, resolve_sensor_ranges
 from ..estimation.tuning import tune as tune_noise
 from ..io.formats import output_format
@@ -44,7 +44,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
         include_raw: bool = False, world: str = "ned", tune: bool = False,
         columns: Sequence[str] | None = None, progress: Callable[[str], None] | None = None,
         name: str | None = None, chunk_samples: int | None = None,
-        in_memory_bytes: int | None = None) -> RunSummary:
+        in_memory_bytes: int | None = None, mcap_profile: str = "ros2") -> RunSummary:
     """Read a log, apply a calibration (attlog.calibration.calfile.Calibration) when given, run
     the EKF (then the RTS smoother with smooth), write the filtered log and (when plots_dir is
     given) the figures; a simulator truth file, when given, is drawn in them. read_options go
@@ -60,8 +60,10 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     (pipeline.sources.CHUNK_SAMPLES by default), with the same bytes out as in one pass. An attlog
     serial dump larger than in_memory_bytes (pipeline.sources.IN_MEMORY_BYTES) is never held whole;
     other inputs are read whole first. smooth runs three passes over the chunks (smoothed_stream),
-    with 712 bytes per sample on disk while it runs. tune and .mcap output need the whole
-    estimate and keep it in memory (the smoother's covariances on disk beyond 2 GiB)."""
+    with 712 bytes per sample on disk while it runs. A .mcap output is a ROS 2 bag written chunk
+    by chunk (mcap_profile "ros2", attlog.io.mcap.ros2_result); tune, include_raw and
+    mcap_profile "foxglove" need the whole estimate and keep it in memory (the smoother's
+    covariances on disk beyond 2 GiB)."""
     def stage(name: str) -> None:
         if progress is not None:
             progress(name)
@@ -73,7 +75,10 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     config = config or EkfConfig()
     out = output if output is not None else str(default_output_path(log_path))
     label = name if name is not None else ("<stdin>" if log_path == "-" else log_path)
-    whole = tune or not output_format(out).TABLE  # the MCAP writer takes the whole estimate
+    out_fmt = output_format(out)
+    if not out_fmt.TABLE and mcap_profile not in out_fmt.PROFILES:
+        raise ConfigError(f"unknown MCAP profile {mcap_profile!r} (known: {', '.join(out_fmt.PROFILES)})")
+    whole = tune or (not out_fmt.TABLE and (include_raw or mcap_profile != "ros2"))
     stage("reading")
     source = open_source(log_path, read_options, calibration=calibration, config=config,
                          chunk_samples=chunk_samples,
@@ -86,7 +91,8 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
             assert source.log is not None
             summary = _run_whole(source.log, out, plots_dir, config, stage, log_path=log_path, label=label,
                                  name=name, plot_format=plot_format, truth=truth, smooth=smooth,
-                                 include_raw=include_raw, world=world, tune=tune, columns=columns)
+                                 include_raw=include_raw, world=world, tune=tune, columns=columns,
+                                 mcap_profile=mcap_profile)
         else:
             stage("filtering")
             store = None
@@ -100,9 +106,13 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
                 counts = SummaryCounts(config.measurement_model == "quaternion")
                 figs = FigureSink(stats.n_imu, stats.n_mag_attached, smooth) if plots_dir is not None else None
                 protect = [log_path] if log_path and log_path != "-" else []
-                with open_table(out, meta, protect=protect, background=True, decimals=CSV_DECIMALS) as writer:
-                    sink = TableSink(writer, world, columns,
-                                     source.reference if stream.init.mode == "ned" else None)
+                if out_fmt.TABLE:
+                    output_cm = open_table(out, meta, protect=protect, background=True, decimals=CSV_DECIMALS)
+                else:
+                    output_cm = out_fmt.open_result(out, source.meta, stream.init.mode, meta, protect=protect)
+                with output_cm as writer:
+                    sink = (TableSink(writer, world, columns, source.reference if stream.init.mode == "ned" else None)
+                            if out_fmt.TABLE else writer)
                     for piece in stream:
                         sink.add(piece)
                         counts.add(piece)
@@ -129,8 +139,9 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
 
 def _run_whole(log: ImuLog, out: str, plots_dir: str | None, config: EkfConfig, stage: Callable[[str], None], *,
                log_path: str, label: str, name: str | None, plot_format: str, truth: Truth | None, smooth: bool,
-               include_raw: bool, world: str, tune: bool, columns: Sequence[str] | None) -> RunSummary:
-    """run() with the whole estimate in memory (--tune, .mcap output)."""
+               include_raw: bool, world: str, tune: bool, columns: Sequence[str] | None,
+               mcap_profile: str = "ros2") -> RunSummary:
+    """run() with the whole estimate in memory (--tune, --include-raw, Foxglove .mcap output)."""
     tune_skipped = None
     tuning = None
     if tune:
@@ -148,7 +159,7 @@ def _run_whole(log: ImuLog, out: str, plots_dir: str | None, config: EkfConfig, 
         summary.warnings.append(tune_skipped)
     stage("writing")
     summary.outputs.append(write_outputs(est, out, log_path, include_raw=include_raw, world=world,
-                                         columns=columns, label=name))
+                                         columns=columns, label=name, mcap_profile=mcap_profile))
     if plots_dir is not None:
         stage("plotting")
         summary.outputs.extend(write_plots(est, plots_dir, output_stem(out), plot_format, truth))

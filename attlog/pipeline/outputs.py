@@ -1,4 +1,5 @@
-"""A run's outputs: the table (CSV, gzip CSV, Parquet, stdout) or MCAP file, its metadata and
+"""A run's outputs: the table (CSV, gzip CSV, Parquet, stdout) or MCAP file (a ROS 2 bag, or for
+Foxglove), its metadata and
 column selection, and the names derived from the input's (default output, figure stem)."""
 from __future__ import annotations
 
@@ -129,9 +130,11 @@ WRITE_ROWS = 1 << 18
 
 
 def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include_raw: bool = False,
-                  world: str = "ned", columns: Sequence[str] | None = None, label: str | None = None) -> str:
-    """Write the output table (.csv, .csv.gz, .parquet, or '-' for CSV on stdout) or a
-    Foxglove-viewable .mcap (include_raw: copy an MCAP input's sensor channels), atomically.
+                  world: str = "ned", columns: Sequence[str] | None = None, label: str | None = None,
+                  mcap_profile: str = "ros2") -> str:
+    """Write the output table (.csv, .csv.gz, .parquet, or '-' for CSV on stdout) or a .mcap
+    (mcap_profile "ros2": a ROS 2 bag, "foxglove": Foxglove JSON channels; docs/mcap.md;
+    include_raw: copy an MCAP input's sensor channels), atomically.
     input_name is the input's path (never overwritten); label, when given, names it in the
     metadata instead. columns: write only these table columns, in this order
     (attlog.schema.select_columns; not for .mcap)."""
@@ -141,9 +144,10 @@ def write_outputs(est: Estimate, output: str | Path, input_name: str, *, include
     out = str(output)
     protect = [input_name] if input_name and input_name != "-" else []
     fmt = output_format(out)
-    if not fmt.TABLE:  # MCAP: the whole estimate, its channels for Foxglove
+    if not fmt.TABLE:  # MCAP: a ROS 2 bag or Foxglove's channels
         raw = input_name if include_raw else None
-        fmt.write_result(out, est, include_raw_from=raw, world=world, metadata=meta, protect=protect)
+        fmt.write_result(out, est, profile=mcap_profile, include_raw_from=raw, world=world, metadata=meta,
+                         protect=protect)
         return out
     with open_table(out, meta, protect=protect, decimals=CSV_DECIMALS) as writer:
         sink = TableSink(writer, world, columns, est.drawn_reference)

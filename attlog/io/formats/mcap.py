@@ -1,5 +1,5 @@
 """MCAP (docs/mcap.md): ROS 2 / Foxglove recordings in (their IMU and magnetometer channels)
-and out (the attitude for Foxglove, or a log as a ROS 2 bag); attlog.io.mcap."""
+and out (a run's estimate as a ROS 2 bag, or for Foxglove; a log as a ROS 2 bag); attlog.io.mcap."""
 from __future__ import annotations
 
 import os
@@ -12,7 +12,13 @@ MAGIC = b"\x89MCAP0\r\n"  # the MCAP magic (attlog.io.mcap.records.MCAP_MAGIC)
 AUTO = True
 
 OUTPUT_SUFFIXES = (".mcap",)
-TABLE = False  # a file of channels for Foxglove, written whole: no column selection
+TABLE = False  # a file of channels, not a table: no column selection
+
+#: What a run's .mcap holds (docs/mcap.md): "ros2" (default) a ROS 2 bag (tf2_msgs/TFMessage,
+#: sensor_msgs/Imu, geometry_msgs/Vector3Stamped; CDR), written as the run streams; "foxglove"
+#: JSON foxglove.FrameTransform / PoseInFrame and every output column, written from the whole
+#: estimate.
+PROFILES = ("ros2", "foxglove")
 
 
 def detect(head: bytes) -> bool:
@@ -58,8 +64,20 @@ def write_log(path: str, log: Any, *, protect: Any = ()) -> dict[str, int]:
     return written
 
 
-def write_result(path: str, est: Any, **kwargs: Any) -> Any:
-    """attlog.io.mcap.writer.write_mcap_result: a run's estimate for Foxglove."""
-    from ..mcap.writer import write_mcap_result  # as in read
+def write_result(path: str, est: Any, *, profile: str = "ros2", world: str = "ned", **kwargs: Any) -> Any:
+    """A run's estimate held in memory: attlog.io.mcap.ros2_result.write_mcap_ros2 (profile
+    "ros2"), or attlog.io.mcap.writer.write_mcap_result for Foxglove (profile "foxglove")."""
+    if profile == "foxglove":
+        from ..mcap.writer import write_mcap_result  # as in read
 
-    return write_mcap_result(path, est, **kwargs)
+        return write_mcap_result(path, est, world=world, **kwargs)
+    from ..mcap.ros2_result import write_mcap_ros2  # as in read
+
+    return write_mcap_ros2(path, est, **kwargs)
+
+
+def open_result(path: str, log_meta: Any, init_mode: str, meta: Any, *, protect: Any = ()) -> Any:
+    """attlog.io.mcap.ros2_result.open_ros2_result: a ROS 2 bag written chunk by chunk."""
+    from ..mcap.ros2_result import open_ros2_result  # as in read
+
+    return open_ros2_result(path, log_meta, init_mode, meta, protect=protect)

@@ -290,7 +290,8 @@ def write_mcap_result(path: str | os.PathLike[str], est: Any, *, include_raw_fro
     return target
 
 
-def _copy_raw(w: Any, src: str, log: ImuLog, raw_topics: Sequence[str] | None, emit: Any) -> None:
+def _copy_raw(w: Any, src: str, log: ImuLog, raw_topics: Sequence[str] | None, emit: Any,
+              encodings: Sequence[str] | None = None) -> None:
     if raw_topics is None:
         wanted = {t for t in (log.meta.extra.get("imu_topic"), log.meta.extra.get("mag_topic")) if t}
     else:
@@ -301,6 +302,9 @@ def _copy_raw(w: Any, src: str, log: ImuLog, raw_topics: Sequence[str] | None, e
         take = info.topic in wanted if wanted else info.role in ("imu", "mag")
         if not take:
             return None
+        if encodings is not None and info.message_encoding not in encodings:
+            raise AttlogError(f"{src}: channel {info.topic} is {info.message_encoding}, not {' or '.join(encodings)}: "
+                              "a ROS 2 bag cannot carry it (--mcap-profile foxglove copies any channel)")
         sid = 0
         if schema is not None:
             if schema.id not in schema_ids:
