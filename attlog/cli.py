@@ -230,6 +230,7 @@ def run(
     imu: Annotated[Optional[int], typer.Option("--imu", metavar="N", help="Flight-controller log (PX4 ULog, ArduPilot DataFlash): the IMU instance to read (default 0, the primary).")] = None,
     mag: Annotated[Optional[int], typer.Option("--mag", metavar="N", help="Flight-controller log (PX4 ULog, ArduPilot DataFlash): the magnetometer instance to read (default 0, the primary).")] = None,
     include_raw: Annotated[bool, typer.Option("--include-raw", help="With MCAP in and .mcap out: copy the input's sensor channels byte for byte.")] = False,
+    mcap_profile: Annotated[str, typer.Option("--mcap-profile", help=".mcap output: ros2 (default: a ROS 2 bag, /tf, sensor_msgs/Imu, gyro bias and scale; docs/mcap.md) or foxglove (Foxglove JSON channels with every output column).")] = "ros2",
     preset: Annotated[Optional[str], typer.Option("--preset", help="Named settings under --config: default, or paper (the method as published: improved-TRIAD quaternion measurement, norm gate only).")] = None,
     world: Annotated[str, typer.Option("--world", help="World frame of the output quaternion and Euler angles: ned (default) or enu.")] = "ned",
     tune: Annotated[bool, typer.Option("--tune", help="Choose the measurement and gyro noise from the log itself (innovation likelihood, docs/tuning.md). Opt-in: on the BROAD dev set it does not improve accuracy.")] = False,
@@ -248,7 +249,7 @@ def run(
                       init=init, truth=truth, fmt=fmt, layout=layout, profile=profile, imu_topic=imu_topic,
                       mag_topic=mag_topic, time_source=time_source, frame=frame, include_raw=include_raw,
                       preset=preset, world=world, tune=tune, smooth=smooth, as_json=as_json, columns=columns,
-                      gyro_range=gyro_range, imu=imu, mag=mag)
+                      gyro_range=gyro_range, imu=imu, mag=mag, mcap_profile=mcap_profile)
     if rs.batch:
         _run_batch(list(rs.logs), rs.output, jobs=jobs, out_format=out_format, strict=strict, quiet=quiet,
                    as_json=as_json, plots_dir=rs.plots_dir, protect=rs.protect, run_kwargs=rs.run_kwargs,
@@ -440,8 +441,10 @@ def _print_dataflash_info(b: dict[str, Any]) -> None:
     """The DataFlash part of `attlog info`: message types, instances, parameters used, damage."""
     damage = b.get("damage") or {}
     typer.echo(f"  dataflash {b.get('messages', 0)} messages of {len(b.get('message_types', []))} types; "
-               f"IMU instances {b.get('imu_instances')}, MAG instances {b.get('mag_instances')}; "
-               + (f"damage {damage}" if damage else "no damage found"))
+               f"IMU instances {b.get('imu_instances')}, MAG instances {b.get('mag_instances')}"
+               + (f", GYR/ACC batch instances {b['batch_imu_instances']}" if b.get("batch_imu_instances", "none") != "none"
+                  else "") + "; "
+               + (f"damage {damage}" if damage else "no damage found") + f"; units {b.get('units_from', 'documented')}")
     params = b.get("parameters_used", {})
     typer.echo("    parameters " + (", ".join(f"{k}={v:.6g}" for k, v in params.items()) or "none of those attlog uses"))
     for t in b.get("message_types", []):
