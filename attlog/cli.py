@@ -147,11 +147,13 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def _read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[Path], imu_topic: Optional[str],
                   mag_topic: Optional[str], time_source: str, frame: Optional[str], imu: Optional[int] = None,
-                  mag: Optional[int] = None) -> dict[str, Any]:
+                  mag: Optional[int] = None, mapping: Optional[Path] = None,
+                  board_rotation: Optional[str] = None) -> dict[str, Any]:
     """Reader options of `attlog.io.readers.read_log`, checked (usage errors exit 2)."""
     from .settings import read_options
 
-    return read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu=imu, mag=mag)
+    return read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu=imu, mag=mag,
+                        mapping=mapping, board_rotation=board_rotation)
 
 
 # ------------------------------------------------------------------------------------------
@@ -223,6 +225,8 @@ def run(
     fmt: Annotated[Optional[str], typer.Option("--format", help=f"Input format instead of detection: {', '.join(FORMATS)}.")] = None,
     layout: Annotated[Optional[Path], typer.Option("--layout", help="Layout TOML of a text dump or custom binary frame (docs/layouts.md).")] = None,
     profile: Annotated[Optional[Path], typer.Option("--profile", help="Device profile TOML: raw counts → SI (default: the paper's board).")] = None,
+    mapping: Annotated[Optional[Path], typer.Option("--mapping", help="CSV input: column mapping TOML (names, units, axes; docs/formats.md).")] = None,
+    board_rotation: Annotated[Optional[str], typer.Option("--board-rotation", help="Sensor board mounted turned: roll=180, yaw=90, roll=180,yaw=90 (degrees) or ArduPilot's ROLL_180, YAW_90, ROLL_180_YAW_90; body = rotation · sensor for gyro, accelerometer and magnetometer.")] = None,
     imu_topic: Annotated[Optional[str], typer.Option("--imu-topic", help="MCAP: the IMU topic (default: found by schema).")] = None,
     mag_topic: Annotated[Optional[str], typer.Option("--mag-topic", help="MCAP: the magnetometer topic ('' for none).")] = None,
     time_source: Annotated[str, typer.Option("--time", help="MCAP: header (header.stamp) or log (log_time).")] = "header",
@@ -249,7 +253,8 @@ def run(
                       init=init, truth=truth, fmt=fmt, layout=layout, profile=profile, imu_topic=imu_topic,
                       mag_topic=mag_topic, time_source=time_source, frame=frame, include_raw=include_raw,
                       preset=preset, world=world, tune=tune, smooth=smooth, as_json=as_json, columns=columns,
-                      gyro_range=gyro_range, imu=imu, mag=mag, mcap_profile=mcap_profile)
+                      gyro_range=gyro_range, imu=imu, mag=mag, mcap_profile=mcap_profile, mapping=mapping,
+                      board_rotation=board_rotation)
     if rs.batch:
         _run_batch(list(rs.logs), rs.output, jobs=jobs, out_format=out_format, strict=strict, quiet=quiet,
                    as_json=as_json, plots_dir=rs.plots_dir, protect=rs.protect, run_kwargs=rs.run_kwargs,
@@ -370,6 +375,8 @@ def info(
     fmt: Annotated[Optional[str], typer.Option("--format", help="Input format instead of detection.")] = None,
     layout: Annotated[Optional[Path], typer.Option("--layout", help="Layout TOML of a text dump or custom binary frame.")] = None,
     profile: Annotated[Optional[Path], typer.Option("--profile", help="Device profile TOML for raw counts.")] = None,
+    mapping: Annotated[Optional[Path], typer.Option("--mapping", help="CSV input: column mapping TOML (names, units, axes; docs/formats.md).")] = None,
+    board_rotation: Annotated[Optional[str], typer.Option("--board-rotation", help="Sensor board mounted turned: roll=180, yaw=90, roll=180,yaw=90 (degrees) or ArduPilot's ROLL_180, YAW_90, ROLL_180_YAW_90; body = rotation · sensor for gyro, accelerometer and magnetometer.")] = None,
     imu: Annotated[Optional[int], typer.Option("--imu", metavar="N", help="Flight-controller log: the IMU instance (default 0).")] = None,
     mag: Annotated[Optional[int], typer.Option("--mag", metavar="N", help="Flight-controller log: the magnetometer instance (default 0).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print as JSON.")] = False,
@@ -377,7 +384,7 @@ def info(
     """What a log holds: format, streams and their rates (median, jitter), duration, gaps, damage, still periods, the magnetometer's delay behind the gyro."""
     from .info import log_info
 
-    d = log_info(log, **_read_options(fmt, layout, profile, None, None, "header", None, imu, mag))
+    d = log_info(log, **_read_options(fmt, layout, profile, None, None, "header", None, imu, mag, mapping, board_rotation))
     if as_json:
         typer.echo(json.dumps(_json_safe(d), indent=2, default=str))
         return
@@ -459,6 +466,8 @@ def convert(
     fmt: Annotated[Optional[str], typer.Option("--format", help="Input format instead of detection.")] = None,
     layout: Annotated[Optional[Path], typer.Option("--layout", help="Layout TOML of a text dump or custom binary frame.")] = None,
     profile: Annotated[Optional[Path], typer.Option("--profile", help="Device profile TOML for raw counts.")] = None,
+    mapping: Annotated[Optional[Path], typer.Option("--mapping", help="CSV input: column mapping TOML (names, units, axes; docs/formats.md).")] = None,
+    board_rotation: Annotated[Optional[str], typer.Option("--board-rotation", help="Sensor board mounted turned: roll=180, yaw=90, roll=180,yaw=90 (degrees) or ArduPilot's ROLL_180, YAW_90, ROLL_180_YAW_90; body = rotation · sensor for gyro, accelerometer and magnetometer.")] = None,
     imu_topic: Annotated[Optional[str], typer.Option("--imu-topic", help="MCAP input: the IMU topic.")] = None,
     mag_topic: Annotated[Optional[str], typer.Option("--mag-topic", help="MCAP input: the magnetometer topic.")] = None,
     time_source: Annotated[str, typer.Option("--time", help="MCAP input: header or log.")] = "header",
@@ -474,7 +483,7 @@ def convert(
     if log != "-":
         check_not_input(output, [log])
     _check_can_create(output)
-    opts = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu, mag)
+    opts = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu, mag, mapping, board_rotation)
     report = run_convert(log, str(output), **opts)
     typer.echo(f"wrote {output} ({', '.join(f'{k}: {v}' for k, v in report.counts.items() if k.startswith('written'))})")
 

@@ -121,9 +121,11 @@ def check_degrees(name: str, value: Optional[float], option: str) -> None:
 
 def read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[Path], imu_topic: Optional[str],
                  mag_topic: Optional[str], time_source: str, frame: Optional[str], *,
-                 imu: Optional[int] = None, mag: Optional[int] = None) -> dict[str, Any]:
+                 imu: Optional[int] = None, mag: Optional[int] = None, mapping: Optional[Path] = None,
+                 board_rotation: Optional[str] = None) -> dict[str, Any]:
     """Reader options of `attlog.io.readers.read_log`, checked (OptionError names the option);
-    imu and mag (--imu, --mag: a flight-controller log's sensor instances) only when given."""
+    imu and mag (--imu, --mag: a flight-controller log's sensor instances), mapping (--mapping:
+    a CSV column mapping TOML, read here) and board_rotation (--board-rotation) only when given."""
     from .io.formats import FORMATS
 
     if fmt is not None and fmt not in FORMATS:
@@ -139,6 +141,21 @@ def read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[P
             if value < 0:
                 raise OptionError(f"{value} is not an instance number (0, 1, ...)", option=option)
             options[key] = int(value)
+    if mapping is not None:
+        from .io.tables.mapping import load_mapping
+
+        if fmt is not None and fmt != "csv":
+            raise OptionError(f"a column mapping is for CSV input, not --format {fmt}", option="'--mapping'")
+        options["mapping"] = load_mapping(mapping)  # a bad file: ConfigError naming it and the key
+    if board_rotation is not None:
+        from .io.board_rotation import parse_board_rotation
+
+        try:
+            angles = parse_board_rotation(board_rotation)
+        except ConfigError as exc:
+            raise OptionError(exc.message, option="'--board-rotation'") from None
+        if angles is not None:
+            options["board_rotation"] = angles
     return options
 
 
@@ -213,7 +230,8 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
                  include_raw: bool = False, preset: Optional[str] = None, world: str = "ned", tune: bool = False,
                  smooth: bool = False, as_json: bool = False, columns: Optional[str] = None,
                  gyro_range: Optional[str] = None, imu: Optional[int] = None,
-                 mag: Optional[int] = None, mcap_profile: str = "ros2") -> RunSettings:
+                 mag: Optional[int] = None, mcap_profile: str = "ros2", mapping: Optional[Path] = None,
+                 board_rotation: Optional[str] = None) -> RunSettings:
     """The options of `attlog run` (named as its parameters; from_list: the logs came from
     --from-list) checked and turned into RunSettings, before any work: a usage problem is an
     OptionError naming the option; the calibration and config files are read (ConfigError);
@@ -282,8 +300,9 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
     check_choice(mcap_profile, MCAP_PROFILES, "'--mcap-profile'")
     cfg = layered_config(config, calibration=calib, preset=preset, declination_deg=declination,
                          inclination_deg=inclination, init=init, gyro_range_dps=gyro_range_dps)
-    options = read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu=imu, mag=mag)
-    inputs = [str(p) for p in (log, truth, config, calibration, layout, profile) if p is not None]
+    options = read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu=imu, mag=mag,
+                           mapping=mapping, board_rotation=board_rotation)
+    inputs = [str(p) for p in (log, truth, config, calibration, layout, profile, mapping) if p is not None]
     run_kwargs = dict(config=cfg, plot_format=plot_format, truth_path=truth, smooth=smooth, calibration=calib,
                       read_options=options, include_raw=include_raw, world=world, tune=tune, columns=columns_sel,
                       mcap_profile=mcap_profile)

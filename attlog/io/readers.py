@@ -94,16 +94,19 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
              profile: Any = None, imu_topic: str | None = None, mag_topic: str | None = None,
              time: str = "header", frame: str | None = None, retime: bool = True,
              label: str | None = None, imu_instance: int | None = None,
-             mag_instance: int | None = None) -> ImuLog:
+             mag_instance: int | None = None, board_rotation: Any = None) -> ImuLog:
     """Read a log in any supported format (attlog.io.formats.FORMATS), in SI units.
 
-    fmt overrides detection; mapping (tables.mapping.ColumnMapping) renames CSV columns; layout (a
+    fmt overrides detection; mapping (tables.mapping.ColumnMapping, or the path of a mapping TOML
+    file, docs/formats.md) renames CSV columns and says their units and axes; layout (a
     layout TOML path or object, docs/layouts.md) describes a text dump or a custom binary frame;
     profile (a device profile path or DeviceModel) turns raw counts into SI (default: the
     paper's device); imu_topic, mag_topic, time ("header"|"log") and frame ("flu"|"frd") are
     for MCAP; imu_instance and mag_instance choose the sensor instance of a flight-controller log
     (INSTANCE_FORMATS; default 0, the primary); retime gives bursty host-side time stamps back their steady sample rate
-    (attlog.timebase). Raises LogFormatError (one line naming the path) for a missing, unreadable, empty
+    (attlog.timebase); board_rotation ("roll=180,yaw=90", "ROLL_180_YAW_90", (roll, pitch, yaw) in
+    degrees: attlog.io.board_rotation) turns the sensor axes of a board mounted turned into the
+    body's, v_b = C_bs · v_s, for gyro, accelerometer, magnetometer and reference. Raises LogFormatError (one line naming the path) for a missing, unreadable, empty
     or unrecognised file, for anything the format's reader refuses, and for a log with fewer
     than two IMU samples whose gyro and accelerometer values are all finite. label names the
     input in messages and metadata (default: the path, "<stdin>" for "-")."""
@@ -152,9 +155,19 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
     for name, v in (("imu_instance", imu_instance), ("mag_instance", mag_instance)):
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0):
             raise LogFormatError(f"{label}: {name} must be an instance number >= 0, got {v!r}")
+    if mapping is not None and fmt != "csv":
+        raise LogFormatError(f"{label}: a column mapping applies to CSV input only (this is {fmt})")
+    if isinstance(mapping, (str, os.PathLike)):
+        from .tables.mapping import load_mapping
+
+        mapping = load_mapping(mapping)
     log = FORMATS[fmt].read(source, label, mapping=mapping, layout=layout, profile=profile,
                             imu_topic=imu_topic, mag_topic=mag_topic, time=time, frame=frame,
                             imu_instance=imu_instance, mag_instance=mag_instance)
+    if board_rotation is not None:
+        from .board_rotation import rotate_log
+
+        log = rotate_log(log, board_rotation)
     log = check_units(_steady_time(log) if retime else log)
     return _check_usable(check_reference_world(invalid_readings(log)), label)
 

@@ -31,6 +31,7 @@ from ..estimation.ekf import MAG_DELAY_SAMPLES, configured_mag_delay, magnetomet
 from ..estimation.logstats import LogStats, NotStreamable, StatsAccumulator
 from ..atomic import discard_spool, spool_stdin
 from ..io.formats.base import HEAD_BYTES
+from ..io.board_rotation import board_rotation_matrix, parse_board_rotation, rotate_samples
 from ..io.readers import read_log, sniff_format
 from ..io.serial_reader import SerialChunks, looks_like_serial, resolve_profile
 from ..types import AttitudeTrack, ImuLog, ImuSamples, LogChunk, LogMeta, MagSamples, ReadReport, log_chunks
@@ -94,9 +95,10 @@ class SerialFileSource(LogSource):
 
     def __init__(self, path: str | os.PathLike[str], *, label: str | None = None, profile: Any = None,
                  calibration: Any = None, config: EkfConfig | None = None, chunk_samples: int | None = None,
-                 byte_chunk: int = 8 << 20) -> None:
+                 byte_chunk: int = 8 << 20, board_rotation: Any = None) -> None:
         config = config or EkfConfig()
         self.path = Path(path)
+        self.board_rotation = board_rotation_matrix(board_rotation)
         self.byte_chunk = byte_chunk
         self.calibration = calibration
         self.shift = 0.0
@@ -125,6 +127,9 @@ class SerialFileSource(LogSource):
         _, _, notes = resolve_profile(profile, meta.extra.get("header"))
         meta = LogMeta(source=meta.source, format=meta.format, t0_utc_ns=meta.t0_utc_ns, body_frame=meta.body_frame,
                        world_frame=meta.world_frame, extra=dict(meta.extra) | {"profile": name, "profile_notes": notes})
+        angles = parse_board_rotation(board_rotation)
+        if angles is not None:
+            meta.extra["board_rotation_deg"] = list(angles)
         if stats.imu_bursty or stats.mag_bursty:
             raise NotStreamable("bursty time stamps are re-timed over the whole stream")
         if stats.n_usable < 2:
@@ -138,7 +143,7 @@ class SerialFileSource(LogSource):
 
     def _decoded(self, label: str) -> "_Decoded":
         return _Decoded(SerialChunks(self.path, chunk_size=self.byte_chunk, label=label), self.model, self.calibration,
-                        self.shift)
+                        self.shift, self.board_rotation)
 
     def chunks(self) -> Iterator[LogChunk]:
         return _cut(self._decoded(self.label).si, self.chunk_samples)
@@ -153,10 +158,13 @@ class _Decoded:
     model: Any  # DeviceModel
     calibration: Any
     shift: float = 0.0
+    board_rotation: Any = None  # C_bs (attlog.io.board_rotation), before the calibration
 
     def si(self) -> Iterator[tuple[ImuSamples, MagSamples | None]]:
         for imu_t, gyro, accel, mag_t, mag in self.chunks:
             imu, m = self.model.to_si(imu_t, gyro, accel, mag_t, mag)
+            if self.board_rotation is not None:
+                imu, m = rotate_samples(imu, m, self.board_rotation)
             if self.calibration is not None:
                 imu, m = calibrate_samples(imu, m, self.calibration)
             if m is not None and self.shift != 0.0:
@@ -217,7 +225,7 @@ def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, ca
     path = log_path
     cleanup: list[Path] = []
     # a serial dump is streamed unless options for other readers are given (read_log then says so)
-    streamable_opts = all(v is None for k, v in opts.items() if k not in ("fmt", "profile", "time")) \
+    streamable_opts = all(v is None for k, v in opts.items() if k not in ("fmt", "profile", "time", "board_rotation")) \
         and opts.get("time", "header") == "header"
     if log_path == "-" and streamable_opts and fmt in (None, "attlog-serial"):
         stdin = getattr(sys.stdin, "buffer", None)
@@ -236,7 +244,8 @@ def open_source(log_path: str, read_options: dict[str, Any] | None = None, *, ca
             if fmt == "attlog-serial":
                 try:
                     src = SerialFileSource(path, label=label, profile=opts.get("profile"), calibration=calibration,
-                                           config=config, chunk_samples=chunk_samples)
+                                           config=config, chunk_samples=chunk_samples,
+                                           board_rotation=opts.get("board_rotation"))
                     src.cleanup = cleanup
                     return src
                 except NotStreamable:
