@@ -148,12 +148,12 @@ def error_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
 def _read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[Path], imu_topic: Optional[str],
                   mag_topic: Optional[str], time_source: str, frame: Optional[str], imu: Optional[int] = None,
                   mag: Optional[int] = None, mapping: Optional[Path] = None,
-                  board_rotation: Optional[str] = None) -> dict[str, Any]:
+                  board_rotation: Optional[str] = None, raw_scale: Optional[str] = None) -> dict[str, Any]:
     """Reader options of `attlog.io.readers.read_log`, checked (usage errors exit 2)."""
     from .settings import read_options
 
     return read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu=imu, mag=mag,
-                        mapping=mapping, board_rotation=board_rotation)
+                        mapping=mapping, board_rotation=board_rotation, raw_scale=raw_scale)
 
 
 # ------------------------------------------------------------------------------------------
@@ -233,6 +233,7 @@ def run(
     frame: Annotated[Optional[str], typer.Option("--frame", help="MCAP: body axes of the messages, flu (ROS, default) or frd.")] = None,
     imu: Annotated[Optional[int], typer.Option("--imu", metavar="N", help="Flight-controller log (PX4 ULog, ArduPilot DataFlash): the IMU instance to read (default 0, the primary).")] = None,
     mag: Annotated[Optional[int], typer.Option("--mag", metavar="N", help="Flight-controller log (PX4 ULog, ArduPilot DataFlash): the magnetometer instance to read (default 0, the primary).")] = None,
+    raw_scale: Annotated[Optional[str], typer.Option("--raw-scale", metavar="G,A,M", help="MAVLink tlog with RAW_IMU only: its counts' scale, rad/s, m/s² and µT per count.")] = None,
     include_raw: Annotated[bool, typer.Option("--include-raw", help="With MCAP in and .mcap out: copy the input's sensor channels byte for byte.")] = False,
     mcap_profile: Annotated[str, typer.Option("--mcap-profile", help=".mcap output: ros2 (default: a ROS 2 bag, /tf, sensor_msgs/Imu, gyro bias and scale; docs/mcap.md) or foxglove (Foxglove JSON channels with every output column).")] = "ros2",
     preset: Annotated[Optional[str], typer.Option("--preset", help="Named settings under --config: default, or paper (the method as published: improved-TRIAD quaternion measurement, norm gate only).")] = None,
@@ -253,8 +254,8 @@ def run(
                       init=init, truth=truth, fmt=fmt, layout=layout, profile=profile, imu_topic=imu_topic,
                       mag_topic=mag_topic, time_source=time_source, frame=frame, include_raw=include_raw,
                       preset=preset, world=world, tune=tune, smooth=smooth, as_json=as_json, columns=columns,
-                      gyro_range=gyro_range, imu=imu, mag=mag, mcap_profile=mcap_profile, mapping=mapping,
-                      board_rotation=board_rotation)
+                      gyro_range=gyro_range, raw_scale=raw_scale, imu=imu, mag=mag, mcap_profile=mcap_profile,
+                      mapping=mapping, board_rotation=board_rotation)
     if rs.batch:
         _run_batch(list(rs.logs), rs.output, jobs=jobs, out_format=out_format, strict=strict, quiet=quiet,
                    as_json=as_json, plots_dir=rs.plots_dir, protect=rs.protect, run_kwargs=rs.run_kwargs,
@@ -379,12 +380,14 @@ def info(
     board_rotation: Annotated[Optional[str], typer.Option("--board-rotation", help="Sensor board mounted turned: roll=180, yaw=90, roll=180,yaw=90 (degrees) or ArduPilot's ROLL_180, YAW_90, ROLL_180_YAW_90; body = rotation · sensor for gyro, accelerometer and magnetometer.")] = None,
     imu: Annotated[Optional[int], typer.Option("--imu", metavar="N", help="Flight-controller log: the IMU instance (default 0).")] = None,
     mag: Annotated[Optional[int], typer.Option("--mag", metavar="N", help="Flight-controller log: the magnetometer instance (default 0).")] = None,
+    raw_scale: Annotated[Optional[str], typer.Option("--raw-scale", metavar="G,A,M", help="MAVLink tlog with RAW_IMU only: its counts' scale, rad/s, m/s² and µT per count.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print as JSON.")] = False,
 ) -> None:
     """What a log holds: format, streams and their rates (median, jitter), duration, gaps, damage, still periods, the magnetometer's delay behind the gyro."""
     from .info import log_info
 
-    d = log_info(log, **_read_options(fmt, layout, profile, None, None, "header", None, imu, mag, mapping, board_rotation))
+    d = log_info(log, **_read_options(fmt, layout, profile, None, None, "header", None, imu, mag, mapping, board_rotation,
+                                      raw_scale=raw_scale))
     if as_json:
         typer.echo(json.dumps(_json_safe(d), indent=2, default=str))
         return
@@ -415,6 +418,8 @@ def info(
         _print_ulog_info(d["ulog"])
     if "dataflash" in d:
         _print_dataflash_info(d["dataflash"])
+    if "tlog" in d:
+        _print_tlog_info(d["tlog"])
     if "mcap" in d:
         m = d["mcap"]
         typer.echo(f"  mcap      {len(m.get('channels', []))} channels; "
@@ -458,6 +463,15 @@ def _print_dataflash_info(b: dict[str, Any]) -> None:
         typer.echo(f"    {t['name']}  {t['messages']} msgs  {t['rate_hz'] or 0:.1f} Hz  ({t['format']})")
 
 
+def _print_tlog_info(b: dict[str, Any]) -> None:
+    """The tlog part of `attlog info`: frames, systems, messages, IMU instances, damage."""
+    damage = b.get("damage") or {}
+    typer.echo(f"  tlog      {b.get('frames', 0)} frames ({b.get('mavlink_v2_frames', 0)} MAVLink 2) over "
+               f"{b.get('duration_s', 0):.1f} s; systems {', '.join(map(str, b.get('systems', []))) or 'none'}; "
+               f"IMU instances {b.get('imu_instances')}; " + (f"damage {damage}" if damage else "no damage found"))
+    typer.echo("    messages " + ", ".join(f"{k} {v}" for k, v in b.get("messages", {}).items()))
+
+
 @app.command()
 @error_boundary
 def convert(
@@ -474,6 +488,7 @@ def convert(
     frame: Annotated[Optional[str], typer.Option("--frame", help="MCAP input: flu or frd.")] = None,
     imu: Annotated[Optional[int], typer.Option("--imu", metavar="N", help="Flight-controller log: the IMU instance (default 0).")] = None,
     mag: Annotated[Optional[int], typer.Option("--mag", metavar="N", help="Flight-controller log: the magnetometer instance (default 0).")] = None,
+    raw_scale: Annotated[Optional[str], typer.Option("--raw-scale", metavar="G,A,M", help="MAVLink tlog with RAW_IMU only: its counts' scale, rad/s, m/s² and µT per count.")] = None,
 ) -> None:
     """Convert a sensor log between formats, keeping every sample and the time base."""
     from .atomic import check_not_input
@@ -483,7 +498,8 @@ def convert(
     if log != "-":
         check_not_input(output, [log])
     _check_can_create(output)
-    opts = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu, mag, mapping, board_rotation)
+    opts = _read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu, mag, mapping, board_rotation,
+                         raw_scale=raw_scale)
     report = run_convert(log, str(output), **opts)
     typer.echo(f"wrote {output} ({', '.join(f'{k}: {v}' for k, v in report.counts.items() if k.startswith('written'))})")
 

@@ -121,7 +121,7 @@ def check_degrees(name: str, value: Optional[float], option: str) -> None:
 
 def read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[Path], imu_topic: Optional[str],
                  mag_topic: Optional[str], time_source: str, frame: Optional[str], *,
-                 imu: Optional[int] = None, mag: Optional[int] = None, mapping: Optional[Path] = None,
+                 raw_scale: Optional[str] = None, imu: Optional[int] = None, mag: Optional[int] = None, mapping: Optional[Path] = None,
                  board_rotation: Optional[str] = None) -> dict[str, Any]:
     """Reader options of `attlog.io.readers.read_log`, checked (OptionError names the option);
     imu and mag (--imu, --mag: a flight-controller log's sensor instances), mapping (--mapping:
@@ -156,6 +156,14 @@ def read_options(fmt: Optional[str], layout: Optional[Path], profile: Optional[P
             raise OptionError(exc.message, option="'--board-rotation'") from None
         if angles is not None:
             options["board_rotation"] = angles
+    if raw_scale is not None:  # --raw-scale: a MAVLink tlog's RAW_IMU counts per unit
+        from .errors import LogFormatError
+        from .io.tlog import parse_raw_scale
+
+        try:
+            options["raw_scale"] = parse_raw_scale(raw_scale)
+        except LogFormatError as exc:
+            raise OptionError(str(exc), option="'--raw-scale'") from None
     return options
 
 
@@ -229,7 +237,7 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
                  mag_topic: Optional[str] = None, time_source: str = "header", frame: Optional[str] = None,
                  include_raw: bool = False, preset: Optional[str] = None, world: str = "ned", tune: bool = False,
                  smooth: bool = False, as_json: bool = False, columns: Optional[str] = None,
-                 gyro_range: Optional[str] = None, imu: Optional[int] = None,
+                 gyro_range: Optional[str] = None, imu: Optional[int] = None, raw_scale: Optional[str] = None,
                  mag: Optional[int] = None, mcap_profile: str = "ros2", mapping: Optional[Path] = None,
                  board_rotation: Optional[str] = None) -> RunSettings:
     """The options of `attlog run` (named as its parameters; from_list: the logs came from
@@ -300,8 +308,8 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
     check_choice(mcap_profile, MCAP_PROFILES, "'--mcap-profile'")
     cfg = layered_config(config, calibration=calib, preset=preset, declination_deg=declination,
                          inclination_deg=inclination, init=init, gyro_range_dps=gyro_range_dps)
-    options = read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, imu=imu, mag=mag,
-                           mapping=mapping, board_rotation=board_rotation)
+    options = read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, raw_scale=raw_scale,
+                           imu=imu, mag=mag, mapping=mapping, board_rotation=board_rotation)
     inputs = [str(p) for p in (log, truth, config, calibration, layout, profile, mapping) if p is not None]
     run_kwargs = dict(config=cfg, plot_format=plot_format, truth_path=truth, smooth=smooth, calibration=calib,
                       read_options=options, include_raw=include_raw, world=world, tune=tune, columns=columns_sel,

@@ -31,7 +31,7 @@ from .validity import invalid_readings
 
 
 #: Formats whose logs hold numbered sensor instances (read_log's imu_instance, mag_instance).
-INSTANCE_FORMATS = ("ulog", "dataflash")
+INSTANCE_FORMATS = ("ulog", "dataflash", "tlog")
 
 
 def sniff_format(head: bytes) -> str | None:
@@ -93,7 +93,7 @@ class _Prefixed(io.RawIOBase):
 def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: Any = None,
              profile: Any = None, imu_topic: str | None = None, mag_topic: str | None = None,
              time: str = "header", frame: str | None = None, retime: bool = True,
-             label: str | None = None, imu_instance: int | None = None,
+             label: str | None = None, imu_instance: int | None = None, raw_scale: Any = None,
              mag_instance: int | None = None, board_rotation: Any = None) -> ImuLog:
     """Read a log in any supported format (attlog.io.formats.FORMATS), in SI units.
 
@@ -109,7 +109,8 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
     body's, v_b = C_bs · v_s, for gyro, accelerometer, magnetometer and reference. Raises LogFormatError (one line naming the path) for a missing, unreadable, empty
     or unrecognised file, for anything the format's reader refuses, and for a log with fewer
     than two IMU samples whose gyro and accelerometer values are all finite. label names the
-    input in messages and metadata (default: the path, "<stdin>" for "-")."""
+    input in messages and metadata (default: the path, "<stdin>" for "-"). raw_scale ("G,A,M" or
+    three numbers: rad/s, m/s² and µT per count) reads a MAVLink tlog's RAW_IMU counts."""
     label = label or ("<stdin>" if path == "-" else str(path))
     if fmt is not None and fmt not in FORMATS:
         raise LogFormatError(f"unknown format {fmt!r} (known: {', '.join(FORMATS)})")
@@ -152,6 +153,8 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
     if instance and fmt not in INSTANCE_FORMATS:
         raise LogFormatError(f"{label}: options {', '.join(instance)} apply to flight-controller logs only "
                              f"({', '.join(INSTANCE_FORMATS)}; this is {fmt})")
+    if raw_scale is not None and fmt != "tlog":
+        raise LogFormatError(f"{label}: option raw_scale (--raw-scale) applies to MAVLink tlogs only (this is {fmt})")
     for name, v in (("imu_instance", imu_instance), ("mag_instance", mag_instance)):
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0):
             raise LogFormatError(f"{label}: {name} must be an instance number >= 0, got {v!r}")
@@ -163,7 +166,7 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
         mapping = load_mapping(mapping)
     log = FORMATS[fmt].read(source, label, mapping=mapping, layout=layout, profile=profile,
                             imu_topic=imu_topic, mag_topic=mag_topic, time=time, frame=frame,
-                            imu_instance=imu_instance, mag_instance=mag_instance)
+                            imu_instance=imu_instance, mag_instance=mag_instance, raw_scale=raw_scale)
     if board_rotation is not None:
         from .board_rotation import rotate_log
 
