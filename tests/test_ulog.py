@@ -246,7 +246,9 @@ def test_run_writes_the_onboard_attitude_as_ref_columns(runs, small):
     same = (i < len(small.reference)) & (small.reference.t[np.minimum(i, len(small.reference) - 1)] == cols["t"])
     q = small.reference.q_nb[i[same]]
     q = np.where(q[:, :1] < 0, -q, q) / np.linalg.norm(q, axis=1, keepdims=True)
-    np.testing.assert_allclose(np.column_stack([cols[c][same] for c in REFERENCE_COLUMN_NAMES[:4]]), q, atol=1e-12)
+    # equal to the CSV's 9 decimal places (half a unit of its last place)
+    np.testing.assert_allclose(np.column_stack([cols[c][same] for c in REFERENCE_COLUMN_NAMES[:4]]), q, atol=5e-10,
+                               rtol=0)
     assert same.sum() > 1200
 
 
