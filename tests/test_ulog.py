@@ -242,8 +242,9 @@ def test_run_writes_the_onboard_attitude_as_ref_columns(runs, small):
     ref, decl = load_table_reference(str(runs[SMALL]))
     assert decl == pytest.approx(3.99082088470459)
     # the reference samples are on the IMU times here (both ~205 Hz, same stamps): equal there
-    i = np.searchsorted(small.reference.t, cols["t"])
-    same = (i < len(small.reference)) & (small.reference.t[np.minimum(i, len(small.reference) - 1)] == cols["t"])
+    # (the CSV's time is to the µs: the same stamp within half a µs)
+    i = np.clip(np.searchsorted(small.reference.t, cols["t"] - 5e-7), 0, len(small.reference) - 1)
+    same = np.abs(small.reference.t[i] - cols["t"]) < 5e-7
     q = small.reference.q_nb[i[same]]
     q = np.where(q[:, :1] < 0, -q, q) / np.linalg.norm(q, axis=1, keepdims=True)
     # equal to the CSV's 9 decimal places (half a unit of its last place)
