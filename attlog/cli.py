@@ -420,6 +420,9 @@ def info(
         _print_dataflash_info(d["dataflash"])
     if "tlog" in d:
         _print_tlog_info(d["tlog"])
+    for kind in ("rosbag2", "rosbag1"):
+        if kind in d:
+            _print_rosbag_info(d[kind])
     if "mcap" in d:
         m = d["mcap"]
         typer.echo(f"  mcap      {len(m.get('channels', []))} channels; "
@@ -470,6 +473,15 @@ def _print_tlog_info(b: dict[str, Any]) -> None:
                f"{b.get('duration_s', 0):.1f} s; systems {', '.join(map(str, b.get('systems', []))) or 'none'}; "
                f"IMU instances {b.get('imu_instances')}; " + (f"damage {damage}" if damage else "no damage found"))
     typer.echo("    messages " + ", ".join(f"{k} {v}" for k, v in b.get("messages", {}).items()))
+
+
+def _print_rosbag_info(b: dict[str, Any]) -> None:
+    """The ROS bag part of `attlog info`: topics with their types and message counts."""
+    topics = b.get("topics", [])
+    typer.echo(f"  {b.get('format', 'rosbag'):<9} {len(topics)} topics, {b.get('messages', 0)} messages over "
+               f"{b.get('duration_s', 0):.2f} s")
+    for t in topics:  # names from the file, escaped by the reader
+        typer.echo(f"    {t['topic']}  {t['type']}  {t['messages']} msgs")
 
 
 @app.command()

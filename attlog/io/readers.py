@@ -32,6 +32,8 @@ from .validity import invalid_readings
 
 #: Formats whose logs hold numbered sensor instances (read_log's imu_instance, mag_instance).
 INSTANCE_FORMATS = ("ulog", "dataflash", "tlog")
+#: Formats of ROS recordings (read_log's imu_topic, mag_topic, time, frame).
+ROS_FORMATS = ("mcap", "rosbag2", "rosbag1")
 
 
 def sniff_format(head: bytes) -> str | None:
@@ -146,8 +148,9 @@ def read_log(path: str, fmt: str | None = None, *, mapping: Any = None, layout: 
                                  "a custom binary frame needs --layout)")
     mcap_only = [name for name, v in (("imu_topic", imu_topic), ("mag_topic", mag_topic), ("frame", frame),
                                       ("time", None if time == "header" else time)) if v is not None]
-    if mcap_only and fmt != "mcap":
-        raise LogFormatError(f"{label}: options {', '.join(mcap_only)} apply to MCAP input only (this is {fmt})")
+    if mcap_only and fmt not in ROS_FORMATS:
+        raise LogFormatError(f"{label}: options {', '.join(mcap_only)} apply to MCAP input only, and to ROS bags "
+                             f"(rosbag2, rosbag1; this is {fmt})")
     instance = [name for name, v in (("imu_instance (--imu)", imu_instance), ("mag_instance (--mag)", mag_instance))
                 if v is not None]
     if instance and fmt not in INSTANCE_FORMATS:

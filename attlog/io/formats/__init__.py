@@ -12,12 +12,12 @@ from __future__ import annotations
 from pathlib import Path
 from types import ModuleType
 
-from . import binary_layout, csv, dataflash, mcap, parquet, serial, text_dump, tlog, ulog
+from . import binary_layout, csv, dataflash, mcap, parquet, rosbag1, rosbag2, serial, text_dump, tlog, ulog
 
 #: Input formats by name, in the order they are listed and (after those with a magic number)
 #: tried by detection; "binary-layout" needs a layout and is never detected.
-FORMATS: dict[str, ModuleType] = {m.NAME: m for m in (serial, mcap, ulog, dataflash, tlog, text_dump, csv,
-                                                           binary_layout)}
+FORMATS: dict[str, ModuleType] = {m.NAME: m for m in (serial, mcap, rosbag2, rosbag1, ulog, dataflash, tlog,
+                                                           text_dump, csv, binary_layout)}
 
 #: Output formats by name; the first is the default (stdout, and names no suffix claims).
 OUTPUTS: dict[str, ModuleType] = {m.NAME: m for m in (csv, parquet, mcap)}

@@ -254,9 +254,14 @@ class _FastRosDecoder(_RosDecoder):
         super().__init__(kind, use_header, fn)
         self.layout = layout
 
+    def decode_batch(self, rows: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray], list[str]]:
+        """ros_cdr.decode_batch of equal-length payloads (another serialization overrides it:
+        the ROS 1 bag reader, attlog.io.rosbag)."""
+        return ros_cdr.decode_batch(rows, self.layout)
+
     def rows(self, rows: np.ndarray, log_ns: np.ndarray, cols: _Columns) -> np.ndarray:
         """Decode a (n, L) batch; returns the mask of rows left for the generic decoder."""
-        ok, f, ids = ros_cdr.decode_batch(rows, self.layout)
+        ok, f, ids = self.decode_batch(rows)
         k = int(np.count_nonzero(ok))
         if k == 0:
             return ~ok

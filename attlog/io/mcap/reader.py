@@ -36,6 +36,7 @@ allocated; a message whose time is no valid time is dropped. All are counted in
 from __future__ import annotations
 
 from collections import Counter
+from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any
 
@@ -167,6 +168,57 @@ def _choose(res: WalkResult, role: str, topic: str | None, label: str) -> Channe
     return cands[0] if cands else None
 
 
+@dataclass
+class RosStreams:
+    """The IMU, magnetometer and reference of ROS sensor_msgs columns, in attlog's frames and units."""
+
+    imu: ImuSamples
+    mag: MagSamples | None
+    reference: AttitudeTrack | None
+    t0_ns: int  # the stamp of t = 0
+
+
+def ros_streams(imu_cols: _Columns, mag_cols: _Columns | None, label: str, imu_topic: str, mag_topic: str,
+                counts: Counter, skipped: Counter, *, use_header: bool, frame: str, why: str = "") -> RosStreams:
+    """Decoded sensor_msgs Imu (and MagneticField) columns → attlog's samples (the MCAP reader's and
+    the ROS bag readers' common step): each stream sorted, duplicates dropped (counted), FLU/ENU
+    turned into FRD/NED unless frame == "frd", tesla → µT, t = (stamp − t0) / 1e9 s with t0 the
+    first stamp of either stream; the orientation, where the IMU messages carry one, as the
+    reference. LogFormatError when fewer than two IMU samples are left."""
+    t_imu, (omega, f), q_imu = _sorted_stream(imu_cols, label, imu_topic, counts, skipped, use_header)
+    if t_imu.size < 2:
+        lost = ", ".join(f"{k}: {v}" for k, v in skipped.items() if v)
+        raise LogFormatError(f"{label}: {t_imu.size} IMU samples on {printable(imu_topic)}"
+                             f"{f' ({lost})' if lost else ''}; at least 2 are needed{why}")
+    t_mag = m_b = None
+    if mag_cols is not None:
+        t_mag, (m_b,), _ = _sorted_stream(mag_cols, label, mag_topic, counts, skipped, use_header)
+        if t_mag.size == 0:
+            t_mag = m_b = None
+
+    for name, v in (("gyro", omega), ("accelerometer", f)):
+        absent = int(np.count_nonzero(np.isnan(v).all(axis=1)))
+        if absent:
+            counts[f"IMU samples without {name} values (NaN)"] += absent
+
+    t0 = int(t_imu[0]) if t_mag is None else int(min(t_imu[0], t_mag[0]))
+    if m_b is not None:
+        m_b *= _TESLA_TO_UT
+    _, q_ref = _frame_convert(frame, [omega, f] + ([m_b] if m_b is not None else []), q_imu)
+
+    def secs(t: np.ndarray) -> np.ndarray:
+        return (t - t0).astype(np.float64) / 1e9
+
+    imu = ImuSamples(secs(t_imu), omega, f)
+    mag = MagSamples(secs(t_mag), m_b) if m_b is not None else None
+    reference = None
+    if q_ref is not None:
+        valid = np.isfinite(q_ref).all(axis=1)
+        if valid.any():
+            reference = AttitudeTrack(secs(t_imu[valid]), q_ref[valid], source="reference", world="ned")
+    return RosStreams(imu, mag, reference, t0)
+
+
 def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | None = None,
                   time: str = "header", frame: str | None = None) -> ImuLog:
     """Read the IMU (and magnetometer, if any) channel of an MCAP file into an ImuLog.
@@ -261,37 +313,10 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
         raise LogFormatError(f"{label}: data section CRC mismatch and {res.messages_outside_chunks} messages outside "
                              "chunks: their values cannot be trusted")
 
-    t_imu, (omega, f), q_imu = _sorted_stream(imu_sink.cols, label, imu_ch.topic, counts, skipped, use_header)
-    if t_imu.size < 2:
-        lost = ", ".join(f"{k}: {v}" for k, v in skipped.items() if v)
-        raise LogFormatError(f"{label}: {t_imu.size} IMU samples on {printable(imu_ch.topic)}"
-                             f"{f' ({lost})' if lost else ''}; at least 2 are needed{why}")
-    t_mag = m_b = None
-    if mag_sink is not None:
-        t_mag, (m_b,), _ = _sorted_stream(mag_sink.cols, label, mag_ch.topic, counts, skipped, use_header)
-        if t_mag.size == 0:
-            t_mag = m_b = None
-
-    for name, v in (("gyro", omega), ("accelerometer", f)):
-        absent = int(np.count_nonzero(np.isnan(v).all(axis=1)))
-        if absent:
-            counts[f"IMU samples without {name} values (NaN)"] += absent
-
-    t0 = int(t_imu[0]) if t_mag is None else int(min(t_imu[0], t_mag[0]))
-    if m_b is not None:
-        m_b *= _TESLA_TO_UT
-    _, q_ref = _frame_convert(frame, [omega, f] + ([m_b] if m_b is not None else []), q_imu)
-
-    def secs(t: np.ndarray) -> np.ndarray:
-        return (t - t0).astype(np.float64) / 1e9
-
-    imu = ImuSamples(secs(t_imu), omega, f)
-    mag = MagSamples(secs(t_mag), m_b) if m_b is not None else None
-    reference = None
-    if q_ref is not None:
-        valid = np.isfinite(q_ref).all(axis=1)
-        if valid.any():
-            reference = AttitudeTrack(secs(t_imu[valid]), q_ref[valid], source="reference", world="ned")
+    streams = ros_streams(imu_sink.cols, mag_sink.cols if mag_sink is not None else None, label, imu_ch.topic,
+                          mag_ch.topic if mag_ch is not None else "", counts, skipped, use_header=use_header,
+                          frame=frame, why=why)
+    imu, mag, reference, t0 = streams.imu, streams.mag, streams.reference, streams.t0_ns
 
     t0_utc, t_first_s = _time_base(t0, res.metadata.get(ATTLOG_METADATA, {}))
     frame_id = imu_sink.cols.frame_ids.most_common(1)[0][0] if imu_sink.cols.frame_ids else ""

@@ -1,0 +1,39 @@
+"""ROS 1 bag (docs/formats.md, "ROS bags"): the IMU and magnetometer topics, read with rosbags
+and converted as MCAP's ROS 2 channels are (attlog.io.rosbag)."""
+from __future__ import annotations
+
+import os
+from typing import Any
+
+NAME = "rosbag1"
+DESCRIPTION = "ROS 1 bag (.bag: sensor_msgs/Imu, MagneticField)"
+SUFFIXES = (".bag",)
+MAGIC = b"#ROSBAG V2.0\n"  # attlog.io.rosbag.ROSBAG1_MAGIC
+AUTO = True
+
+
+def detect(head: bytes) -> bool:
+    return head.startswith(MAGIC)
+
+
+def read(source: Any, label: str, *, imu_topic: str | None = None, mag_topic: str | None = None,
+         time: str = "header", frame: str | None = None, **_: Any) -> Any:
+    """The IMU (and magnetometer) topic; stdin is spooled to a temporary file first (rosbags
+    reads files)."""
+    from ...atomic import discard_spool, spool_stdin
+    from ..rosbag import read_rosbag_log  # numpy, rosbags: not at `attlog --help` (base.py)
+
+    temporary = not isinstance(source, (str, os.PathLike))
+    path = str(spool_stdin(source)) if temporary else str(source)
+    try:
+        return read_rosbag_log(path, NAME, label, imu_topic=imu_topic, mag_topic=mag_topic, time=time, frame=frame)
+    finally:
+        if temporary:
+            discard_spool(path)
+
+
+def info(path: str) -> dict[str, Any]:
+    """attlog.io.rosbag.rosbag_info: topics, types, message counts."""
+    from ..rosbag import rosbag_info  # as in read
+
+    return rosbag_info(path, NAME)
