@@ -270,10 +270,12 @@ def run(
     stages = 3 + int(tune) + int(rs.plots_dir is not None)
     with progress_bar(bar_on, total=stages, name=Path(rs.log).name if rs.log != "-" else "stdin") as bar:
         summary = run_pipeline(rs.log, rs.output, rs.plots_dir, progress=bar.stage, **rs.run_kwargs)
-    warning = summary.read_warning()
+    # -q: errors only (--strict makes lost input an error), and what the result rests on when it
+    # was read from the data (units, a reference's frame): never a silent guess
+    warning = None if quiet else summary.read_warning()
     if warning:
         _err(warning)
-    for w in summary.warnings:
+    for w in summary.assumptions if quiet else summary.warnings:
         _err(f"attlog: warning: {w}")
     if as_json:
         typer.echo(json.dumps(_json_safe(summary.to_dict()), indent=2))
@@ -445,11 +447,21 @@ def _print_ulog_info(u: dict[str, Any]) -> None:
     params = u.get("parameters_used", {})
     typer.echo("    parameters " + (", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
                                               for k, v in params.items()) or "none of those attlog uses"))
+    _print_board_rotation(u.get("board_rotation"))
     for d in drops:
         typer.echo(f"    dropout of {d['duration_ms']} ms after {d['t_boot_s']:.3f} s since boot (the last sensor time before it)")
     for t in u.get("topics", []):
         typer.echo(f"    {t['topic']}[{t['instance']}]  {t['messages']} msgs  {t['rate_hz'] or 0:.1f} Hz  "
                    f"{t['duration_s']:.2f} s")
+
+
+def _print_board_rotation(rot: dict[str, Any] | None) -> None:
+    """The board rotation a flight log's parameter records (attlog.io.flight_controller.board_rotation)."""
+    if rot:
+        value = rot["value"]
+        shown = f"{value:g}" if isinstance(value, (int, float)) else str(value)
+        typer.echo(f"    board rotation {rot['parameter']}={shown} ({rot['name']}): applied by the autopilot before "
+                   "logging, nothing is rotated again")
 
 
 def _print_dataflash_info(b: dict[str, Any]) -> None:
@@ -462,6 +474,7 @@ def _print_dataflash_info(b: dict[str, Any]) -> None:
                + (f"damage {damage}" if damage else "no damage found") + f"; units {b.get('units_from', 'documented')}")
     params = b.get("parameters_used", {})
     typer.echo("    parameters " + (", ".join(f"{k}={v:.6g}" for k, v in params.items()) or "none of those attlog uses"))
+    _print_board_rotation(b.get("board_rotation"))
     for t in b.get("message_types", []):
         typer.echo(f"    {t['name']}  {t['messages']} msgs  {t['rate_hz'] or 0:.1f} Hz  ({t['format']})")
 

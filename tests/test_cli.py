@@ -590,3 +590,19 @@ def test_simulate_bad_arguments(tmp_path, monkeypatch, args, code):
     (tmp_path / "afile").write_text("x")
     _assert_error(invoke("simulate", *args), code=code)
     assert _files(tmp_path) == {"afile"}
+
+
+def test_quiet_prints_errors_only(tmp_path):
+    """-q: the sample dump is damaged on purpose, so a plain run warns with the counts of what
+    was skipped; with -q nothing at all is printed (the table is still written), and --strict -q
+    still fails with the one error line. (What the result rests on when it was read from the
+    data — units, a reference's frame — is still said under -q: tests/test_units.py.)"""
+    dump = Path(__file__).resolve().parents[1] / "sample_logs" / "flight.bin"
+    runner = CliRunner()
+    loud = runner.invoke(app, ["run", str(dump), "-o", str(tmp_path / "a.csv"), "--no-plots"])
+    assert loud.exit_code == 0 and "warning" in loud.stderr and "crc failures: 5" in loud.stderr
+    quiet = runner.invoke(app, ["run", str(dump), "-o", str(tmp_path / "b.csv"), "--no-plots", "-q"])
+    assert quiet.exit_code == 0 and quiet.stderr == "" and quiet.stdout == ""
+    assert (tmp_path / "b.csv").read_bytes().split(b"\n", 2)[2] == (tmp_path / "a.csv").read_bytes().split(b"\n", 2)[2]
+    strict = runner.invoke(app, ["run", str(dump), "-o", str(tmp_path / "c.csv"), "--no-plots", "-q", "--strict"])
+    assert strict.exit_code != 0 and strict.stderr.count("\n") == 1 and "error" in strict.stderr

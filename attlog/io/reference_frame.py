@@ -67,11 +67,12 @@ def check_reference_world(log: ImuLog) -> ImuLog:
                 f"accelerometer's down to {'+z (NED)' if world == 'ned' else '−z (ENU)'}: check the file's "
                 "reference_world")
         extra["warnings"] = [*extra.get("warnings", []), note]
+        extra["assumptions"] = [*extra.get("assumptions", []), note]  # printed even under -q
         return replace(log, meta=replace(log.meta, extra=extra))
     extra["reference_world"] = world
-    extra["warnings"] = [*extra.get("warnings", []),
-                         f"reference quaternions read as body→{world.upper()} (at rest they turn the accelerometer's "
-                         f"down to {'+z' if world == 'ned' else '−z'}); a '# reference_world:' line in the file "
-                         "says it instead"]
+    note = (f"reference quaternions read as body→{world.upper()} (at rest they turn the accelerometer's "
+            f"down to {'+z' if world == 'ned' else '−z'}); a '# reference_world:' line in the file says it instead")
+    extra["warnings"] = [*extra.get("warnings", []), note]
+    extra["assumptions"] = [*extra.get("assumptions", []), note]
     return replace(log, reference=AttitudeTrack(ref.t, ref.q_nb, ref.source, world),
                    meta=replace(log.meta, extra=extra))

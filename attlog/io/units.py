@@ -147,5 +147,6 @@ def check_units(log: ImuLog) -> ImuLog:
     new_mag = MagSamples(mag.t, mag.m_b * m_scale) if mag is not None else None
     extra = dict(log.meta.extra)
     extra["warnings"] = [*extra.get("warnings", []), *notes]
+    extra["assumptions"] = [*extra.get("assumptions", []), *notes]  # printed even under -q
     extra["units_converted"] = notes
     return replace(log, imu=new_imu, mag=new_mag, meta=replace(log.meta, extra=extra))

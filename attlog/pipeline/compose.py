@@ -125,6 +125,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
             summary = counts.summary(label, stats, stream.init, stream.update_rate_hz, source.report, smooth,
                                      source.mag_delay)
             summary.warnings[:0] = source.meta.extra.get("warnings", [])
+            summary.assumptions = list(source.meta.extra.get("assumptions", []))
             summary.outputs.append(out)
             if figs is not None and plots_dir is not None:
                 stage("plotting")

@@ -66,6 +66,9 @@ class RunSummary:
     input_rows: int = 0
     outputs: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    #: the warnings that say what the result rests on (units, a reference's frame, guessed from
+    #: the data): printed even with -q
+    assumptions: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
     declination_deg: float | None = None  # the filter's, ° (world.resolve_declination)
     declination_source: str = ""  # "given", "log" (the log's metadata) or "default" (0)
@@ -236,4 +239,5 @@ def summarize(est: Estimate, input_name: str = "") -> RunSummary:
                              est.smoothed is not None, est.ekf.mag_delay)
     summary.declination_deg, summary.declination_source = est.config.declination_deg or 0.0, est.declination_source
     summary.warnings[:0] = est.log.meta.extra.get("warnings", [])
+    summary.assumptions = list(est.log.meta.extra.get("assumptions", []))
     return summary
