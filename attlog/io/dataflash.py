@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import LogFormatError
-from .flight_controller import GAUSS_TO_UT, FlightLog, Stream, assemble, in_time_order
+from .flight_controller import GAUSS_TO_UT, FlightLog, Stream, assemble, board_rotation, in_time_order
 from .text import printable
 
 HEAD = b"\xa3\x95"
@@ -754,6 +754,7 @@ def read_dataflash_log(source: Any, label: str, *, imu_instance: int | None = No
                         "rotated into the vehicle's body frame (ArduPilot logs them after the board rotation)")
     extra: dict[str, Any] = {
         "parameters": used,
+        "board_rotation": board_rotation("AHRS_ORIENTATION", used),
         "declination_from": "COMPASS_DEC" if declination is not None else None,
         "units_from": "FMTU" if units.by_type else "documented",
         "warnings": warnings,
@@ -792,5 +793,6 @@ def dataflash_info(path: str) -> dict[str, Any]:
         "units_from": "FMTU" if units.by_type else "documented",
         "parameters_used": {k: params[k] for k in PARAMETERS_USED if k in params},
         "parameters": len(params),
+        "board_rotation": board_rotation("AHRS_ORIENTATION", params),
         "damage": {k: int(v) for k, v in scan.skipped.items() if v},
     }

@@ -103,6 +103,34 @@ def assemble(fl: FlightLog, *, rows: int, skipped: Counter, counts: Counter) -> 
     return ImuLog(imu=imu, mag=mag, reference=reference, meta=meta, report=report)
 
 
+#: The board rotations of ArduPilot's AHRS_ORIENTATION (AP_Math rotations.h) and PX4's
+#: SENS_BOARD_ROT, one numbering (MAVLink's MAV_SENSOR_ORIENTATION): value → name.
+ROTATIONS: dict[int, str] = dict(enumerate((
+    "NONE", "YAW_45", "YAW_90", "YAW_135", "YAW_180", "YAW_225", "YAW_270", "YAW_315", "ROLL_180", "ROLL_180_YAW_45",
+    "ROLL_180_YAW_90", "ROLL_180_YAW_135", "PITCH_180", "ROLL_180_YAW_225", "ROLL_180_YAW_270", "ROLL_180_YAW_315",
+    "ROLL_90", "ROLL_90_YAW_45", "ROLL_90_YAW_90", "ROLL_90_YAW_135", "ROLL_270", "ROLL_270_YAW_45",
+    "ROLL_270_YAW_90", "ROLL_270_YAW_135", "PITCH_90", "PITCH_270", "PITCH_180_YAW_90", "PITCH_180_YAW_270",
+    "ROLL_90_PITCH_90", "ROLL_180_PITCH_90", "ROLL_270_PITCH_90", "ROLL_90_PITCH_180", "ROLL_270_PITCH_180",
+    "ROLL_90_PITCH_270", "ROLL_180_PITCH_270", "ROLL_270_PITCH_270", "ROLL_90_PITCH_180_YAW_90", "ROLL_90_YAW_270",
+    "ROLL_90_PITCH_68_YAW_293", "PITCH_315", "ROLL_90_PITCH_315")))
+ROTATIONS[100] = "CUSTOM"
+
+
+def board_rotation(parameter: str, params: dict[str, Any]) -> dict[str, Any] | None:
+    """The board rotation a flight log's parameter records (AHRS_ORIENTATION, SENS_BOARD_ROT):
+    its value and name; the autopilot applies it before logging the IMU and magnetometer, so
+    attlog rotates nothing again. None when the log does not have the parameter."""
+    if parameter not in params:
+        return None
+    value = params[parameter]
+    try:
+        code = int(value)
+    except (TypeError, ValueError, OverflowError):
+        code = -1
+    name = ROTATIONS.get(code, "unknown") if code == value else "unknown"
+    return {"parameter": parameter, "value": value, "name": name, "applied_by_autopilot": True}
+
+
 def rate_hz(t_us: np.ndarray) -> float | None:
     """Median sample rate of µs time stamps, None for fewer than two."""
     if t_us.shape[0] < 2:

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import LogFormatError
-from .flight_controller import GAUSS_TO_UT, FlightLog, Stream, assemble, in_time_order, rate_hz
+from .flight_controller import GAUSS_TO_UT, FlightLog, Stream, assemble, board_rotation, in_time_order, rate_hz
 from .text import printable
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
@@ -342,6 +342,7 @@ def read_ulog_log(source: Any, label: str, *, imu_instance: int | None = None,
     t0_us = min(int(s.t_us[0]) for s in streams)
     extra: dict[str, Any] = {
         "parameters": params,
+        "board_rotation": board_rotation("SENS_BOARD_ROT", params),
         "declination_from": "EKF2_MAG_DECL" if declination is not None else None,
         "system": _system(ulog),
         "dropouts": [{"t_boot_s": d.timestamp * 1e-6, "duration_ms": int(d.duration)} for d in ulog.dropouts],
@@ -374,6 +375,7 @@ def ulog_info(path: str) -> dict[str, Any]:
         "dropouts": [{"t_boot_s": d.timestamp * 1e-6, "duration_ms": int(d.duration)} for d in timed.dropouts],
         "dropout_ms_total": int(sum(d.duration for d in timed.dropouts)),
         "parameters_used": parameters_used(ulog),
+        "board_rotation": board_rotation("SENS_BOARD_ROT", ulog.initial_parameters),
         "parameters": len(ulog.initial_parameters),
         "changed_parameters": len(ulog.changed_parameters),
         "system": _system(ulog),
