@@ -448,21 +448,11 @@ def _print_ulog_info(u: dict[str, Any]) -> None:
     typer.echo("    parameters " + (", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
                                               for k, v in params.items()) or "none of those attlog uses"))
     _print_board_rotation(u.get("board_rotation"))
-    _print_board_rotation(u.get("board_rotation"))
     for d in drops:
         typer.echo(f"    dropout of {d['duration_ms']} ms after {d['t_boot_s']:.3f} s since boot (the last sensor time before it)")
     for t in u.get("topics", []):
         typer.echo(f"    {t['topic']}[{t['instance']}]  {t['messages']} msgs  {t['rate_hz'] or 0:.1f} Hz  "
                    f"{t['duration_s']:.2f} s")
-
-
-def _print_board_rotation(rot: dict[str, Any] | None) -> None:
-    """The board rotation a flight log's parameter records (attlog.io.flight_controller.board_rotation)."""
-    if rot:
-        value = rot["value"]
-        shown = f"{value:g}" if isinstance(value, (int, float)) else str(value)
-        typer.echo(f"    board rotation {rot['parameter']}={shown} ({rot['name']}): applied by the autopilot before "
-                   "logging, nothing is rotated again")
 
 
 def _print_board_rotation(rot: dict[str, Any] | None) -> None:
@@ -484,7 +474,6 @@ def _print_dataflash_info(b: dict[str, Any]) -> None:
                + (f"damage {damage}" if damage else "no damage found") + f"; units {b.get('units_from', 'documented')}")
     params = b.get("parameters_used", {})
     typer.echo("    parameters " + (", ".join(f"{k}={v:.6g}" for k, v in params.items()) or "none of those attlog uses"))
-    _print_board_rotation(b.get("board_rotation"))
     _print_board_rotation(b.get("board_rotation"))
     for t in b.get("message_types", []):
         typer.echo(f"    {t['name']}  {t['messages']} msgs  {t['rate_hz'] or 0:.1f} Hz  ({t['format']})")
