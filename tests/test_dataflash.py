@@ -212,7 +212,7 @@ def test_a_corrupt_header_byte_is_counted_not_fatal(written, tmp_path):
     assert n - 2 <= len(log.imu) < n  # the damaged message (and at most the one before it)
     kept = np.searchsorted(w["t_imu"], np.round(log.imu.t * 1e6).astype(np.int64) + w["t_imu"][0])
     np.testing.assert_array_equal(log.imu.omega_b, w["gyro"][kept].astype(np.float64))  # as written
-    r = invoke("run", bad, "-o", tmp_path / "o.csv", "--no-plots", "-q")
+    r = invoke("run", bad, "-o", tmp_path / "o.csv", "--no-plots")  # without -q: the read report is printed
     assert r.exit_code == 0 and "corrupt message: 1" in r.stderr
 
 
