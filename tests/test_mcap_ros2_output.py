@@ -302,3 +302,21 @@ def test_stamps_beyond_2038_refused(tmp_path):
             w.add(Piece())
     assert not (tmp_path / "a.mcap").exists()
     json.dumps(rr._conventions("ned"))  # the metadata is plain text
+
+
+def test_the_estimate_is_not_read_as_an_imu(tmp_path, outputs):
+    from attlog.errors import LogFormatError
+    from attlog.io.mcap.reader import ESTIMATE_TOPICS, read_mcap_log
+
+    assert ESTIMATE_TOPICS == (rr.TOPIC_IMU,)
+    with pytest.raises(LogFormatError, match="no IMU channel found"):
+        read_mcap_log(str(outputs["mcap"]))
+    # with the raw channels copied in, the bag reads back as the input log
+    src = tmp_path / "in.mcap"
+    convert(str(SAMPLE), str(src))
+    out = tmp_path / "out.mcap"
+    run(str(src), str(out), None, include_raw=True)
+    a, b = read_mcap_log(str(src)), read_mcap_log(str(out))
+    np.testing.assert_array_equal(a.imu.t, b.imu.t)
+    np.testing.assert_array_equal(a.imu.omega_b, b.imu.omega_b)
+    np.testing.assert_array_equal(a.mag.m_b, b.mag.m_b)

@@ -148,13 +148,18 @@ def _time_base(t0: int, att: dict[str, str]) -> tuple[int | None, float]:
     return (t0 if known else None), tfs
 
 
+#: Imu topics that carry attlog's own estimate (a run's ROS 2 bag, io.mcap.ros2_result.TOPIC_IMU:
+#: an orientation, no rates): never chosen as the IMU by themselves, only when named.
+ESTIMATE_TOPICS = ("/attlog/imu",)
+
+
 def _choose(res: WalkResult, role: str, topic: str | None, label: str) -> ChannelInfo | None:
     if topic is not None:
         found = [c for c in res.channels.values() if c.topic == topic]
         if not found:
             raise LogFormatError(f"{label}: no topic {printable(repr(topic))}; {_topics_line(res.channels)}")
         return found[0]
-    cands = [c for c in res.channels.values() if c.role == role]
+    cands = [c for c in res.channels.values() if c.role == role and c.topic not in ESTIMATE_TOPICS]
     with_msgs = [c for c in cands if c.messages]
     if len(with_msgs) > 1:
         names = ", ".join(sorted(printable(c.topic) for c in with_msgs))
@@ -252,7 +257,7 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
             if info.role == "imu":
                 raise LogFormatError(f"{label}: topic {printable(mag_topic)} carries {printable(info.schema_name)}, "
                                      "not magnetometer messages")
-        elif info.role == "imu" and imu_topic is None:
+        elif info.role == "imu" and imu_topic is None and info.topic not in ESTIMATE_TOPICS:
             kind = "imu"
         elif info.role == "mag" and mag_topic is None:
             kind = "mag"
