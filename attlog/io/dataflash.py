@@ -149,8 +149,16 @@ class Scan:
         got = self.records.get(typ)
         if not got:
             return np.zeros(0, _used_dtype(self.formats[typ]))
-        if len(got) > 1:
-            self.records[typ] = got = [np.concatenate(got)]
+        if len(got) > 1:  # one array, the chunks' records moved in one by one and released
+            out = np.empty(sum(r.shape[0] for r in got), got[0].dtype)
+            pos = 0
+            got.reverse()
+            while got:
+                r = got.pop()
+                out[pos:pos + r.shape[0]] = r
+                pos += r.shape[0]
+                del r
+            self.records[typ] = got = [out]
         return got[0]
 
     def count(self, typ: int | None) -> int:
@@ -718,7 +726,8 @@ def read_dataflash_log(source: Any, label: str, *, imu_instance: int | None = No
         _vec(scan, units, typ, rec, _GYR, "gyro", label, values[:, :3])
         _vec(scan, units, typ, rec, _ACC, "accel", label, values[:, 3:])
         imu = Stream(rec["TimeUS"].astype(np.int64), values, src)
-        scan.records.pop(typ, None)
+        scan.records.pop(typ, None)  # the records are not needed again
+        del rec
     batch = _batch_imu(scan, units, n_imu, label, warnings)
     if batch is not None and (imu is None or len(batch) > len(imu)):
         if imu is not None:
