@@ -215,6 +215,8 @@ def run(
     plots: Annotated[Optional[Path], typer.Option("--plots", help="Directory for the Fig. 5/6-style plots (default: beside the output).")] = None,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Write no figures.")] = False,
     plot_format: Annotated[str, typer.Option("--plot-format", help="png, svg or pdf.")] = "png",
+    dpi: Annotated[Optional[float], typer.Option("--dpi", help="Figures: dots per inch of a PNG (default 120).")] = None,
+    figsize: Annotated[Optional[str], typer.Option("--figsize", metavar="W,H", help="Figures: width,height in inches (default 10,7).")] = None,
     config: Annotated[Optional[Path], typer.Option("--config", help="TOML file of filter settings (docs/config.md).")] = None,
     calibration: Annotated[Optional[Path], typer.Option("-c", "--calibration", help="Calibration file from 'attlog calibrate': corrects the sensors and sets the measured noise (under --config and the options here).")] = None,
     declination: Annotated[Optional[float], typer.Option("--declination", help="Magnetic declination (°, + east, -180..180) for true-north heading; default 0 (magnetic north).")] = None,
@@ -250,7 +252,7 @@ def run(
     paths = list(logs or []) + (read_log_list(from_list) if from_list is not None else [])
     rs = run_settings(paths, output=output, from_list=from_list is not None, jobs=jobs, out_format=out_format,
                       strict=strict, scheduler=scheduler, plots=plots, no_plots=no_plots, plot_format=plot_format,
-                      config=config, calibration=calibration, declination=declination, inclination=inclination,
+                      dpi=dpi, figsize=figsize, config=config, calibration=calibration, declination=declination, inclination=inclination,
                       init=init, truth=truth, fmt=fmt, layout=layout, profile=profile, imu_topic=imu_topic,
                       mag_topic=mag_topic, time_source=time_source, frame=frame, include_raw=include_raw,
                       preset=preset, world=world, tune=tune, smooth=smooth, as_json=as_json, columns=columns,

@@ -227,9 +227,29 @@ def parse_gyro_range(text: Optional[str]) -> Optional[tuple[float, float, float]
     return tuple(values * 3 if len(values) == 1 else values)
 
 
+def parse_plot_options(dpi: Optional[float], figsize: Optional[str]) -> tuple[Optional[float], Optional[tuple[float, float]]]:
+    """--dpi (20 to 1200) and --figsize ("W,H" in inches: 6 to 40 wide, 4.5 to 40 high, the
+    sizes whose texts fit: tests/test_report.py), checked: OptionError naming the option
+    otherwise; None where not given."""
+    if dpi is not None and not (20.0 <= dpi <= 1200.0):
+        raise OptionError(f"{dpi:g} is not within 20 to 1200 dots per inch", option="'--dpi'")
+    size = None
+    if figsize is not None:
+        try:
+            w, h = (float(v) for v in figsize.split(","))
+        except ValueError:
+            raise OptionError(f"{figsize!r} is not W,H in inches (e.g. 12,8)", option="'--figsize'") from None
+        if not (6.0 <= w <= 40.0 and 4.5 <= h <= 40.0):
+            raise OptionError(f"{figsize!r}: the width must be 6 to 40 inches and the height 4.5 to 40",
+                              option="'--figsize'")
+        size = (w, h)
+    return dpi, size
+
+
 def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list: bool = False, jobs: int = 1,
                  out_format: str = ".csv", strict: bool = False, scheduler: Optional[str] = None,
                  plots: Optional[Path] = None, no_plots: bool = False, plot_format: str = "png",
+                 dpi: Optional[float] = None, figsize: Optional[str] = None,
                  config: Optional[Path] = None, calibration: Optional[Path] = None,
                  declination: Optional[float] = None, inclination: Optional[float] = None,
                  init: Optional[str] = None, truth: Optional[str] = None, fmt: Optional[str] = None,
@@ -268,6 +288,7 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
     # usage ---------------------------------------------------------------------------------
     plot_format = plot_format.lower()
     check_choice(plot_format, PLOT_FORMATS, "'--plot-format'")
+    plot_dpi, plot_size = parse_plot_options(dpi, figsize)
     if init is not None:
         init = init.lower()
         check_choice(init, INIT_MODES, "'--init'")
@@ -311,7 +332,8 @@ def run_settings(logs: Sequence[str], *, output: Optional[str] = None, from_list
     options = read_options(fmt, layout, profile, imu_topic, mag_topic, time_source, frame, raw_scale=raw_scale,
                            imu=imu, mag=mag, mapping=mapping, board_rotation=board_rotation)
     inputs = [str(p) for p in (log, truth, config, calibration, layout, profile, mapping) if p is not None]
-    run_kwargs = dict(config=cfg, plot_format=plot_format, truth_path=truth, smooth=smooth, calibration=calib,
+    run_kwargs = dict(config=cfg, plot_format=plot_format, plot_dpi=plot_dpi, plot_size=plot_size, truth_path=truth,
+                      smooth=smooth, calibration=calib,
                       read_options=options, include_raw=include_raw, world=world, tune=tune, columns=columns_sel,
                       mcap_profile=mcap_profile)
     if batch:

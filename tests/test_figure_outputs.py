@@ -105,3 +105,22 @@ def test_calibrate_never_writes_a_figure_over_an_input(flight, tmp_path: Path, n
     assert line == f"attlog: error: refusing to overwrite the input {log} (choose another output path)"
     assert log.read_bytes() == flight["log"].read_bytes()
     assert not (tmp_path / "cal.toml").exists()
+
+
+def test_dpi_and_figsize_set_the_png_size(tmp_path: Path) -> None:
+    """--figsize 14,9 --dpi 60: each PNG is 14·60 × 9·60 pixels (read from its IHDR chunk);
+    a size or resolution out of range is one usage line, exit 2, and nothing written."""
+    import struct
+
+    dump = Path(__file__).resolve().parents[1] / "sample_logs" / "flight.bin"
+    runner = CliRunner()
+    r = runner.invoke(app, ["run", str(dump), "-o", str(tmp_path / "f.csv"), "--plots", str(tmp_path / "p"),
+                            "--dpi", "60", "--figsize", "14,9", "-q"])
+    assert r.exit_code == 0, r.output
+    for name in ("f_attitude.png", "f_gyro_calibration.png"):
+        head = (tmp_path / "p" / name).read_bytes()[:24]
+        assert struct.unpack(">II", head[16:24]) == (14 * 60, 9 * 60)
+    for bad in (["--dpi", "5"], ["--figsize", "2,9"], ["--figsize", "wide"]):
+        r = runner.invoke(app, ["run", str(dump), "-o", str(tmp_path / "g.csv"), *bad])
+        assert r.exit_code == 2 and r.stderr.count("\n") == 1 and bad[0] in r.stderr, (bad, r.stderr)
+        assert not (tmp_path / "g.csv").exists()

@@ -444,8 +444,9 @@ def _drawn_texts(fig: Figure) -> list:
     return [(tx, tx.get_window_extent(r), ax) for tx, ax in out if tx.get_visible() and tx.get_text().strip()]
 
 
+@pytest.mark.parametrize("figsize", [(10.0, 7.0), (16.0, 9.0), (8.0, 6.0), (6.0, 4.5)])
 @pytest.mark.parametrize("which", ["attitude", "calibration", "errors"])
-def test_every_text_fits_the_figure_and_covers_no_other_panel(which):
+def test_every_text_fits_the_figure_and_covers_no_other_panel(which, figsize):
     """Fixed margins, no layout engine: the suptitle, legend, titles, labels and tick labels of
     each run figure lie inside the canvas and over no panel but their own; the suptitle
     overlaps no other text."""
@@ -455,10 +456,10 @@ def test_every_text_fits_the_figure_and_covers_no_other_panel(which):
     if which == "attitude":
         tracks = [AttitudeTrack(t, q, "gyro"), AttitudeTrack(t, q, "accel+mag"), AttitudeTrack(t, q, "ekf"),
                   AttitudeTrack(t, q, "ekf smoothed"), AttitudeTrack(t, q, "reference")]
-        fig = figure_attitude(tracks, title=title, gated_spans=[(1.0, 2.0)])
+        fig = figure_attitude(tracks, title=title, gated_spans=[(1.0, 2.0)], figsize=figsize)
     elif which == "calibration":
         fig = figure_gyro_calibration(res, truth_bias_b=np.radians([0.5, -0.3, 0.1]), truth_scale_b=[1.02, 0.99, 1.0],
-                                      title=title)
+                                      title=title, figsize=figsize)
     else:
         fig = figure_errors(res.t, {"ekf/tilt": np.full(len(res), 1234.5), "gyro/heading": np.linspace(0, 1e3, len(res))},
                             title=title)

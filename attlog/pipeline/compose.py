@@ -39,7 +39,8 @@ STAGES = ("reading", "tuning", "filtering", "smoothing", "writing", "plotting")
 
 
 def run(log_path: str, output: str | None = None, plots_dir: str | None = None, *,
-        config: EkfConfig | None = None, plot_format: str = "png", truth_path: str | None = None,
+        config: EkfConfig | None = None, plot_format: str = "png", plot_dpi: float | None = None,
+        plot_size: tuple[float, float] | None = None, truth_path: str | None = None,
         smooth: bool = False, calibration: Any = None, read_options: dict[str, Any] | None = None,
         include_raw: bool = False, world: str = "ned", tune: bool = False,
         columns: Sequence[str] | None = None, progress: Callable[[str], None] | None = None,
@@ -47,7 +48,8 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
         in_memory_bytes: int | None = None, mcap_profile: str = "ros2") -> RunSummary:
     """Read a log, apply a calibration (attlog.calibration.calfile.Calibration) when given, run
     the EKF (then the RTS smoother with smooth), write the filtered log and (when plots_dir is
-    given) the figures; a simulator truth file, when given, is drawn in them. read_options go
+    given) the figures (plot_dpi, plot_size in inches: the report's defaults when None); a
+    simulator truth file, when given, is drawn in them. read_options go
     to attlog.io.readers.read_log (fmt, layout, profile, MCAP topics...). tune chooses the noise
     settings from the log itself first (attlog.estimation.tuning, docs/tuning.md). columns
     selects the table's columns (see write_outputs). progress, when given, is called with the
@@ -90,7 +92,8 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
         if whole:
             assert source.log is not None
             summary = _run_whole(source.log, out, plots_dir, config, stage, log_path=log_path, label=label,
-                                 name=name, plot_format=plot_format, truth=truth, smooth=smooth,
+                                 name=name, plot_format=plot_format, plot_dpi=plot_dpi, plot_size=plot_size,
+                                 truth=truth, smooth=smooth,
                                  include_raw=include_raw, world=world, tune=tune, columns=columns,
                                  mcap_profile=mcap_profile)
         else:
@@ -130,7 +133,8 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
             if figs is not None and plots_dir is not None:
                 stage("plotting")
                 ref = source.reference if stream.init.mode == "ned" else None
-                summary.outputs.extend(figs.draw(plots_dir, output_stem(out), plot_format, reference=ref, truth=truth))
+                summary.outputs.extend(figs.draw(plots_dir, output_stem(out), plot_format, reference=ref, truth=truth,
+                                                 dpi=plot_dpi, figsize=plot_size))
     finally:
         source.close()
     summary.declination_deg, summary.declination_source = config.declination_deg or 0.0, declination_source
@@ -139,7 +143,8 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
 
 
 def _run_whole(log: ImuLog, out: str, plots_dir: str | None, config: EkfConfig, stage: Callable[[str], None], *,
-               log_path: str, label: str, name: str | None, plot_format: str, truth: Truth | None, smooth: bool,
+               log_path: str, label: str, name: str | None, plot_format: str, plot_dpi: float | None,
+               plot_size: tuple[float, float] | None, truth: Truth | None, smooth: bool,
                include_raw: bool, world: str, tune: bool, columns: Sequence[str] | None,
                mcap_profile: str = "ros2") -> RunSummary:
     """run() with the whole estimate in memory (--tune, --include-raw, Foxglove .mcap output)."""
@@ -163,5 +168,6 @@ def _run_whole(log: ImuLog, out: str, plots_dir: str | None, config: EkfConfig, 
                                          columns=columns, label=name, mcap_profile=mcap_profile))
     if plots_dir is not None:
         stage("plotting")
-        summary.outputs.extend(write_plots(est, plots_dir, output_stem(out), plot_format, truth))
+        summary.outputs.extend(write_plots(est, plots_dir, output_stem(out), plot_format, truth, dpi=plot_dpi,
+                                           figsize=plot_size))
     return summary

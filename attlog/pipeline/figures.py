@@ -65,25 +65,29 @@ class FigureSink:
             self.gated.add(piece.measurements.t, piece.measurements.gated)
 
     def draw(self, plots_dir: str | Path, stem: str, fmt: str = "png", *, reference: AttitudeTrack | None = None,
-             truth: Truth | None = None) -> list[str]:
+             truth: Truth | None = None, dpi: float | None = None,
+             figsize: tuple[float, float] | None = None) -> list[str]:
         """Save both figures (plot_paths); reference and truth tracks are drawn whole; a vector
         format (svg, pdf) with at most VECTOR_MAX_POINTS a line, so that its size stays small
-        for any log length."""
+        for any log length. dpi and figsize (inches): the report's defaults when None."""
         from ..report import save_figure  # matplotlib: as in __init__
         from ..report.axes import VECTOR_MAX_POINTS
 
         paths = []
         cap = min(self.max_points, VECTOR_MAX_POINTS) if fmt.lower() in ("svg", "pdf") else None
-        figures = self.figures(stem, reference=reference, truth=truth, max_points=cap)
+        figures = self.figures(stem, reference=reference, truth=truth, max_points=cap, figsize=figsize)
         for fig, path in zip(figures, plot_paths(plots_dir, stem, fmt)):
-            paths.append(str(save_figure(fig, path)))
+            paths.append(str(save_figure(fig, path, dpi=dpi)))
         return paths
 
-    def figures(self, stem: str, *, reference: AttitudeTrack | None = None,
-                truth: Truth | None = None, max_points: int | None = None) -> tuple[Figure, Figure]:
+    def figures(self, stem: str, *, reference: AttitudeTrack | None = None, truth: Truth | None = None,
+                max_points: int | None = None, figsize: tuple[float, float] | None = None) -> tuple[Figure, Figure]:
         """The Fig. 5-style attitude and Fig. 6-style gyro calibration figures (matplotlib), each
-        line at most max_points (default: the cap the data were decimated to)."""
+        line at most max_points (default: the cap the data were decimated to), figsize inches."""
+        from ..report.figures import FIGSIZE
+
         mp = max_points or self.max_points
+        size = figsize or FIGSIZE
         from ..report import figure_attitude, figure_gyro_calibration  # matplotlib: as in __init__
         from ..report.streaming import CalibrationBands, DecimatedTrack
 
@@ -98,13 +102,13 @@ class FigureSink:
         if truth is not None:
             tracks.append(AttitudeTrack(truth.t, truth.q_nb, "truth"))
         fig5 = figure_attitude(tracks, title=f"{stem}: attitude by source (paper Fig. 5)",
-                               gated_spans=self.gated.finish(), max_points=mp)
+                               gated_spans=self.gated.finish(), max_points=mp, figsize=size)
         kw = {}
         if truth is not None:
             kw = dict(truth_t=truth.t, truth_bias_b=truth.bias_b, truth_scale_b=truth.scale_b)
         bands = CalibrationBands({k: e.envelope() for k, e in self.bands.items()}, self.t0 or 0.0, self.t1)
         fig6 = figure_gyro_calibration(bands, title=f"{stem}: gyro bias and scale factor (paper Fig. 6)",
-                                       max_points=mp, **kw)
+                                       max_points=mp, figsize=size, **kw)
         return fig5, fig6
 
 
@@ -118,9 +122,12 @@ def figure_sink(est: Estimate) -> FigureSink:
 
 
 def write_plots(est: Estimate, plots_dir: str | Path, stem: str, fmt: str = "png",
-                truth: Truth | None = None) -> list[str]:
-    """Fig. 5-style attitude comparison and Fig. 6-style gyro calibration figures (truth drawn when given)."""
-    return figure_sink(est).draw(plots_dir, stem, fmt, reference=est.drawn_reference, truth=truth)
+                truth: Truth | None = None, *, dpi: float | None = None,
+                figsize: tuple[float, float] | None = None) -> list[str]:
+    """Fig. 5-style attitude comparison and Fig. 6-style gyro calibration figures (truth drawn
+    when given; dpi and figsize in inches as FigureSink.draw)."""
+    return figure_sink(est).draw(plots_dir, stem, fmt, reference=est.drawn_reference, truth=truth, dpi=dpi,
+                                 figsize=figsize)
 
 
 def plot_paths(plots_dir: str | Path, stem: str, fmt: str = "png") -> tuple[Path, Path]:

@@ -101,8 +101,9 @@ def figure_attitude(
     gated_spans: Sequence[tuple[float, float]] = (),
     gated_label: str = "accel gate rejected",
     max_points: int = DEFAULT_MAX_POINTS,
+    figsize: tuple[float, float] = FIGSIZE,
 ) -> Figure:
-    """Paper Fig. 5: roll φ, pitch θ, yaw ψ (degrees) vs time, one line per track.
+    """Paper Fig. 5: roll φ, pitch θ, yaw ψ (degrees) vs time, one line per track (figsize in inches).
 
     Sources get fixed styles (:func:`attlog.report.axes.source_style`): "gyro" is labelled
     "gyro integration"; "reference"/"truth" are thin black dashed lines drawn on top. Yaw stays
@@ -113,7 +114,7 @@ def figure_attitude(
     :class:`~attlog.report.streaming.DecimatedTrack` brings its lines already decimated (a log
     seen chunk by chunk).
     """
-    fig, axes2d = _new_figure(3, 1, top_in=0.8)  # the suptitle, then the legend's row
+    fig, axes2d = _new_figure(3, 1, figsize=figsize, top_in=0.8)  # the suptitle, then the legend's rows
     axes = axes2d[:, 0]
     names = ("roll φ (°)", "pitch θ (°)", "yaw ψ (°)")
     if gated_spans:
@@ -143,9 +144,17 @@ def figure_attitude(
         style_axes(ax, names[k], xlabel=TIME_LABEL if k == 2 else None)
     axes[2].set_ylim(-185.0, 185.0)
     axes[2].set_yticks(np.arange(-180.0, 181.0, 90.0))
-    n_entries = len(axes[0].get_legend_handles_labels()[0])
-    add_legend(axes[0], loc="lower left", bbox_to_anchor=(0.0, 1.01), ncols=max(1, min(n_entries, 6)),
-               borderaxespad=0.0, frameon=False)
+    # the legend in rows above the panels, as many entries a row as fit the width (an entry is
+    # about 0.55 in of handle and padding plus 0.065 in a character at the legend's size)
+    labels = axes[0].get_legend_handles_labels()[1]
+    if labels:
+        span = figsize[0] - MARGINS_IN[0] - MARGINS_IN[1]
+        entry = 0.55 + 0.065 * max(len(label) for label in labels)
+        ncols = max(1, min(len(labels), int(span // entry)))
+        rows = -(-len(labels) // ncols)
+        fig.subplots_adjust(top=1.0 - (0.55 + 0.25 * rows) / figsize[1])
+        add_legend(axes[0], loc="lower left", bbox_to_anchor=(0.0, 1.01), ncols=ncols, borderaxespad=0.0,
+                   frameon=False)
     if title:
         fig.suptitle(title)
     return fig
@@ -195,8 +204,10 @@ def figure_gyro_calibration(
     title: str = "",
     n_sigma: float = 1.0,
     max_points: int = DEFAULT_MAX_POINTS,
+    figsize: tuple[float, float] = FIGSIZE,
 ) -> Figure:
-    """Paper Fig. 6: gyro bias (°/s, top row) and scale factor (bottom row) per body axis x, y, z.
+    """Paper Fig. 6: gyro bias (°/s, top row) and scale factor (bottom row) per body axis x, y, z
+    (figsize in inches).
 
     Each panel shows the EKF estimate with a ±n_sigma·σ band (``fill_between``; sigma_bias is
     converted from rad/s to °/s like the bias). Truth, when given, is a thin black dashed line:
@@ -208,7 +219,7 @@ def figure_gyro_calibration(
     bands = result if isinstance(result, CalibrationBands) else calibration_bands(result, n_sigma=n_sigma,
                                                                                    max_points=max_points)
     t = np.asarray(result.t, dtype=float) if isinstance(result, EkfResult) else np.array([bands.t0, bands.t1])
-    fig, axes = _new_figure(2, 3, top_in=0.7, hspace_in=0.4)  # room for each panel's title
+    fig, axes = _new_figure(2, 3, figsize=figsize, top_in=0.7, hspace_in=0.4)  # room for each panel's title
     ref_style = source_style("truth")
     ekf_color = source_style("ekf")["color"]
     band_name = "±σ" if n_sigma == 1.0 else f"±{n_sigma:g}σ"
