@@ -273,3 +273,21 @@ def test_run_and_bad_input(written, tmp_path):
     csv.write_text("t,gx,gy,gz,ax,ay,az\n0,0,0,0,0,0,-9.8\n0.01,0,0,0,0,0,-9.8\n")
     _one_line_error(invoke("run", csv, "--raw-scale", "1,1,1", "-o", tmp_path / "z.csv", "--no-plots"),
                     "applies to MAVLink tlogs only")
+
+
+def test_a_second_session_days_later_is_read(tmp_path):
+    """Two recordings in one file, the second three days later: every frame is read, nothing is
+    counted as damage (the records after the jump agree with its new time)."""
+    from attlog.io.tlog import walk_tlog
+
+    a = make_tlog(tmp_path / "a.tlog", n=200)["writer"].out
+    later = bytearray()
+    pos = 0
+    while pos < len(a):  # the same records, 3 days later
+        stx, length = a[pos + 8], a[pos + 9]
+        size = 8 + (12 if stx == 0xFD else 8) + length
+        later += struct.pack(">Q", int.from_bytes(a[pos:pos + 8], "big") + 3 * 86_400_000_000) + a[pos + 8:pos + size]
+        pos += size
+    one = walk_tlog(bytes(a))
+    both = walk_tlog(bytes(a) + bytes(later))
+    assert both.skipped == {} and both.starts.size == 2 * one.starts.size

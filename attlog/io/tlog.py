@@ -37,7 +37,8 @@ Only the messages of one system are read: the one that sent the IMU messages (th
 system id when several did; the others are counted). Time: the message's own time
 (``time_usec``, or ``time_boot_ms`` × 1000), µs; a reference whose clock is another (one boot
 time, one Unix time) is moved onto the IMU's by the median difference of the record times;
-the UTC time of t = 0 from the records' time stamps.
+the UTC time of t = 0 from the records' time stamps. Records whose time jumps by more than a
+day are taken as a session appended when the next record agrees with the new time.
 
 Damage: a frame whose CRC fails is counted ("bad CRC"); a record that does not start with a
 frame (a cut or corrupt length, bytes that are no record) makes the walk look for the next
@@ -215,7 +216,14 @@ def walk_tlog(data: bytes) -> Walk:
             break
         k = _frame_length(data, pos + 8)
         t = _ts(data, pos)
-        ok = k >= 0 and T_MIN_US <= t <= T_MAX_US and (last is None or abs(t - last) <= RESYNC_WINDOW_US)
+        ok = k >= 0 and T_MIN_US <= t <= T_MAX_US
+        if ok and last is not None and abs(t - last) > RESYNC_WINDOW_US:
+            # a jump of more than a day: another recording session appended (the next record
+            # agrees with the new time, or the frame's CRC matches), else damage
+            end = pos + 8 + k
+            nxt = _ts(data, end) if end + 9 <= n else None
+            ok = (nxt is not None and abs(nxt - t) <= RESYNC_WINDOW_US and _frame_length(data, end + 8) >= 0) \
+                or (end <= n and _crc_ok(data, pos + 8))
         if ok and pos + 8 + k > n:
             skipped["truncated file"] += 1
             break
