@@ -95,6 +95,28 @@ def test_summary_counts_per_update_instant_and_reports_both_rates():
     assert 0 < s.gated_pct < 30
 
 
+def test_summary_of_a_six_axis_log_counts_its_tilt_updates():
+    """Without a magnetometer the tilt is measured at the IMU samples thinned to max_update_hz:
+    the summary counts those instants (300 s at 25 Hz), every one used, gated or rejected, and
+    says so, instead of 0 % of magnetometer updates."""
+    from dataclasses import replace
+
+    from attlog.estimation.config import EkfConfig
+    from attlog.pipeline import estimate, summarize
+    from attlog.types import FLAG_GATED, FLAG_MAG_USED, FLAG_TILT_REJECTED
+
+    f = simulate("paper-flight", duration=300.0, seed=2)
+    est = estimate(replace(f.log, mag=None), EkfConfig(declination_deg=0.0))
+    s = summarize(est)
+    flags = est.result.flags
+    instants = np.count_nonzero(flags & (FLAG_MAG_USED | FLAG_GATED | FLAG_TILT_REJECTED))
+    assert abs(instants - 300.0 * 25.0) <= 2
+    assert s.tilt_used_pct + s.gated_pct + s.tilt_rejected_pct == pytest.approx(100.0, abs=0.05)
+    assert s.tilt_used_pct == pytest.approx(100.0 * np.count_nonzero(flags & FLAG_MAG_USED) / instants, abs=0.05)
+    assert s.tilt_used_pct > 80.0
+    assert "tilt updates used" in str(s) and "magnetometer updates used" not in str(s)
+
+
 def _stream(valid, ratio, m_dir, imu_index, t):
     from attlog.estimation.measurements import AccelMagMeasurements
 

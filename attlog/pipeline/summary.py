@@ -103,10 +103,13 @@ class RunSummary:
             f"  still start-up {self.still_start_s:.1f} s; init {self.init}"
             + (f", inclination {self.inclination_deg:.1f}°" if self.inclination_deg is not None else "")
             + (f", {declination_text(self.declination_deg, self.declination_source)}" if self.init == "ned" else ""),
-            f"  magnetometer updates used {self.mag_used_pct:.1f} % (tilt {self.tilt_used_pct:.1f} %, heading "
-            f"{self.heading_used_pct:.1f} %); accelerometer gated {self.gated_pct:.1f} %, tilt rejected "
-            f"{self.tilt_rejected_pct:.1f} %, heading rejected {self.heading_rejected_pct:.1f} %, field disturbed "
-            f"{self.mag_disturbed_pct:.1f} %, invalid {self.invalid_accel_mag}",
+            (f"  magnetometer updates used {self.mag_used_pct:.1f} % (tilt {self.tilt_used_pct:.1f} %, heading "
+             f"{self.heading_used_pct:.1f} %); accelerometer gated {self.gated_pct:.1f} %, tilt rejected "
+             f"{self.tilt_rejected_pct:.1f} %, heading rejected {self.heading_rejected_pct:.1f} %, field disturbed "
+             f"{self.mag_disturbed_pct:.1f} %, invalid {self.invalid_accel_mag}") if self.mag_samples else
+            (f"  tilt updates used {self.tilt_used_pct:.1f} % (no magnetometer: the accelerometer alone, at "
+             f"{self.update_rate_hz:.1f} Hz); accelerometer gated {self.gated_pct:.1f} %, tilt rejected "
+             f"{self.tilt_rejected_pct:.1f} %"),
             f"  skipped samples {self.skipped_samples}, bad time steps {self.bad_time_steps}"
             + ("; RTS-smoothed" if self.smoothed else ""),
             f"  magnetometer delay behind the gyro {self.mag_delay_ms:.1f} ms removed"
@@ -166,6 +169,13 @@ class SummaryCounts:
             self.tilt_rejected += int(np.count_nonzero(f & FLAG_TILT_REJECTED))
             self.heading_rejected += int(np.count_nonzero(f & FLAG_HEADING_REJECTED))
             self.disturbed += int(np.count_nonzero(f & FLAG_MAG_DISTURBED))
+        elif not self.quaternion_model:
+            # no magnetometer: the tilt is measured at the (thinned) IMU instants, flagged there alone
+            f = r.flags
+            self.used += int(np.count_nonzero(f & FLAG_MAG_USED))
+            self.tilt_used += int(np.count_nonzero(f & FLAG_MAG_USED))
+            self.gated += int(np.count_nonzero(f & FLAG_GATED))
+            self.tilt_rejected += int(np.count_nonzero(f & FLAG_TILT_REJECTED))
         self.skipped += int(np.count_nonzero(r.flags & FLAG_SKIPPED))
         self.bad_dt += int(np.count_nonzero(r.flags & FLAG_BAD_DT))
         if len(r):
@@ -179,7 +189,8 @@ class SummaryCounts:
         """The RunSummary of the counts, with the whole log's statistics, initialisation and the
         magnetometer delay removed (calibration.timing.MagDelay)."""
         n, n_mag = stats.n_imu, stats.n_mag
-        self.rows = stats.mag_update_rows  # flags are set at update instants only
+        # flags are set at update instants only: the magnetometer's, or without one the IMU's
+        self.rows = stats.mag_update_rows if n_mag else stats.imu_update_instants
         duration = float(stats.t_last - stats.t_first)
         warnings = []
         if n_mag == 0:
