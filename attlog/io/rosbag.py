@@ -119,13 +119,13 @@ def _open(path: str, kind: str, label: str) -> Any:
     _rosbags()
     from pathlib import Path
 
+    p = Path(path)
+    tmp = None
     try:
         if kind == "rosbag1":
             from rosbags.rosbag1 import Reader
         else:
             from rosbags.rosbag2 import Reader
-        p = Path(path)
-        tmp = None
         if kind == "rosbag2" and p.suffix != ".db3":  # rosbags chooses the storage by the name's ending
             import tempfile
 
@@ -137,10 +137,15 @@ def _open(path: str, kind: str, label: str) -> Any:
         reader.open()
         reader._attlog_tmp = tmp  # removed with the reader
     except FileNotFoundError:
+        if tmp is not None:
+            tmp.cleanup()
         raise LogFormatError(f"{label}: no such file") from None
     except Exception as exc:  # noqa: BLE001 - rosbags raises several types (ReaderError, sqlite3, struct)
+        if tmp is not None:
+            tmp.cleanup()
         what = "ROS 1 bag" if kind == "rosbag1" else "rosbag2 SQLite file"
-        raise LogFormatError(f"{label}: not a readable {what} ({type(exc).__name__}: {printable(exc)})") from None
+        text = str(exc).replace(str(p), label)  # the name given, not a temporary link's
+        raise LogFormatError(f"{label}: not a readable {what} ({type(exc).__name__}: {printable(text)})") from None
     return reader
 
 
