@@ -21,7 +21,7 @@ the fields whose format character carries its own scale (``c C e E`` ×0.01, ``L
 that scale only. Units attlog converts: rad/s or deg/s (gyro), m/s/s (accelerometer), Gauss
 (magnetometer, → µT), deg or rad (attitude angles); another unit on a field used is refused.
 
-* IMU: the ``GYR`` + ``ACC`` batch messages (INS_LOG_BAT_*: the sensor's full rate, sample time
+* IMU: the ``GYR`` + ``ACC`` messages (raw IMU logging: every sample at the sensor's rate, sample time
   ``SampleUS``; older logs ``GYR1``/``ACC1``...) when they hold more samples than ``IMU``
   (GyrX/Y/Z, AccX/Y/Z specific force, TimeUS; instance ``I``, older logs IMU, IMU2, IMU3).
 * ``MAG``: MagX/Y/Z → µT; instance ``I`` (older: MAG, MAG2, MAG3).
