@@ -407,9 +407,10 @@ def info(
     if d.get("sources"):
         typer.echo("  from      " + ", ".join(f"{k} {v}" for k, v in d["sources"].items() if v))
     rep = d["read_report"]
-    skipped = {k: v for k, v in rep["skipped"].items() if v}
-    typer.echo(f"  read      {rep['rows']} records" + (f"; skipped {skipped}" if skipped else "; nothing skipped")
-               + (f"; {rep['counts']}" if rep["counts"] else ""))
+    skipped = ", ".join(f"{k} {v}" for k, v in rep["skipped"].items() if v)
+    counts = ", ".join(f"{k} {v}" for k, v in (rep["counts"] or {}).items() if v)
+    typer.echo(f"  read      {rep['rows']} records" + (f"; skipped: {skipped}" if skipped else "; nothing skipped")
+               + (f"; {counts}" if counts else ""))
     spans = ", ".join(f"{s['t_start']:.1f}–{s['t_end']:.1f} s" for s in d["still_periods"]) or "none"
     typer.echo(f"  still     {spans}")
     if d.get("mag_delay") is not None:
