@@ -97,8 +97,23 @@ def test_yaw_wrap_is_broken_not_drawn():
     assert n_wraps >= 2  # the synthetic ramp really crosses ±180° (at 180° and 540°)
     assert int(np.sum(np.isnan(y))) == n_wraps
     assert np.all((y[np.isfinite(y)] > -180.0) & (y[np.isfinite(y)] <= 180.0))
-    # roll and pitch are not broken
+    # roll (±20° here) and pitch are not broken
     assert not np.any(np.isnan(fig.get_axes()[0].get_lines()[0].get_ydata()))
+    assert not np.any(np.isnan(fig.get_axes()[1].get_lines()[0].get_ydata()))
+
+
+def test_roll_wrap_of_an_upside_down_board_is_broken_not_drawn():
+    """A board upside down rolls about ±180°: the roll line is broken where it wraps (no vertical
+    strokes across the panel), one break per wrap, values kept in (−180, 180]."""
+    t = np.arange(2000) / 100.0
+    roll = np.radians(180.0 + 5.0 * np.sin(2 * np.pi * 0.3 * t))  # wraps every half period
+    q = euler_to_quat(np.stack([roll, np.zeros_like(t), np.zeros_like(t)], axis=1))
+    fig = figure_attitude([AttitudeTrack(t, q, "ekf")])
+    y = np.asarray(fig.get_axes()[0].get_lines()[0].get_ydata(), dtype=float)
+    d = np.diff(y)
+    assert np.all(np.abs(d[np.isfinite(d)]) <= 180.0)
+    n_wraps = int(np.sum(np.abs(np.diff(np.degrees(quat_to_euler(q)[:, 0]))) > 180.0))
+    assert n_wraps >= 10 and int(np.sum(np.isnan(y))) == n_wraps
 
 
 def test_nan_rows_leave_gaps_and_sources_named():

@@ -106,9 +106,9 @@ def figure_attitude(
     """Paper Fig. 5: roll φ, pitch θ, yaw ψ (degrees) vs time, one line per track (figsize in inches).
 
     Sources get fixed styles (:func:`attlog.report.axes.source_style`): "gyro" is labelled
-    "gyro integration"; "reference"/"truth" are thin black dashed lines drawn on top. Yaw stays
-    wrapped to (−180, 180] and its line is broken (NaN point) where it jumps by more than 180°,
-    so the wrap draws no vertical stroke. NaN rows of a track leave gaps. ``gated_spans``
+    "gyro integration"; "reference"/"truth" are thin black dashed lines drawn on top. Roll and
+    yaw stay wrapped to (−180, 180] and their lines are broken (NaN point) where they jump by
+    more than 180° (a board upside down rolls about ±180°), so a wrap draws no vertical stroke. NaN rows of a track leave gaps. ``gated_spans``
     (start, end) in s are shaded on every panel, labelled ``gated_label`` once. Each line has at
     most ``max_points`` points (min/max-preserving decimation) plus its wrap breaks. A
     :class:`~attlog.report.streaming.DecimatedTrack` brings its lines already decimated (a log
@@ -135,7 +135,7 @@ def figure_attitude(
             plot_line(
                 ax,
                 *lines[k],
-                wrap_deg=180.0 if k == 2 else None,
+                wrap_deg=180.0 if k != 1 else None,  # roll and yaw wrap at ±180°, pitch never
                 max_points=max_points,
                 zorder=3 if ref else 2,
                 **style,
