@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any, TextIO
@@ -32,8 +33,9 @@ def is_terminal(stream: TextIO | None = None) -> bool:
 class Reporter:
     """Where `attlog run` prints: results to stdout, diagnostics to stderr; no bar."""
 
-    def stage(self, name: str) -> None:
-        """A single run entered a stage (attlog.pipeline.STAGES)."""
+    def stage(self, name: str, done: int | None = None, total: int | None = None) -> None:
+        """A single run entered a stage (attlog.pipeline.STAGES), or, with done and total, has
+        done that many of the stage's samples."""
 
     def advance(self, label: str = "") -> None:
         """One more item (a batch's file) is done."""
@@ -49,10 +51,22 @@ class _RichReporter(Reporter):
     def __init__(self, progress: Any, task: Any, what: str, total: int, name: str) -> None:
         self._p, self._task, self._what, self._total, self._name = progress, task, what, total, name
         self._done = 0
+        self._since = time.monotonic()
 
-    def stage(self, name: str) -> None:
-        self._done += 1
-        self._p.update(self._task, completed=self._done - 1, description=f"{self._name}: {name}")
+    def stage(self, name: str, done: int | None = None, total: int | None = None) -> None:
+        if done is None or not total:
+            self._done += 1
+            self._since = time.monotonic()
+            self._p.update(self._task, completed=self._done - 1, description=f"{self._name}: {name}")
+            return
+        # inside the stage: its share done, the rate and the time left at that rate
+        share = min(done / total, 1.0)
+        spent = time.monotonic() - self._since
+        rate = done / spent if spent > 0 else 0.0
+        left = f", {(total - done) / rate:.0f} s left" if rate > 0 and done < total else ""
+        self._p.update(self._task, completed=self._done - 1 + share,
+                       description=f"{self._name}: {name} {100 * share:.0f} % of {total:,} samples "
+                                   f"({rate / 1e3:.0f} k/s{left})")
 
     def advance(self, label: str = "") -> None:
         self._done += 1

@@ -93,3 +93,20 @@ def test_progress_on_a_terminal_and_results_unchanged(logs, tmp_path):
 def test_quiet_draws_no_bar(logs, tmp_path):
     code, screen, stdout = _run_on_pty([logs / "a.csv", "-o", tmp_path / "a.csv", "--no-plots", "-q"])
     assert code == 0 and screen == "" and stdout == ""
+
+
+def test_progress_inside_the_filtering_stage(logs, tmp_path):
+    """pipeline.run's progress callback: each stage by name as it starts, then, chunk by chunk
+    while the log streams through the filter, (stage, samples done, samples in all): done grows
+    with every chunk and ends at the log's sample count."""
+    from attlog.pipeline import STAGES, run
+
+    calls = []
+    run(str(logs / "a.csv"), str(tmp_path / "p.csv"), None, progress=lambda *a: calls.append(a), chunk_samples=1000)
+    names = [c[0] for c in calls if len(c) == 1]
+    assert names[:2] == ["reading", "filtering"] and set(names) <= set(STAGES)
+    inside = [c for c in calls if len(c) == 3]
+    assert [c[0] for c in inside] == ["filtering"] * len(inside) and len(inside) >= 6
+    done = [c[1] for c in inside]
+    assert done == sorted(done) and done[-1] == inside[-1][2] == 6001
+    assert calls.index(inside[-1]) < calls.index(("writing",))

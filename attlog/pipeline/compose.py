@@ -43,7 +43,7 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
         plot_size: tuple[float, float] | None = None, truth_path: str | None = None,
         smooth: bool = False, calibration: Any = None, read_options: dict[str, Any] | None = None,
         include_raw: bool = False, world: str = "ned", tune: bool = False,
-        columns: Sequence[str] | None = None, progress: Callable[[str], None] | None = None,
+        columns: Sequence[str] | None = None, progress: Callable[..., None] | None = None,
         name: str | None = None, chunk_samples: int | None = None,
         in_memory_bytes: int | None = None, mcap_profile: str = "ros2") -> RunSummary:
     """Read a log, apply a calibration (attlog.calibration.calfile.Calibration) when given, run
@@ -53,7 +53,8 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     to attlog.io.readers.read_log (fmt, layout, profile, MCAP topics...). tune chooses the noise
     settings from the log itself first (attlog.estimation.tuning, docs/tuning.md). columns
     selects the table's columns (see write_outputs). progress, when given, is called with the
-    name of each stage as it starts (one of STAGES). name, when given, is how the input is
+    name of each stage as it starts (one of STAGES), and, while the log streams through the
+    filter, with (stage, samples done, samples in all) after each chunk. name, when given, is how the input is
     called in the summary and the output's metadata instead of log_path (a batch worker that
     reads an absolute path reports the path as the user gave it).
 
@@ -66,9 +67,16 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     by chunk (mcap_profile "ros2", attlog.io.mcap.ros2_result); tune, include_raw and
     mcap_profile "foxglove" need the whole estimate and keep it in memory (the smoother's
     covariances on disk beyond 2 GiB)."""
+    current = [""]
+
     def stage(name: str) -> None:
+        current[0] = name
         if progress is not None:
             progress(name)
+
+    def samples_done(done: int, total: int) -> None:
+        if progress is not None:
+            progress(current[0], done, total)
 
     columns = check_columns(columns, output)  # a bad selection fails before the work, not after it
     truth = read_truth(truth_path) if truth_path is not None else None
@@ -116,11 +124,14 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
                 with output_cm as writer:
                     sink = (TableSink(writer, world, columns, source.reference if stream.init.mode == "ned" else None)
                             if out_fmt.TABLE else writer)
+                    done = 0
                     for piece in stream:
                         sink.add(piece)
                         counts.add(piece)
                         if figs is not None:
                             figs.add(piece)
+                        done += len(piece.result)
+                        samples_done(done, stats.n_imu)
                     stage("writing")
             finally:
                 if store is not None:
