@@ -521,7 +521,9 @@ def _column(scan: Scan, units: Units, typ: int, rec: np.ndarray, column: str, qu
         v *= FIELD_TYPES[ch][1]  # the value in its unit (the multiplier is the same scale)
     elif mult not in (0.0, 1.0):
         factor = mult * factor  # one product: milligauss → µT is ×0.1 exactly
-    return v * factor if factor != 1.0 else v
+    if factor != 1.0:
+        v *= factor
+    return v
 
 
 # ------------------------------------------------------------------------------------------
@@ -722,10 +724,10 @@ def read_dataflash_log(source: Any, label: str, *, imu_instance: int | None = No
     if got is not None:
         typ, src = got
         rec = scan.table(typ)
-        values = np.empty((rec.shape[0], 6))
-        _vec(scan, units, typ, rec, _GYR, "gyro", label, values[:, :3])
-        _vec(scan, units, typ, rec, _ACC, "accel", label, values[:, 3:])
-        imu = Stream(rec["TimeUS"].astype(np.int64), values, src)
+        gyro = _vec(scan, units, typ, rec, _GYR, "gyro", label)  # kept apart: ImuSamples takes them as they are
+        accel = _vec(scan, units, typ, rec, _ACC, "accel", label)
+        imu = Stream(rec["TimeUS"].astype(np.int64), (gyro, accel), src)
+        del gyro, accel
         scan.records.pop(typ, None)  # the records are not needed again
         del rec
     batch = _batch_imu(scan, units, n_imu, label, warnings)

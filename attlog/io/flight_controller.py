@@ -24,14 +24,20 @@ US = 1e-6
 
 @dataclass
 class Stream:
-    """One stream as read: times in µs since boot (int64) and its (n, k) values."""
+    """One stream as read: times in µs since boot (int64) and its (n, k) values, or a tuple of
+    (n, 3) arrays (an IMU's gyro and accelerometer kept apart: no copy of a large log's
+    samples when they become ImuSamples)."""
 
     t_us: np.ndarray
-    values: np.ndarray
+    values: Any  # np.ndarray (n, k), or a tuple of (n, 3) arrays
     source: str  # e.g. "sensor_combined[0]", "IMU[0]"
 
     def __len__(self) -> int:
         return int(self.t_us.shape[0])
+
+
+def _rows(values: Any, keep: np.ndarray) -> Any:
+    return tuple(v[keep] for v in values) if isinstance(values, tuple) else values[keep]
 
 
 def in_time_order(stream: Stream, skipped: Counter, kind: str) -> Stream:
@@ -42,7 +48,7 @@ def in_time_order(stream: Stream, skipped: Counter, kind: str) -> Stream:
     keep = t > 0
     if not keep.all():
         skipped[f"zero time stamp ({kind})"] += int(np.count_nonzero(~keep))
-        t, v = t[keep], v[keep]
+        t, v = t[keep], _rows(v, keep)
     if t.size > 1:
         before = np.maximum.accumulate(t)[:-1]
         ok = np.concatenate([[True], t[1:] > before])
@@ -50,7 +56,7 @@ def in_time_order(stream: Stream, skipped: Counter, kind: str) -> Stream:
             dup = np.concatenate([[False], t[1:] == before])
             skipped[f"duplicate time ({kind})"] += int(np.count_nonzero(dup))
             skipped[f"time not increasing ({kind})"] += int(np.count_nonzero(~ok & ~dup))
-            t, v = t[ok], v[ok]
+            t, v = t[ok], _rows(v, ok)
     return Stream(t, v, stream.source)
 
 
@@ -80,7 +86,9 @@ def assemble(fl: FlightLog, *, rows: int, skipped: Counter, counts: Counter) -> 
     def secs(t: np.ndarray) -> np.ndarray:
         return (t - t0).astype(np.float64) * US
 
-    imu = ImuSamples(secs(fl.imu.t_us), fl.imu.values[:, :3], fl.imu.values[:, 3:6])
+    v = fl.imu.values
+    gyro, accel = v if isinstance(v, tuple) else (v[:, :3], v[:, 3:6])
+    imu = ImuSamples(secs(fl.imu.t_us), gyro, accel)
     mag = MagSamples(secs(fl.mag.t_us), fl.mag.values) if fl.mag is not None and len(fl.mag) else None
     reference = None
     if fl.reference is not None and len(fl.reference):
