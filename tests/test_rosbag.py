@@ -4,6 +4,7 @@ frames (FLU/ENU → FRD/NED, tesla → µT), topics chosen as for MCAP, damaged 
 line, and the CLI."""
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -142,6 +143,10 @@ def test_cli_run_info_and_damage(bag, tmp_path):
     out = tmp_path / "o.csv"
     r = runner.invoke(app, ["run", str(path), "-o", str(out), "--no-plots", "-q"])
     assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["compare", str(out), "--json"])  # against the IMU orientation (ref_* columns)
+    assert r.exit_code == 0, r.output
+    got = json.loads(r.stdout)
+    assert got["heading"]["rmse"] < 1.0 and got["inclination"]["rmse"] < 1.0, got  # facing east, level
     r = runner.invoke(app, ["info", str(path)])
     assert r.exit_code == 0, r.output
     assert f"  {kind:<9} 2 topics, 500 messages" in r.stdout and "/imu/data  sensor_msgs/msg/Imu  400 msgs" in r.stdout
