@@ -7,11 +7,13 @@
   on the file, and the message walk alone (`scan_dataflash`).
 * PX4 ULog: the real logs of ../shared/data/px4-ulog (pyulog), each read --repeat times in one
   process (ULog files cannot be concatenated), MB/s over the bytes read.
+* MAVLink tlog (a synthetic one of SCALED_IMU frames, numpy-built with their CRCs) and ROS bags
+  (a ROS 1 .bag and a rosbag2 .db3 of sensor_msgs/Imu written with rosbags): read_log.
 
 Peak RSS is the process's ru_maxrss after the read, beside that of the same process after its
 imports (the baseline).
 
-    python benchmarks/bench_fclogs.py [--mb 200] [--repeat 20] [--keep DIR]
+    python benchmarks/bench_fclogs.py [--mb 200] [--repeat 20] [--tlog-mb 50] [--bag-messages 100000] [--keep DIR]
 """
 from __future__ import annotations
 
@@ -107,11 +109,67 @@ def write_dataflash(path: Path, mb: float, seed: int = 0) -> int:
     return blocks * 16
 
 
+def write_tlog(path: Path, mb: float, seed: int = 0) -> int:
+    """A synthetic MAVLink 2 tlog of about `mb` MB: SCALED_IMU records (time stamp, frame with its
+    CRC-16/MCRF4XX and CRC_EXTRA 170), built with numpy; returns the frames written."""
+    from attlog.io.tlog import crc_x25
+
+    rng = np.random.default_rng(seed)
+    frame = np.dtype([("ts", ">u8"), ("stx", "u1"), ("len", "u1"), ("flags", "u1", (2,)), ("seq", "u1"),
+                      ("sysid", "u1"), ("compid", "u1"), ("msgid", "u1", (3,)), ("time_boot_ms", "<u4"),
+                      ("imu", "<i2", (9,)), ("temperature", "<i2"), ("crc", "<u2")])
+    n = int(mb * 1e6 / frame.itemsize)
+    rec = np.zeros(n, frame)
+    rec["ts"] = 1_700_000_000_000_000 + np.arange(n, dtype=np.uint64) * 20_000
+    rec["stx"], rec["len"], rec["sysid"], rec["compid"] = 0xFD, 24, 1, 1
+    rec["seq"] = np.arange(n) % 256
+    rec["msgid"] = (26, 0, 0)
+    rec["time_boot_ms"] = 100_000 + 20 * np.arange(n)
+    rec["imu"] = np.round(rng.normal(0, 20, (n, 9)) + [0, 0, -1000, 0, 0, 0, 200, 40, 420])
+    rec["temperature"] = 3500
+    raw = rec.view(np.uint8).reshape(n, frame.itemsize)
+    body = np.concatenate([raw[:, 9:9 + 9 + 24], np.full((n, 1), 170, np.uint8)], axis=1)
+    rec["crc"] = crc_x25(body)
+    path.write_bytes(rec.tobytes())
+    return n
+
+
+def write_rosbags(d: Path, messages: int) -> list[Path]:
+    """A ROS 1 bag and a rosbag2 .db3 of `messages` sensor_msgs/Imu (rosbags' writers)."""
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import Writer as Writer2
+    from rosbags.typesys import Stores, get_typestore
+
+    out = []
+    for ros1 in (True, False):
+        ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+        T = ts.types
+        Imu, Header, Time = T["sensor_msgs/msg/Imu"], T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+        V3, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+        target = d / ("imu.bag" if ros1 else "imu2")
+        with (Writer1(target) if ros1 else Writer2(target, version=9)) as w:
+            c = w.add_connection("/imu/data", Imu.__msgtype__, typestore=ts)
+            for k in range(messages):
+                t = 1_700_000_000_000_000_000 + k * 5_000_000
+                stamp = Time(sec=t // 10**9, nanosec=t % 10**9)
+                h = Header(seq=k, stamp=stamp, frame_id="imu") if ros1 else Header(stamp=stamp, frame_id="imu")
+                m = Imu(header=h, orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0), orientation_covariance=np.zeros(9),
+                        angular_velocity=V3(x=0.01, y=0.0, z=0.0), angular_velocity_covariance=np.zeros(9),
+                        linear_acceleration=V3(x=0.0, y=0.0, z=9.8), linear_acceleration_covariance=np.zeros(9))
+                data = ts.serialize_ros1(m, Imu.__msgtype__) if ros1 else ts.serialize_cdr(m, Imu.__msgtype__)
+                w.write(c, t, data)
+        out.append(target if ros1 else next(target.glob("*.db3")))
+    return out
+
+
 _CHILD = r"""
 import json, resource, sys, time
 kind, paths, repeat = sys.argv[1], sys.argv[2].split(","), int(sys.argv[3])
 if kind == "ulog":
     from attlog.io.ulog import read_ulog_log as read
+elif kind == "any":
+    from attlog.io.readers import read_log
+    read = lambda p, label: read_log(p)
 elif kind == "scan":
     from attlog.io.dataflash import _keep, scan_dataflash
     read = lambda p, label: scan_dataflash(p, _keep(0, 0))
@@ -156,6 +214,8 @@ def main() -> None:
     ap.add_argument("--mb", type=float, default=200.0)
     ap.add_argument("--repeat", type=int, default=20, help="reads of each ULog sample")
     ap.add_argument("--keep", type=Path, default=None, help="write the DataFlash log here and keep it")
+    ap.add_argument("--tlog-mb", type=float, default=50.0, help="size of the synthetic MAVLink tlog")
+    ap.add_argument("--bag-messages", type=int, default=100_000, help="IMU messages of each ROS bag")
     args = ap.parse_args()
     print(f"# {platform.node()} {platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"load {os.getloadavg()[0]:.2f}")
@@ -169,6 +229,14 @@ def main() -> None:
               f"in {time.perf_counter() - t:.1f} s")
         print(_line("dataflash: message walk only", _child("scan", [str(bin_path)], 1)))
         print(_line("dataflash: read_dataflash_log", _child("dataflash", [str(bin_path)], 1)))
+        tlog = d / "synthetic.tlog"
+        n = write_tlog(tlog, args.tlog_mb)
+        print(f"# wrote {tlog.stat().st_size / 1e6:.1f} MB MAVLink tlog ({n} SCALED_IMU frames)")
+        print(_line("tlog: read_log", _child("any", [str(tlog)], 1)))
+        if args.bag_messages:
+            for bag in write_rosbags(d, args.bag_messages):
+                r = _child("any", [str(bag)], 1)
+                print(_line(f"{bag.suffix[1:]}: read_log", r) + f"; {r['samples'] / r['seconds']:.0f} msgs/s")
     ulogs = sorted((ROOT.parent / "shared" / "data" / "px4-ulog").glob("*.ulg"))
     if ulogs:
         print(_line(f"ulog: {len(ulogs)} real files ×{args.repeat}", _child("ulog", [str(p) for p in ulogs],

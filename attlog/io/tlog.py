@@ -49,6 +49,7 @@ start): "corrupt record" (each time) and "bytes skipped"; a file ending inside a
 from __future__ import annotations
 
 import os
+from array import array
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
@@ -188,13 +189,40 @@ class Walk:
     size: int
 
 
+def _links(data: bytes) -> tuple[np.ndarray, np.ndarray, list[int], list[int], list[bool]]:
+    """The positions that may start a record (a frame start byte 8 bytes on), and as lists (for
+    the walk's quick loop): each one's time stamp, whether it is plausible, and the index of the
+    candidate its frame length leads to (-1: none there); the time stamps as an array too."""
+    a = np.frombuffer(data, np.uint8)
+    n = a.size
+    if n < 9:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), [], [], []
+    c = np.flatnonzero((a[8:] == STX_V1) | (a[8:] == STX_V2)).astype(np.int64)  # record starts
+    stx = a[c + 8]
+    ln = a[np.minimum(c + 9, n - 1)].astype(np.int64)
+    flags = a[np.minimum(c + 10, n - 1)].astype(np.int64)
+    k = np.where(stx == STX_V1, 8 + ln, 12 + ln + 13 * (flags & 1))
+    ts = _gather(a, c, 8).view(">u8").reshape(-1).astype(np.int64)
+    nxt = c + 8 + k
+    at = np.minimum(np.searchsorted(c, nxt), max(c.size - 1, 0))
+    linked = (c + 10 < n) & (c[at] == nxt) if c.size else np.zeros(0, bool)
+    t_ok = (ts >= T_MIN_US) & (ts <= T_MAX_US)
+    return c, ts, ts.tolist(), np.where(linked, at, -1).tolist(), t_ok.tolist()
+
+
 def walk_tlog(data: bytes) -> Walk:
+    """Every whole record of a tlog (module docstring, "Damage"). After a record taken, the records
+    each followed by the next where its frame length says, with a time stamp within a day of the
+    one before (the usual case), are taken in a quick loop over precomputed links (_links); the
+    walk checks one record at a time only where that fails."""
     n = len(data)
-    starts: list[int] = []
-    times: list[int] = []
+    starts = array("q")  # 8 bytes a record, not a Python int's 36
+    times = array("q")
+    pieces: list[tuple[np.ndarray, np.ndarray]] = []
     skipped: Counter[str] = Counter()
     pos = 0
     last = None
+    runs, ts_arr, runs_ts, link, t_ok = _links(data)
 
     def plausible(at: int) -> bool:
         if at + 9 > n:
@@ -251,7 +279,34 @@ def walk_tlog(data: bytes) -> Walk:
         times.append(t)
         last = t
         pos += 8 + k
-    return Walk(np.asarray(starts, np.int64), np.asarray(times, np.int64), skipped, n)
+        i = int(np.searchsorted(runs, pos - 8 - k))
+        if i < runs.size and runs[i] == pos - 8 - k and link[i] >= 0:
+            path: list[int] = []
+            j, prev = link[i], t
+            while j >= 0 and t_ok[j] and abs(runs_ts[j] - prev) <= RESYNC_WINDOW_US:
+                path.append(j)
+                prev = runs_ts[j]
+                j = link[j]
+            if j < 0 and path:  # the chain's last record: looked at alone (the end of the file, a cut)
+                j = path.pop()
+            if path:
+                idx = np.asarray(path, np.int64)
+                pieces.append((np.frombuffer(starts, np.int64).copy(), np.frombuffer(times, np.int64).copy()))
+                starts, times = array("q"), array("q")
+                pieces.append((runs[idx] + 8, ts_arr[idx]))
+                last = runs_ts[path[-1]]
+                pos = int(runs[j])
+    pieces.append((np.frombuffer(starts, np.int64), np.frombuffer(times, np.int64)))
+    return Walk(np.concatenate([p[0] for p in pieces]), np.concatenate([p[1] for p in pieces]), skipped, n)
+
+
+def _gather(arr: np.ndarray, at: np.ndarray, size: int) -> np.ndarray:
+    """(n, size) uint8: the `size` bytes at each offset of `at` (opaque items at every byte, copied
+    whole: no (n, size) index array)."""
+    if size == 0 or at.size == 0:
+        return np.zeros((at.size, size), np.uint8)
+    view = np.ndarray((arr.size - size + 1,), dtype=np.dtype(f"V{size}"), buffer=arr, offset=0, strides=(1,))
+    return view[at].view(np.uint8).reshape(at.size, size)
 
 
 @dataclass
@@ -301,7 +356,7 @@ def decode(data: bytes, walk: Walk, counts: Counter) -> tuple[dict[int, Frames],
                     # a v1 frame carries at least the base fields; no payload is longer than all its fields
                     bad["wrong payload length"] += g.size
                     continue
-                body = arr[st[:, None] + 1 + np.arange(h - 1 + length)]  # after the start byte, to the payload's end
+                body = _gather(arr, st + 1, h - 1 + length)  # after the start byte, to the payload's end
                 crc = crc_x25(np.concatenate([body, np.full((g.size, 1), m.crc_extra, np.uint8)], axis=1))
                 got = arr[st + h + length].astype(np.uint32) | (arr[st + h + length + 1].astype(np.uint32) << 8)
                 good = crc == got
