@@ -28,9 +28,9 @@ from typing import Any, Callable, TextIO
 #: measured with benchmarks/bench_startup.py: the first one compiled in a process also pays
 #: numba's own start, counted with the serial scanner).
 COMPILE_SECONDS = {
-    "ekf": 19.0,  # the forward filter, with its helpers
+    "ekf": 23.0,  # the forward filter, with its helpers
     "rts": 12.0,  # the smoother's backward pass
-    "serial": 2.0,  # the serial-dump frame scanner
+    "serial": 3.0,  # the serial-dump frame scanner
     "delay": 0.8,  # the magnetometer-delay search
     "triad": 1.2,  # the accel+mag attitudes
     "gyro": 0.9,  # the gyro-only attitude
