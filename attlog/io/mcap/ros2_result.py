@@ -70,29 +70,9 @@ TOPIC_SCALE = "/attlog/gyro_scale"
 TF_SCHEMA = "tf2_msgs/msg/TFMessage"
 VECTOR3_STAMPED_SCHEMA = "geometry_msgs/msg/Vector3Stamped"
 
-_SEP = "=" * 80
-_HEADER_DEFS = f"""{_SEP}
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-{_SEP}
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-"""
-_VECTOR3_DEF = f"""{_SEP}
-MSG: geometry_msgs/Vector3
-float64 x
-float64 y
-float64 z
-"""
-_QUATERNION_DEF = f"""{_SEP}
-MSG: geometry_msgs/Quaternion
-float64 x 0
-float64 y 0
-float64 z 0
-float64 w 1
-"""
+# the message definitions' shared pieces, as the reader's (ros_cdr)
+_SEP, _HEADER_DEFS = ros_cdr.MSGDEF_SEP, ros_cdr.HEADER_MSGDEFS
+_VECTOR3_DEF, _QUATERNION_DEF = ros_cdr.VECTOR3_MSGDEF, ros_cdr.QUATERNION_MSGDEF
 
 #: Concatenated ROS 2 definitions (as rosbag2 writes them into the schema records).
 TF_MSGDEF = (f"""geometry_msgs/TransformStamped[] transforms

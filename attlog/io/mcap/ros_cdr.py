@@ -49,23 +49,31 @@ __all__ = [
 IMU_SCHEMA = "sensor_msgs/msg/Imu"
 MAG_SCHEMA = "sensor_msgs/msg/MagneticField"
 
-_SEP = "=" * 80
+MSGDEF_SEP = "=" * 80
 
-_HEADER_DEFS = f"""{_SEP}
+HEADER_MSGDEFS = f"""{MSGDEF_SEP}
 MSG: std_msgs/Header
 builtin_interfaces/Time stamp
 string frame_id
-{_SEP}
+{MSGDEF_SEP}
 MSG: builtin_interfaces/Time
 int32 sec
 uint32 nanosec
 """
 
-_VECTOR3_DEF = f"""{_SEP}
+VECTOR3_MSGDEF = f"""{MSGDEF_SEP}
 MSG: geometry_msgs/Vector3
 float64 x
 float64 y
 float64 z
+"""
+
+QUATERNION_MSGDEF = f"""{MSGDEF_SEP}
+MSG: geometry_msgs/Quaternion
+float64 x 0
+float64 y 0
+float64 z 0
+float64 w 1
 """
 
 #: Concatenated ROS 2 message definition of sensor_msgs/msg/Imu, as rosbag2 writes it into an
@@ -79,15 +87,9 @@ float64[9] angular_velocity_covariance
 geometry_msgs/Vector3 linear_acceleration
 float64[9] linear_acceleration_covariance
 """
-    + _HEADER_DEFS
-    + f"""{_SEP}
-MSG: geometry_msgs/Quaternion
-float64 x 0
-float64 y 0
-float64 z 0
-float64 w 1
-"""
-    + _VECTOR3_DEF
+    + HEADER_MSGDEFS
+    + QUATERNION_MSGDEF
+    + VECTOR3_MSGDEF
 )
 
 #: Concatenated ROS 2 message definition of sensor_msgs/msg/MagneticField (field in tesla).
@@ -96,8 +98,8 @@ MAG_MSGDEF = (
 geometry_msgs/Vector3 magnetic_field
 float64[9] magnetic_field_covariance
 """
-    + _HEADER_DEFS
-    + _VECTOR3_DEF
+    + HEADER_MSGDEFS
+    + VECTOR3_MSGDEF
 )
 
 _STAMP = [("header.stamp.sec", "int32"), ("header.stamp.nanosec", "uint32"), ("header.frame_id", "string")]
