@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import LogFormatError
-from .flight_controller import GAUSS_TO_UT, FlightLog, Stream, assemble, board_rotation, in_time_order
+from .flight_controller import GAUSS_TO_UT, FlightLog, Stream, assemble, board_rotation, ordered_streams
 from .text import printable
 
 HEAD = b"\xa3\x95"
@@ -747,14 +747,7 @@ def read_dataflash_log(source: Any, label: str, *, imu_instance: int | None = No
     elif mag_instance is not None:
         raise LogFormatError(f"{label}: no magnetometer instance {n_mag} (MAG instances: {_instances(scan, 'MAG')})")
     ref = _reference(scan, units, label)
-    rows = len(imu) + (len(mag) if mag is not None else 0) + (len(ref) if ref is not None else 0)
-    imu = in_time_order(imu, skipped, "IMU")
-    mag = in_time_order(mag, skipped, "magnetometer") if mag is not None else None
-    ref = in_time_order(ref, skipped, "reference") if ref is not None else None
-    if len(imu) < 2:
-        lost = ", ".join(f"{k}: {v}" for k, v in skipped.items() if v)
-        raise LogFormatError(f"{label}: {len(imu)} IMU samples in {imu.source}{f' ({lost})' if lost else ''}; "
-                             "at least 2 are needed")
+    imu, mag, ref, rows = ordered_streams(imu, mag, ref, skipped, label)
     params = parameters(scan)
     used = {k: params[k] for k in PARAMETERS_USED if k in params}
     dec = used.get("COMPASS_DEC")

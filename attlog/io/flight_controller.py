@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import LogFormatError
 from ..types import AttitudeTrack, ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
 
 #: Gauss (PX4) and milligauss (ArduPilot) to µT.
@@ -58,6 +59,22 @@ def in_time_order(stream: Stream, skipped: Counter, kind: str) -> Stream:
             skipped[f"time not increasing ({kind})"] += int(np.count_nonzero(~ok & ~dup))
             t, v = t[ok], _rows(v, ok)
     return Stream(t, v, stream.source)
+
+
+def ordered_streams(imu: Stream, mag: Stream | None, ref: Stream | None, skipped: Counter,
+                    label: str) -> tuple[Stream, Stream | None, Stream | None, int]:
+    """The IMU, magnetometer and reference streams of a flight log in time order (in_time_order,
+    what is left out counted in `skipped`), and the number of records they held before;
+    LogFormatError naming `label` when fewer than 2 IMU samples are left."""
+    rows = len(imu) + (len(mag) if mag is not None else 0) + (len(ref) if ref is not None else 0)
+    imu = in_time_order(imu, skipped, "IMU")
+    mag = in_time_order(mag, skipped, "magnetometer") if mag is not None else None
+    ref = in_time_order(ref, skipped, "reference") if ref is not None else None
+    if len(imu) < 2:
+        lost = ", ".join(f"{k}: {v}" for k, v in skipped.items() if v)
+        raise LogFormatError(f"{label}: {len(imu)} IMU samples in {imu.source}{f' ({lost})' if lost else ''}; "
+                             "at least 2 are needed")
+    return imu, mag, ref, rows
 
 
 @dataclass

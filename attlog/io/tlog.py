@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import LogFormatError
-from .flight_controller import GAUSS_TO_UT, FlightLog, Stream, assemble, in_time_order
+from .flight_controller import GAUSS_TO_UT, FlightLog, Stream, assemble, ordered_streams
 
 STX_V1, STX_V2 = 0xFE, 0xFD
 G = 9.80665
@@ -546,14 +546,7 @@ def read_tlog_log(source: Any, label: str, *, imu_instance: int | None = None, m
             ref = Stream(ref.t_us + shift, ref.values, ref.source)
             warnings.append(f"{ref.source} is stamped on another clock than {src.name}: moved onto it by "
                             f"{shift * 1e-6:.3f} s (the median difference of the records' receive times)")
-    rows_n = len(imu) + (len(mag) if mag is not None else 0) + (len(ref) if ref is not None else 0)
-    imu = in_time_order(imu, skipped, "IMU")
-    mag = in_time_order(mag, skipped, "magnetometer") if mag is not None else None
-    ref = in_time_order(ref, skipped, "reference") if ref is not None else None
-    if len(imu) < 2:
-        lost = ", ".join(f"{k}: {v}" for k, v in skipped.items() if v)
-        raise LogFormatError(f"{label}: {len(imu)} IMU samples in {imu.source}{f' ({lost})' if lost else ''}; "
-                             "at least 2 are needed")
+    imu, mag, ref, rows_n = ordered_streams(imu, mag, ref, skipped, label)
     streams = [s for s in (imu, mag, ref) if s is not None and len(s)]
     t0 = min(int(s.t_us[0]) for s in streams)
     # UTC of t = 0: the IMU's clock against the records' time stamps (their median difference)

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import LogFormatError
-from .flight_controller import GAUSS_TO_UT, FlightLog, Stream, assemble, board_rotation, in_time_order, rate_hz
+from .flight_controller import GAUSS_TO_UT, FlightLog, Stream, assemble, board_rotation, ordered_streams, rate_hz
 from .text import printable
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
@@ -312,14 +312,7 @@ def read_ulog_log(source: Any, label: str, *, imu_instance: int | None = None,
     imu = _imu_stream(ulog, label, 0 if imu_instance is None else int(imu_instance), counts, warnings)
     mag = _mag_stream(ulog, label, None if mag_instance is None else int(mag_instance), counts, warnings)
     ref = _reference(ulog)
-    rows = len(imu) + (len(mag) if mag is not None else 0) + (len(ref) if ref is not None else 0)
-    imu = in_time_order(imu, skipped, "IMU")
-    mag = in_time_order(mag, skipped, "magnetometer") if mag is not None else None
-    ref = in_time_order(ref, skipped, "reference") if ref is not None else None
-    if len(imu) < 2:
-        lost = ", ".join(f"{k}: {v}" for k, v in skipped.items() if v)
-        raise LogFormatError(f"{label}: {len(imu)} IMU samples in {imu.source}{f' ({lost})' if lost else ''}; "
-                             "at least 2 are needed")
+    imu, mag, ref, rows = ordered_streams(imu, mag, ref, skipped, label)
     lo, hi = int(imu.t_us[0]), int(imu.t_us[-1])
     for d in ulog.dropouts:  # a dropout is stamped with the last time logged before it
         if lo <= d.timestamp <= hi:
