@@ -271,6 +271,21 @@ def _decoder(ch: ChannelInfo, kind: str, label: str, use_header: bool) -> Any:
     return _Ros1Decoder(ch.role, use_header, deserialize, layout)
 
 
+def read_bag_source(source: Any, kind: str, label: str, *, imu_topic: str | None = None,
+                    mag_topic: str | None = None, time: str = "header", frame: str | None = None) -> ImuLog:
+    """read_rosbag_log on a path, or on a stream (stdin) spooled to a temporary file first
+    (rosbags reads files): the door of both bag formats (attlog.io.formats.rosbag1/2)."""
+    from ..atomic import discard_spool, spool_stdin
+
+    temporary = not isinstance(source, (str, os.PathLike))
+    path = str(spool_stdin(source)) if temporary else str(source)
+    try:
+        return read_rosbag_log(path, kind, label, imu_topic=imu_topic, mag_topic=mag_topic, time=time, frame=frame)
+    finally:
+        if temporary:
+            discard_spool(path)
+
+
 def rosbag_info(path: str, kind: str) -> dict[str, Any]:
     """What `attlog info` tells of a bag: every topic with its type and message count."""
     reader = _open(path, kind, str(path))

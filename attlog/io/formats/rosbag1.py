@@ -2,7 +2,6 @@
 and converted as MCAP's ROS 2 channels are (attlog.io.rosbag)."""
 from __future__ import annotations
 
-import os
 from typing import Any
 
 NAME = "rosbag1"
@@ -18,18 +17,10 @@ def detect(head: bytes) -> bool:
 
 def read(source: Any, label: str, *, imu_topic: str | None = None, mag_topic: str | None = None,
          time: str = "header", frame: str | None = None, **_: Any) -> Any:
-    """The IMU (and magnetometer) topic; stdin is spooled to a temporary file first (rosbags
-    reads files)."""
-    from ...atomic import discard_spool, spool_stdin
-    from ..rosbag import read_rosbag_log  # numpy, rosbags: not at `attlog --help` (base.py)
+    """The IMU (and magnetometer) topic (attlog.io.rosbag.read_bag_source)."""
+    from ..rosbag import read_bag_source  # numpy, rosbags: not at `attlog --help` (base.py)
 
-    temporary = not isinstance(source, (str, os.PathLike))
-    path = str(spool_stdin(source)) if temporary else str(source)
-    try:
-        return read_rosbag_log(path, NAME, label, imu_topic=imu_topic, mag_topic=mag_topic, time=time, frame=frame)
-    finally:
-        if temporary:
-            discard_spool(path)
+    return read_bag_source(source, NAME, label, imu_topic=imu_topic, mag_topic=mag_topic, time=time, frame=frame)
 
 
 def info(path: str) -> dict[str, Any]:
