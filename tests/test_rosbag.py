@@ -107,7 +107,7 @@ def test_round_trip_in_attlog_frames(bag):
     h = np.sqrt(0.5)
     np.testing.assert_allclose(np.abs(q), np.tile([h, 0, 0, h], (N_IMU, 1)), atol=1e-15)
     assert np.all(q[:, 0] * q[:, 3] > 0)
-    assert log.report.skipped == {} and log.report.counts.get("imu messages (fast path)") == N_IMU
+    assert log.report.skipped == {} and log.report.counts.get("imu messages (fast CDR path)") == N_IMU
 
 
 def test_bag_receive_time(bag):

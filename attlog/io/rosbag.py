@@ -30,7 +30,7 @@ import numpy as np
 from ..errors import LogFormatError
 from ..types import ImuLog, LogMeta, ReadReport
 from .mcap import ros_cdr
-from .mcap.decoders import _MESSAGE_LOSSES, _FastRosDecoder, _make_decoder, _Sink
+from .mcap.decoders import _MESSAGE_LOSSES, _FastRosDecoder, _make_decoder, _Sink, sink_counts
 from .mcap.reader import _choose, _topics_line, ros_streams
 from .mcap.records import IMU_SCHEMA_NAMES, MAG_SCHEMA_NAMES, ChannelInfo
 from .text import printable
@@ -212,15 +212,7 @@ def read_rosbag_log(path: str, kind: str, label: str, *, imu_topic: str | None =
         _close(reader)
     imu_sink = sinks[imu_ch.id]
     mag_sink = sinks.get(mag_ch.id) if mag_ch is not None else None
-    counts: Counter[str] = Counter()
-    skipped: Counter[str] = Counter()
-    for s in (imu_sink, mag_sink):
-        if s is None:
-            continue
-        for k, v in s.cols.counts.items():
-            (skipped if k in _MESSAGE_LOSSES else counts)[k] += v
-        counts[f"{s.cols.kind} messages (fast path)"] += s.decoder.fast
-        counts[f"{s.cols.kind} messages (generic decoder)"] += s.decoder.generic
+    counts, skipped = sink_counts((imu_sink, mag_sink))
     st = ros_streams(imu_sink.cols, mag_sink.cols if mag_sink is not None else None, label, imu_ch.topic,
                      mag_ch.topic if mag_ch is not None else "", counts, skipped, use_header=use_header, frame=frame)
     frame_id = imu_sink.cols.frame_ids.most_common(1)[0][0] if imu_sink.cols.frame_ids else ""

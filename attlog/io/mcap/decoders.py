@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import struct
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
@@ -455,3 +455,19 @@ class _Sink:
         offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64).tolist()
         log_ns, self.pending, self.pending_log = self.pending_log, [], []
         self.take_chunk(buf, log_ns, offsets, lengths)
+
+
+def sink_counts(sinks: Iterable["_Sink | None"]) -> tuple[Counter[str], Counter[str]]:
+    """The read report of the IMU and magnetometer sinks: (counts, skipped), each sink's message
+    losses (_MESSAGE_LOSSES) skipped, the rest counted, with how many messages each decoder path
+    took."""
+    counts: Counter[str] = Counter()
+    skipped: Counter[str] = Counter()
+    for s in sinks:
+        if s is None:
+            continue
+        for k, v in s.cols.counts.items():
+            (skipped if k in _MESSAGE_LOSSES else counts)[k] += v
+        counts[f"{s.cols.kind} messages (fast CDR path)"] += s.decoder.fast
+        counts[f"{s.cols.kind} messages (generic decoder)"] += s.decoder.generic
+    return counts, skipped

@@ -47,7 +47,7 @@ from ...errors import LogFormatError
 from ...geometry.quaternion import quat_multiply
 from ...types import AttitudeTrack, ImuLog, ImuSamples, LogMeta, MagSamples, ReadReport
 from ..text import printable
-from .decoders import _MESSAGE_LOSSES, _Columns, _make_decoder, _Sink
+from .decoders import _MESSAGE_LOSSES, _Columns, _make_decoder, _Sink, sink_counts
 from .records import _PATH_CHARS, ATTLOG_METADATA, ChannelInfo, WalkResult, walk_mcap
 
 _FLU_SIGN = np.diag(C_FRD_FLU).copy()  # C_FRD_FLU is diagonal: v_frd = v_flu * sign
@@ -296,15 +296,7 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
         raise LogFormatError(f"{label}: topic {printable(imu_ch.topic)} ({schema}) cannot be read as IMU messages")
     mag_sink = sinks.get(mag_ch.id) if mag_ch is not None else None
 
-    counts: Counter[str] = Counter()
-    skipped: Counter[str] = Counter()
-    for s in (imu_sink, mag_sink):
-        if s is None:
-            continue
-        for k, v in s.cols.counts.items():
-            (skipped if k in _MESSAGE_LOSSES else counts)[k] += v
-        counts[f"{s.cols.kind} messages (fast CDR path)"] += s.decoder.fast
-        counts[f"{s.cols.kind} messages (generic decoder)"] += s.decoder.generic
+    counts, skipped = sink_counts((imu_sink, mag_sink))
     if res.stop_reason:
         skipped["truncated" if "truncated" in res.stop_reason or "ends" in res.stop_reason else "damaged record"] += 1
     if res.corrupt_chunks:
