@@ -299,6 +299,22 @@ def scan_dataflash(source: Any, keep: Keep, *, times: bool = False, chunk: int =
                 """Index of the first candidate at or after offset `after`, or c.size."""
                 return int(np.searchsorted(c, after))
 
+            def skip_corrupt(at: int) -> tuple[int, str]:
+                """A corrupt message at offset `at`, counted, and where to go on: (the next header's
+                offset, "next"); at the end of the file (at, "end"), the rest counted as skipped;
+                else (where this chunk stops, "carry"), the skip carried into the next one."""
+                nonlocal skip_from, skip_kind
+                skipped["corrupt message"] += 1
+                j = next_header(at + 1)
+                if j < c.size:
+                    skipped["bytes skipped"] += int(c[j]) - at
+                    return int(c[j]), "next"
+                if at_eof:
+                    skipped["bytes skipped"] += wlen - at
+                    return at, "end"
+                skip_from, skip_kind = base + at, "corrupt"
+                return max(at + 1, wlen - 1), "carry"
+
             if skip_from is not None:  # a resynchronisation from the previous chunk
                 j = next_header(rel)
                 if j < c.size:
@@ -324,18 +340,10 @@ def scan_dataflash(source: Any, keep: Keep, *, times: bool = False, chunk: int =
                         skipped["truncated file"] += 1
                         done = True
                         break
-                    skipped["corrupt message"] += 1
-                    j = next_header(rel + 1)
-                    if j < c.size:
-                        skipped["bytes skipped"] += int(c[j]) - rel
-                        rel = int(c[j])
+                    rel, then = skip_corrupt(rel)
+                    if then == "next":
                         continue
-                    if at_eof:
-                        skipped["bytes skipped"] += wlen - rel
-                        done = True
-                        break
-                    skip_from, skip_kind = base + rel, "corrupt"
-                    rel = max(rel + 1, wlen - 1)
+                    done = then == "end"
                     break
                 # a run of messages each followed by the next one's header
                 s = int(np.searchsorted(stops, i))
@@ -380,18 +388,10 @@ def scan_dataflash(source: Any, keep: Keep, *, times: bool = False, chunk: int =
                 follows = length > 0 and (q >= wlen or (q == wlen - 1 and a[q] == 0xA3)
                                           or (q + 1 < wlen and a[q] == 0xA3 and a[q + 1] == 0x95))
                 if not follows:
-                    skipped["corrupt message"] += 1
-                    j = next_header(rel + 1)
-                    if j < c.size:
-                        skipped["bytes skipped"] += int(c[j]) - rel
-                        rel = int(c[j])
+                    rel, then = skip_corrupt(rel)
+                    if then == "next":
                         continue
-                    if at_eof:
-                        skipped["bytes skipped"] += wlen - rel
-                        done = True
-                        break
-                    skip_from, skip_kind = base + rel, "corrupt"
-                    rel = max(rel + 1, wlen - 1)
+                    done = then == "end"
                     break
                 singles.append(i)
                 rel = q

@@ -31,7 +31,7 @@ from ..errors import LogFormatError
 from ..types import ImuLog, LogMeta, ReadReport
 from .mcap import ros_cdr
 from .mcap.decoders import _MESSAGE_LOSSES, _FastRosDecoder, _make_decoder, _Sink, sink_counts
-from .mcap.reader import _choose, _topics_line, ros_streams
+from .mcap.reader import _choose, _topics_line, ros_read_options, ros_streams
 from .mcap.records import IMU_SCHEMA_NAMES, MAG_SCHEMA_NAMES, ChannelInfo
 from .text import printable
 
@@ -162,12 +162,7 @@ def read_rosbag_log(path: str, kind: str, label: str, *, imu_topic: str | None =
                     time: str = "header", frame: str | None = None) -> ImuLog:
     """Read the IMU (and magnetometer) topic of a rosbag2 .db3 (kind "rosbag2") or ROS 1 .bag
     ("rosbag1") into an ImuLog (module docstring)."""
-    if time not in ("header", "log"):
-        raise LogFormatError(f"{label}: time must be 'header' or 'log', got {time!r}")
-    frame = "flu" if frame is None else str(frame).lower()
-    if frame not in ("flu", "frd"):
-        raise LogFormatError(f"{label}: frame must be 'flu' (ROS) or 'frd', got {frame!r}")
-    use_header = time == "header"
+    use_header, frame = ros_read_options(label, time, frame)
     reader = _open(path, kind, label)
     try:
         channels: dict[int, ChannelInfo] = {}

@@ -183,6 +183,17 @@ class RosStreams:
     t0_ns: int  # the stamp of t = 0
 
 
+def ros_read_options(label: str, time: str, frame: str | None) -> tuple[bool, str]:
+    """The ROS readers' options checked: (time stamps from header.stamp rather than the log
+    time, the messages' body axes "flu" (ROS, the default) or "frd"); LogFormatError otherwise."""
+    if time not in ("header", "log"):
+        raise LogFormatError(f"{label}: time must be 'header' or 'log', got {time!r}")
+    frame = "flu" if frame is None else str(frame).lower()
+    if frame not in ("flu", "frd"):
+        raise LogFormatError(f"{label}: frame must be 'flu' (ROS) or 'frd', got {frame!r}")
+    return time == "header", frame
+
+
 def ros_streams(imu_cols: _Columns, mag_cols: _Columns | None, label: str, imu_topic: str, mag_topic: str,
                 counts: Counter, skipped: Counter, *, use_header: bool, frame: str, why: str = "") -> RosStreams:
     """Decoded sensor_msgs Imu (and MagneticField) columns → attlog's samples (the MCAP reader's and
@@ -237,12 +248,7 @@ def read_mcap_log(path: str, *, imu_topic: str | None = None, mag_topic: str | N
     channel or several fit, the topic asked for is missing or not an IMU, or fewer than two IMU
     samples could be read."""
     label = printable(path, _PATH_CHARS)
-    if time not in ("header", "log"):
-        raise LogFormatError(f"{label}: time must be 'header' or 'log', got {time!r}")
-    frame = "flu" if frame is None else str(frame).lower()
-    if frame not in ("flu", "frd"):
-        raise LogFormatError(f"{label}: frame must be 'flu' (ROS) or 'frd', got {frame!r}")
-    use_header = time == "header"
+    use_header, frame = ros_read_options(label, time, frame)
     schema_problems: list[str] = []
 
     def select(info: ChannelInfo, schema: Any) -> _Sink | None:
