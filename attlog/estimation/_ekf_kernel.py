@@ -337,6 +337,22 @@ def turn_by(p0: float, p1: float, p2: float, p3: float, q: np.ndarray, out: np.n
 
 
 @njit(**SUMMED_HELPER_OPTIONS)
+def unit_attitude(x: np.ndarray, qn: np.ndarray) -> None:
+    """qn = x's attitude quaternion brought to unit norm."""
+    qnorm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
+    for i in range(4):
+        qn[i] = x[i] / qnorm
+
+
+@njit(**SUMMED_HELPER_OPTIONS)
+def seen_up(qn: np.ndarray, m_b: np.ndarray, E: np.ndarray, v: np.ndarray) -> float:
+    """The body field direction m_b seen in the world with the attitude qn (into v) and its
+    vertical component e₃·v, the sine of its dip."""
+    rotate_into(qn, m_b, v)
+    return v[0] * E[2, 0] + v[1] * E[2, 1] + v[2] * E[2, 2]
+
+
+@njit(**SUMMED_HELPER_OPTIONS)
 def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_tilt: bool, use_heading: bool,
                           E: np.ndarray, m_ref_h: np.ndarray, up_lo: float, up_hi: float,
                           v: np.ndarray, tmp: np.ndarray, z: np.ndarray) -> int:
@@ -361,8 +377,7 @@ def decoupled_measurement(qn: np.ndarray, g_b: np.ndarray, m_b: np.ndarray, use_
                 tmp[i] = z[i]
             turn_by(1.0 + cs, ax, ay, az, tmp, z)
     if use_heading:
-        rotate_into(qn, m_b, v)  # the predicted tilt, so that accelerometer errors stay out of heading
-        up = v[0] * E[2, 0] + v[1] * E[2, 1] + v[2] * E[2, 2]
+        up = seen_up(qn, m_b, E, v)  # the predicted tilt, so that accelerometer errors stay out of heading
         if up < up_lo or up > up_hi:
             return HEADING_DIP_OFF
         hx = v[0] - up * E[2, 0]
@@ -433,9 +448,7 @@ def accel_mag_measurement(model: int, q_m: np.ndarray, m_b: np.ndarray, x: np.nd
     if model == QUATERNION:
         return quaternion_measurement(q_m, x, tilt_ok and head_ok, z, use_row), True, False
     if model == DECOUPLED:
-        qnorm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
-        for i in range(4):
-            qn[i] = x[i] / qnorm
+        unit_attitude(x, qn)
         status = decoupled_measurement(qn, g_b, m_b, tilt_ok, head_ok, E, m_ref_h, up_lo, up_hi, v3, tmp, z)
         use_row[0] = tilt_ok
         use_row[1] = tilt_ok
@@ -531,8 +544,7 @@ def learn_field(clock: np.ndarray, t_k: float, qn: np.ndarray, m_b: np.ndarray, 
     tolerance in norm or dip, it becomes the reference in clock[CLOCK_FIELD:] — its mean norm,
     dip and horizontal direction (the heading the gyro carried through the change) — and True
     is returned. v: 3-element scratch."""
-    rotate_into(qn, m_b, v)
-    up = v[0] * E[2, 0] + v[1] * E[2, 1] + v[2] * E[2, 2]
+    up = seen_up(qn, m_b, E, v)
     hx = v[0] - up * E[2, 0]
     hy = v[1] - up * E[2, 1]
     hz = v[2] - up * E[2, 2]
@@ -887,11 +899,8 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
         ratio = m_dir[k, 3]
         if head_ok and finite and clock[CLOCK_LEARNT] > 0.0 and abs(ratio - 1.0) <= params[P_NORM_TOL]:
             # a learnt reference gives way to the start-up field whenever that one is back
-            qnorm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
-            for i in range(4):
-                qn[i] = x[i] / qnorm
-            rotate_into(qn, m_dir[k], v3)
-            up = v3[0] * E[2, 0] + v3[1] * E[2, 1] + v3[2] * E[2, 2]
+            unit_attitude(x, qn)
+            up = seen_up(qn, m_dir[k], E, v3)
             lo0, hi0 = dip_bounds(params[P_DIP_REF], params[P_DIP_TOL])
             if lo0 <= up <= hi0:
                 clock[CLOCK_FIELD] = 1.0
@@ -921,9 +930,7 @@ def ekf_loop(t: np.ndarray, omega_m: np.ndarray, f_m: np.ndarray, meas_q: np.nda
         if finite and code & MC_HEADING and params[P_NEW_FIELD] < np.inf:
             if flags & FLAG_MAG_DISTURBED:
                 # a field that departs from the reference may be a new one (learn_field)
-                qnorm = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
-                for i in range(4):
-                    qn[i] = x[i] / qnorm
+                unit_attitude(x, qn)
                 if learn_field(clock, t[k], qn, m_dir[k], ratio, E, params[P_NORM_TOL], params[P_DIP_TOL],
                                params[P_NEW_FIELD], v3):
                     flags |= FLAG_NEW_FIELD
