@@ -67,16 +67,17 @@ def run(log_path: str, output: str | None = None, plots_dir: str | None = None, 
     by chunk (mcap_profile "ros2", attlog.io.mcap.ros2_result); tune, include_raw and
     mcap_profile "foxglove" need the whole estimate and keep it in memory (the smoother's
     covariances on disk beyond 2 GiB)."""
-    current = [""]
+    current = ""  # the stage the run is in
 
     def stage(name: str) -> None:
-        current[0] = name
+        nonlocal current
+        current = name
         if progress is not None:
             progress(name)
 
     def samples_done(done: int, total: int) -> None:
         if progress is not None:
-            progress(current[0], done, total)
+            progress(current, done, total)
 
     columns = check_columns(columns, output)  # a bad selection fails before the work, not after it
     truth = read_truth(truth_path) if truth_path is not None else None
