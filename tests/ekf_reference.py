@@ -371,7 +371,6 @@ def reference_learn_field(field, candidate, t, qn, m_b, ratio, e3, params, turn)
         candidate.clear()
         return False
     if candidate:
-        n = len(candidate["ratio"])
         mean_ratio = candidate["ratio_mean"]
         mean_up = candidate["up_mean"]
         if (abs(ratio - mean_ratio) > params[kern.P_NORM_TOL] * mean_ratio
